@@ -1,0 +1,1 @@
+"""lrbo: marker-less hand-eye calibration."""
