@@ -32,6 +32,7 @@ __all__ = [
     "available_robots",
     "register_robot",
     "load_robot_yaml",
+    "reference_cloud",
 ]
 
 HALF_PI = np.pi / 2
@@ -344,3 +345,91 @@ def load_robot_yaml(path) -> RobotModel:
         raise ValueError(f"{path}: missing field {exc}") from None
     register_robot(model)
     return model
+
+
+# ------------------------------------------------------- reference point cloud
+def _fibonacci_sphere(n):
+    i = np.arange(n) + 0.5
+    phi = np.arccos(1 - 2 * i / n)
+    theta = np.pi * (1 + 5 ** 0.5) * i
+    return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], 1)
+
+
+@functools.lru_cache(maxsize=16)
+def _link_surface(robot_name: str, link: str, spacing_m: float, n_views: int):
+    """Exterior surface samples of one link, in the link frame: (points, normals).
+
+    Orthographic rays from ``n_views`` directions hit only the outside of the link,
+    so faces hidden inside the multi-part meshes are never sampled.
+    """
+    import open3d as o3d
+
+    robot = get_robot(robot_name)
+    q0 = np.zeros(6)
+    T_base_link = robot.link_transforms(q0)[link]
+    T_link_base = np.linalg.inv(T_base_link)
+    parts = robot.posed_meshes(q0, links=(link,))
+    scene = o3d.t.geometry.RaycastingScene()
+    allv = []
+    for p in parts:
+        v = p.vertices_base @ T_link_base[:3, :3].T + T_link_base[:3, 3]
+        allv.append(v)
+        scene.add_triangles(v.astype(np.float32), p.faces.astype(np.uint32))
+    allv = np.vstack(allv)
+    centre = 0.5 * (allv.min(0) + allv.max(0))
+    radius = 0.5 * np.linalg.norm(allv.max(0) - allv.min(0)) + 0.01
+    g = np.arange(-radius, radius, spacing_m)
+    gu, gv = np.meshgrid(g, g)
+    pts, nrm = [], []
+    for d in _fibonacci_sphere(n_views):
+        a = np.cross(d, [0.0, 0.0, 1.0] if abs(d[2]) < 0.9 else [1.0, 0.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(d, a)
+        origins = centre - 2 * radius * d + gu.reshape(-1, 1) * a + gv.reshape(-1, 1) * b
+        rays = np.hstack([origins, np.broadcast_to(d, origins.shape)]).astype(np.float32)
+        ans = scene.cast_rays(o3d.core.Tensor(rays))
+        t = ans["t_hit"].numpy()
+        hit = np.isfinite(t)
+        pts.append(origins[hit] + t[hit, None] * d)
+        n = ans["primitive_normals"].numpy()[hit].astype(np.float64)
+        n *= -np.sign(n @ d)[:, None]  # face the viewer
+        nrm.append(n)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.vstack(pts)))
+    pc.normals = o3d.utility.Vector3dVector(np.vstack(nrm))
+    pc = pc.voxel_down_sample(spacing_m)
+    P = np.asarray(pc.points).copy()
+    N = np.asarray(pc.normals).copy()
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    P.setflags(write=False)
+    N.setflags(write=False)
+    return P, N
+
+
+def reference_cloud(robot: RobotModel | str, q, *, spacing_m: float = 0.003,
+                    links=None, n_views: int = 48):
+    """The registration reference: base + shoulder + upper arm posed at the capture's θ1, θ2.
+
+    Parameters
+    ----------
+    robot : RobotModel or name
+    q : (6,) joint angles, radians. Only θ1 and θ2 matter for the default links.
+    spacing_m : sample spacing in metres (voxel size of the output).
+    links : link names, default ``robot.reference_links``.
+
+    Returns
+    -------
+    points_base : (M, 3) float64, metres, base frame
+    normals_base : (M, 3) float64, unit outward normals, base frame
+    """
+    robot = get_robot(robot) if isinstance(robot, str) else robot
+    if robot.name.lower() not in _REGISTRY:
+        register_robot(robot)
+    links = tuple(links or robot.reference_links)
+    Ts = robot.link_transforms(robot.reference_q(q))
+    P, N = [], []
+    for link in links:
+        p, n = _link_surface(robot.name.lower(), link, float(spacing_m), int(n_views))
+        T = Ts[link]
+        P.append(p @ T[:3, :3].T + T[:3, 3])
+        N.append(n @ T[:3, :3].T)
+    return np.vstack(P), np.vstack(N)

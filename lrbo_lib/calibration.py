@@ -1,0 +1,238 @@
+"""Single-shot hand-eye calibration: detect, register, then solve I = A·X·B.
+
+With ``A = T_base_flange`` (from the controller's ``tcp_pose`` or DH forward
+kinematics), ``B = T_cam_base`` (from registration) and the unknown ``X``:
+
+* eye-in-hand: ``X = T_flange_cam = inv(T_base_flange) @ inv(T_cam_base)``
+* eye-to-hand: ``X = T_base_cam = inv(T_cam_base)``
+
+Every result carries a quality report. ``quality["ok"]`` is False, with a reason,
+whenever the answer should not be trusted (base not visible, too few points, low
+overlap or fitness, ambiguous yaw, high residual).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .detection import detect_base_geometric, radius_profile, voxel_down
+from .registration import (alignment_quality, refine_icp, register_fpfh_ransac,
+                           register_yaw_search)
+from .robots import get_robot, reference_cloud
+from .transforms import invert_transform, mean_transform, transform_errors
+
+__all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
+           "hand_eye_from_base_pose", "METHODS"]
+
+METHODS = ("yaw-search", "fpfh-ransac")
+
+
+@dataclass
+class CalibrationConfig:
+    """Tunable thresholds (metres unless the name says otherwise)."""
+
+    method: str = "yaw-search"
+    detector: str = "geometric"
+    min_roi_points: int = 300
+    min_fitness: float = 0.45
+    min_overlap: float = 0.25
+    max_inlier_rmse_m: float = 0.0025
+    min_yaw_margin: float = 0.04
+    max_candidates: int = 6
+    final_trim_m: float = 0.01
+    icp_final: tuple = ((0.006, 30), (0.003, 30))
+
+
+@dataclass
+class CalibrationResult:
+    """Result of one (or a combined) calibration.
+
+    X : (4, 4) the hand-eye transform: T_flange_cam (eye-in-hand) or T_base_cam
+    T_cam_base : (4, 4) registration result (for a combined result: of the first capture)
+    quality : dict with ok, reason, fitness, overlap, inlier_rmse_mm, n_roi_points, ...
+    timing_s : per-stage wall-clock seconds
+    error : rotation_deg / translation_mm of X against ground truth, if known
+    """
+
+    mode: str
+    X: np.ndarray
+    T_cam_base: np.ndarray
+    quality: dict
+    timing_s: dict
+    error: dict | None = None
+    roi_index: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.quality.get("ok", False))
+
+    @property
+    def x_name(self) -> str:
+        return "T_flange_cam" if self.mode == "eye-in-hand" else "T_base_cam"
+
+    def to_dict(self) -> dict:
+        d = {"mode": self.mode, self.x_name: self.X.tolist(),
+             "T_cam_base": self.T_cam_base.tolist(), "quality": self.quality,
+             "timing_s": self.timing_s}
+        if self.error is not None:
+            d["error_vs_ground_truth"] = dict(self.error, simulated=True)
+        d.update({k: v for k, v in self.extra.items() if k != "per_capture_results"})
+        return d
+
+
+def hand_eye_from_base_pose(mode: str, T_cam_base, T_base_flange=None) -> np.ndarray:
+    """Solve I = A·X·B for X given B = T_cam_base (and A = T_base_flange for eye-in-hand)."""
+    if mode == "eye-in-hand":
+        if T_base_flange is None:
+            raise ValueError("eye-in-hand needs T_base_flange")
+        return invert_transform(T_base_flange) @ invert_transform(T_cam_base)
+    if mode == "eye-to-hand":
+        return invert_transform(T_cam_base)
+    raise ValueError(f"mode must be 'eye-in-hand' or 'eye-to-hand', got {mode!r}")
+
+
+def _radius_profile(robot, q):
+    pts, _ = reference_cloud(robot, q, links=robot.reference_links[:2])
+    return radius_profile(pts)
+
+
+def _failed(capture, reason, timing, **quality):
+    q = {"ok": False, "reason": reason, **quality}
+    nan = np.full((4, 4), np.nan)
+    return CalibrationResult(capture.mode, nan, nan, q, timing)
+
+
+def calibrate_capture(capture, config: CalibrationConfig | None = None) -> CalibrationResult:
+    """Calibrate from one capture (see :class:`lrbo_lib.capture.Capture`).
+
+    Never raises for a bad scene: a result with ``quality["ok"] = False`` and NaN
+    transforms is returned instead, with the reason.
+    """
+    cfg = config or CalibrationConfig()
+    if cfg.method not in METHODS:
+        raise ValueError(f"unknown method {cfg.method!r}; choose from {', '.join(METHODS)}")
+    timing = {}
+    t0 = time.perf_counter()
+    robot = get_robot(capture.robot)
+    model, normals = reference_cloud(robot, capture.joints_rad)
+    radial = np.linalg.norm(model[:, :2], axis=1)
+    timing["model"] = time.perf_counter() - t0
+    t = time.perf_counter()
+    profile = _radius_profile(robot, capture.joints_rad)
+    det = detect_base_geometric(capture.points_cam, radius_profile_m=profile,
+                                roi_radius_m=float(radial.max()) + 0.03,
+                                roi_height_m=float(model[:, 2].max()) + 0.03,
+                                max_candidates=cfg.max_candidates)
+    timing["detection"] = time.perf_counter() - t
+    if not det.ok:
+        return _failed(capture, det.reason, timing, n_roi_points=0)
+    t = time.perf_counter()
+    P = capture.points_cam
+    cands = [c for c in det.candidates if len(c.roi_index) >= cfg.min_roi_points]
+    if not cands:
+        timing["registration"] = time.perf_counter() - t
+        return _failed(capture, f"too few points on the base (< {cfg.min_roi_points})", timing,
+                       n_roi_points=int(max(len(c.roi_index) for c in det.candidates)))
+    if cfg.method == "yaw-search":
+        reg = register_yaw_search([(P[c.roi_index], c.centre_cam, c.normal_cam)
+                                   for c in cands], model, normals)
+        cand = cands[reg.candidate]
+    else:
+        best = None
+        for c in cands:
+            r = register_fpfh_ransac(P[c.roi_index], model, normals)
+            if best is None or r.fitness * r.overlap > best[0].fitness * best[0].overlap:
+                best = (r, c)
+        reg, cand = best
+    timing["registration"] = time.perf_counter() - t
+    # final refinement on the points that belong to the aligned model
+    t = time.perf_counter()
+    roi_all = P[cand.roi_index]
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(model)
+    T_base_cam = invert_transform(reg.T_cam_base)
+    d, _ = tree.query(roi_all @ T_base_cam[:3, :3].T + T_base_cam[:3, 3],
+                      distance_upper_bound=cfg.final_trim_m)
+    keep = np.isfinite(d)
+    roi_idx = cand.roi_index[keep]
+    fine, _ = voxel_down(P[roi_idx], 0.002)
+    T_cam_base = refine_icp(fine, model, normals, reg.T_cam_base, schedule=cfg.icp_final)
+    qa = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
+    timing["refine"] = time.perf_counter() - t
+    timing["total"] = time.perf_counter() - t0
+    quality = {"fitness": round(reg.fitness, 4), "overlap": round(qa["overlap"], 4),
+               "inlier_rmse_mm": round(1000 * qa["inlier_rmse_m"], 3),
+               "n_roi_points": int(len(roi_idx)), "yaw_margin": round(reg.yaw_margin, 4),
+               "detection_score": round(cand.score, 3), "n_candidates": len(det.candidates),
+               "method": cfg.method, "detector": cfg.detector}
+    reasons = []
+    if len(roi_idx) < cfg.min_roi_points:
+        reasons.append(f"too few base points ({len(roi_idx)} < {cfg.min_roi_points})")
+    if reg.fitness < cfg.min_fitness:
+        reasons.append(f"low fitness {reg.fitness:.2f} < {cfg.min_fitness}")
+    if qa["overlap"] < cfg.min_overlap:
+        reasons.append(f"low overlap {qa['overlap']:.2f} < {cfg.min_overlap}")
+    if qa["inlier_rmse_m"] > cfg.max_inlier_rmse_m:
+        reasons.append(f"high inlier RMSE {1000 * qa['inlier_rmse_m']:.2f} mm")
+    if cfg.method == "yaw-search" and reg.yaw_margin < cfg.min_yaw_margin:
+        reasons.append(f"ambiguous yaw (margin {reg.yaw_margin:.3f} < {cfg.min_yaw_margin})")
+    quality["ok"] = not reasons
+    quality["reason"] = "; ".join(reasons)
+    X = hand_eye_from_base_pose(capture.mode, T_cam_base, capture.T_base_flange())
+    error = None
+    gt = capture.ground_truth
+    if gt:
+        error = transform_errors(X, gt["T_flange_cam" if capture.mode == "eye-in-hand"
+                                     else "T_base_cam"])
+    return CalibrationResult(capture.mode, X, T_cam_base, quality, timing, error, roi_idx)
+
+
+def calibrate(captures, config: CalibrationConfig | None = None,
+              progress: bool = False) -> CalibrationResult:
+    """Calibrate from one or several captures of the same mode.
+
+    Several captures are combined by a robust mean on SE(3) of the trusted per-capture
+    results (see :func:`lrbo_lib.transforms.mean_transform`). Per-capture results are
+    kept in ``result.extra["per_capture"]``.
+    """
+    captures = list(captures)
+    if not captures:
+        raise ValueError("calibrate needs at least one capture")
+    modes = {c.mode for c in captures}
+    if len(modes) != 1:
+        raise ValueError(f"captures mix modes {sorted(modes)}; calibrate each mode separately")
+    if len(captures) == 1:
+        return calibrate_capture(captures[0], config)
+    it = captures
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(captures, desc="calibrating", unit="capture")
+    results = [calibrate_capture(c, config) for c in it]
+    good = [r for r in results if r.ok]
+    per = [{"source": c.source, "ok": r.ok, "reason": r.quality["reason"], "error": r.error}
+           for c, r in zip(captures, results)]
+    timing = {"total": float(sum(r.timing_s.get("total", 0.0) for r in results))}
+    if not good:
+        q = {"ok": False, "reason": "no capture gave a trusted result", "n_used": 0,
+             "n_captures": len(results)}
+        nan = np.full((4, 4), np.nan)
+        return CalibrationResult(captures[0].mode, nan, nan, q, timing,
+                                 extra={"per_capture": per, "per_capture_results": results})
+    X, w = mean_transform([r.X for r in good])
+    spread = [transform_errors(r.X, X) for r in good]
+    q = {"ok": True, "reason": "", "n_used": len(good), "n_captures": len(results),
+         "weights": [round(float(v), 3) for v in w],
+         "spread_rotation_deg": round(float(np.median([s["rotation_deg"] for s in spread])), 4),
+         "spread_translation_mm": round(float(np.median([s["translation_mm"] for s in spread])), 3)}
+    error = None
+    gt = captures[0].ground_truth
+    if gt:
+        error = transform_errors(X, next(iter(gt.values())))
+    return CalibrationResult(captures[0].mode, X, good[0].T_cam_base, q, timing, error,
+                             extra={"per_capture": per, "per_capture_results": results})

@@ -1,0 +1,234 @@
+"""Registration of a base ROI to the posed reference model, giving T_cam_base.
+
+Methods
+-------
+``yaw-search`` (default)
+    The detector gives the support-plane normal and the base axis foot, which fix
+    five of the six degrees of freedom up to a few millimetres. The sixth, the yaw
+    about the near-symmetric base axis, is searched exhaustively (every 7.5 degrees)
+    with a cheap truncated-distance score; the best few hypotheses are refined by
+    point-to-plane ICP (robust Tukey kernel, coarse to fine) and compared. The
+    shoulder and upper arm break the cylinder's symmetry; when the runner-up yaw
+    scores almost as well the result is flagged ``ambiguous yaw``.
+``fpfh-ransac``
+    The plain Open3D baseline: FPFH features, RANSAC on feature matches, then the
+    same ICP refinement. It needs no plane or axis.
+``icp``
+    ICP alone from a given initial guess.
+
+All clouds are (N, 3) float64 arrays in metres; the model is in the base frame, the
+ROI in the camera frame.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .transforms import invert_transform, make_transform, rotation_error_deg
+
+__all__ = ["RegistrationResult", "register_yaw_search", "downsample_model", "register_fpfh_ransac", "refine_icp",
+           "alignment_quality"]
+
+
+@dataclass
+class RegistrationResult:
+    """Outcome of one registration.
+
+    T_cam_base : (4, 4) maps base-frame points into the camera frame
+    fitness : fraction of ROI points within ``inlier_m`` of the model
+    overlap : fraction of camera-facing model points matched by a scan point
+    inlier_rmse_m : RMS distance of the inliers, metres
+    yaw_margin : 1 - (runner-up score / best score) over distinct yaw hypotheses
+    """
+
+    T_cam_base: np.ndarray
+    fitness: float
+    overlap: float
+    inlier_rmse_m: float
+    n_inliers: int
+    yaw_margin: float = 1.0
+    method: str = ""
+    time_s: float = 0.0
+    hypotheses: list = field(default_factory=list)
+    candidate: int = 0
+
+
+def _o3d_cloud(points, normals=None):
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
+    if normals is not None:
+        pc.normals = o3d.utility.Vector3dVector(np.asarray(normals, float))
+    return pc
+
+
+def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
+               schedule=((0.02, 20), (0.008, 20), (0.004, 30))) -> np.ndarray:
+    """Coarse-to-fine point-to-plane ICP (Tukey kernel). Returns T_cam_base."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    src = _o3d_cloud(points_roi_cam)
+    tgt = _o3d_cloud(model_base, normals_base)
+    T_base_cam = invert_transform(T_cam_base_init)
+    for dist, iters in schedule:
+        est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist))
+        r = reg.registration_icp(src, tgt, dist, T_base_cam, est,
+                                 reg.ICPConvergenceCriteria(1e-7, 1e-7, iters))
+        T_base_cam = np.asarray(r.transformation)
+    return invert_transform(T_base_cam)
+
+
+def alignment_quality(points_roi_cam, model_base, normals_base, T_cam_base, *,
+                      inlier_m: float = 0.005, tree: cKDTree | None = None) -> dict:
+    """Fitness, inlier RMSE and overlap of an alignment (see RegistrationResult)."""
+    T_base_cam = invert_transform(T_cam_base)
+    src = points_roi_cam @ T_base_cam[:3, :3].T + T_base_cam[:3, 3]
+    tree = tree or cKDTree(model_base)
+    d, _ = tree.query(src, distance_upper_bound=inlier_m)
+    inl = np.isfinite(d)
+    cam_base = T_base_cam[:3, 3]
+    facing = np.einsum("ij,ij->i", normals_base, cam_base - model_base) > 0
+    if facing.any():
+        dm, _ = cKDTree(src).query(model_base[facing], distance_upper_bound=inlier_m)
+        overlap = float(np.mean(np.isfinite(dm)))
+    else:
+        overlap = 0.0
+    return {"fitness": float(inl.mean()) if len(src) else 0.0,
+            "inlier_rmse_m": float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else np.inf,
+            "n_inliers": int(inl.sum()), "overlap": overlap}
+
+
+def _axis_frame(normal):
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    x = np.cross([0.0, 1.0, 0.0] if abs(n[1]) < 0.9 else [1.0, 0, 0], n)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(n, x), n], 1)
+
+
+def downsample_model(model_base, normals_base, voxel_m: float):
+    """Voxel-filter a model cloud together with its normals."""
+    from .detection import voxel_down
+
+    _, idx = voxel_down(model_base, voxel_m)
+    return model_base[idx], normals_base[idx]
+
+
+def _coverage_score(src_base, model_c, normals_c, cam_base, tree_model, tol):
+    """fitness x coverage: both directions must agree, so clutter and gaps both cost."""
+    d1, _ = tree_model.query(src_base, distance_upper_bound=tol)
+    fit = float(np.mean(np.isfinite(d1)))
+    facing = np.einsum("ij,ij->i", normals_c, cam_base - model_c) > 0
+    if not facing.any():
+        return 0.0, fit, 0.0
+    d2, _ = cKDTree(src_base).query(model_c[facing], distance_upper_bound=tol)
+    cov = float(np.mean(np.isfinite(d2)))
+    return fit * cov, fit, cov
+
+
+def register_yaw_search(candidates, model_base, normals_base, *,
+                        yaw_step_deg: float = 7.5, n_refine: int = 4,
+                        coarse_voxel_m: float = 0.012, icp_voxel_m: float = 0.005,
+                        inlier_m: float = 0.005) -> RegistrationResult:
+    """Axis-constrained global search over (candidate, yaw), then ICP on the best few.
+
+    Parameters
+    ----------
+    candidates : list of (points_roi_cam (M, 3), centre_cam (3,), normal_cam (3,))
+        Base hypotheses from the detector: ROI points, base-axis foot on the support
+        plane and the plane normal, all in the camera frame (metres).
+    model_base, normals_base : (K, 3) reference model and its normals, base frame.
+
+    Every yaw of every candidate is scored by fitness x coverage at 1.5 cm; the best
+    ``n_refine`` distinct hypotheses are refined by ICP and re-scored at ``inlier_m``.
+    ``extra["candidate"]`` in the result says which candidate won.
+    """
+    from .detection import voxel_down
+
+    t0 = time.perf_counter()
+    mc, nc = downsample_model(model_base, normals_base, coarse_voxel_m)
+    mf, nf = downsample_model(model_base, normals_base, icp_voxel_m)
+    tree_c, tree_f = cKDTree(mc), cKDTree(mf)
+    yaws = np.radians(np.arange(0.0, 360.0, yaw_step_deg))
+    pool = []  # (score, candidate index, yaw)
+    for k, (P, centre, normal) in enumerate(candidates):
+        coarse, _ = voxel_down(np.asarray(P, dtype=np.float64), coarse_voxel_m)
+        R0 = _axis_frame(normal)
+        for yaw in yaws:
+            c, s = np.cos(yaw), np.sin(yaw)
+            R = R0 @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+            src = (coarse - centre) @ R  # into the base frame
+            pool.append((_coverage_score(src, mc, nc, -(centre @ R), tree_c, 0.015)[0], k, yaw))
+    pool.sort(key=lambda p: -p[0])
+    picked = []
+    for sc, k, yaw in pool:  # non-maximum suppression over yaw, per candidate
+        if all(k != k2 or abs((yaw - y2 + np.pi) % (2 * np.pi) - np.pi) > np.radians(25)
+               for _, k2, y2 in picked):
+            picked.append((sc, k, yaw))
+        if len(picked) == n_refine:
+            break
+    hyps = []
+    fines = {}
+    for _, k, yaw in picked:
+        P, centre, normal = candidates[k]
+        if k not in fines:
+            fines[k] = voxel_down(np.asarray(P, dtype=np.float64), icp_voxel_m)[0]
+        fine = fines[k]
+        c, s = np.cos(yaw), np.sin(yaw)
+        T0 = make_transform(_axis_frame(normal) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
+                            centre)
+        T = refine_icp(fine, mf, nf, T0, schedule=((0.03, 15), (0.012, 15), (0.006, 10)))
+        Tbc = invert_transform(T)
+        src = fine @ Tbc[:3, :3].T + Tbc[:3, 3]
+        sc, fit, cov = _coverage_score(src, mf, nf, Tbc[:3, 3], tree_f, inlier_m)
+        hyps.append((sc, T, fit, cov, k))
+    hyps.sort(key=lambda h: -h[0])
+    best, T, fit, cov, kbest = hyps[0]
+    margin = 1.0
+    for sc, T2, *_ in hyps[1:]:
+        if rotation_error_deg(T, T2) > 5.0 or np.linalg.norm(T[:3, 3] - T2[:3, 3]) > 0.02:
+            margin = 1.0 - sc / max(best, 1e-9)
+            break
+    q = alignment_quality(fines[kbest], mf, nf, T, inlier_m=inlier_m, tree=tree_f)
+    res = RegistrationResult(T, fit, cov, q["inlier_rmse_m"], q["n_inliers"], margin,
+                             "yaw-search", time.perf_counter() - t0,
+                             [(float(h[0]), h[1]) for h in hyps])
+    res.candidate = kbest
+    return res
+
+
+def register_fpfh_ransac(points_roi_cam, model_base, normals_base, *, voxel_m: float = 0.01,
+                         seed: int = 0, refine: bool = True,
+                         inlier_m: float = 0.005) -> RegistrationResult:
+    """Plain Open3D FPFH + RANSAC (+ the same ICP refinement) baseline."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    t0 = time.perf_counter()
+    o3d.utility.random.seed(seed)
+    src = _o3d_cloud(points_roi_cam).voxel_down_sample(voxel_m)
+    tgt = _o3d_cloud(model_base, normals_base).voxel_down_sample(voxel_m)
+    src.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel_m, max_nn=30))
+    src.orient_normals_towards_camera_location(np.zeros(3))
+    feat = [reg.compute_fpfh_feature(pc, o3d.geometry.KDTreeSearchParamHybrid(
+        radius=5 * voxel_m, max_nn=100)) for pc in (src, tgt)]
+    r = reg.registration_ransac_based_on_feature_matching(
+        src, tgt, feat[0], feat[1], True, 1.5 * voxel_m,
+        reg.TransformationEstimationPointToPoint(False), 3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+         reg.CorrespondenceCheckerBasedOnDistance(1.5 * voxel_m)],
+        reg.RANSACConvergenceCriteria(100000, 0.999))
+    T = invert_transform(np.asarray(r.transformation))
+    fine = np.asarray(src.points) if not refine else points_roi_cam
+    if refine:
+        from .detection import voxel_down
+
+        fine, _ = voxel_down(points_roi_cam, 0.003)
+        T = refine_icp(fine, model_base, normals_base, T)
+    q = alignment_quality(fine, model_base, normals_base, T, inlier_m=inlier_m)
+    return RegistrationResult(T, q["fitness"], q["overlap"], q["inlier_rmse_m"], q["n_inliers"],
+                              float("nan"), "fpfh-ransac", time.perf_counter() - t0)

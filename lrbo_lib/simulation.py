@@ -1,0 +1,446 @@
+"""The simulated cell: a UR robot on a table with clutter, seen by a ray-cast depth camera.
+
+Everything is seeded and deterministic. All results produced with this module are
+**simulated** and are labelled so wherever they are reported.
+
+Camera
+------
+A pinhole with a LIPSedge L215u-like field of view: 640x480 pixels, 74 x 50 degrees,
+valid range 0.3-1.5 m. Camera frame is OpenCV-style: x right, y down, z forward.
+Depth is ray-cast with Open3D's ``RaycastingScene``, so hidden surfaces are hidden.
+
+Noise model (:class:`NoiseModel`, defaults = "L215u-like")
+---------------------------------------------------------
+1. **Random depth noise** along the viewing ray, Gaussian with
+   ``sigma(z) = sigma_mm_at_0p5 * (z / 0.5 m)^2`` (1.0 mm at 0.5 m, 4 mm at 1 m).
+2. **Spatially correlated noise**: a smooth random field (Gaussian on a coarse
+   ``correlated_grid`` upsampled bilinearly over the image), also scaled with z^2;
+   ``correlated_sigma_mm`` at 0.5 m. It mimics the low-frequency wobble of
+   structured-light depth maps.
+3. **Flying pixels**: at depth discontinuities larger than ``edge_jump_m`` a pixel
+   is, with probability ``flying_pixel_prob``, moved to a random depth between the
+   foreground and background surfaces.
+4. **Dropouts**: every pixel is lost with probability ``dropout_prob``; pixels on
+   black materials (the UR base body and shoulder cap) additionally with
+   ``dropout_black_prob`` plus more at oblique incidence; all surfaces viewed at
+   grazing angles (``|cos(incidence)| < grazing_cos``) are lost.
+5. **Systematic error** (off by default): ``z' = depth_scale * z + depth_offset_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .robots import RobotModel, get_robot
+from .transforms import invert_transform, make_transform, transform_points
+
+__all__ = [
+    "CameraModel",
+    "NoiseModel",
+    "Scene",
+    "Scan",
+    "SimulatedCapture",
+    "LABELS",
+    "build_scene",
+    "render",
+    "look_at",
+    "solve_ik",
+    "sample_eye_to_hand",
+    "sample_eye_in_hand",
+    "simulate_capture",
+]
+
+#: Per-point semantic labels written by the simulator.
+LABELS = {"table": 0, "base": 1, "upper_arm": 2, "arm": 3, "clutter": 4, "wall": 5}
+_LINK_LABEL = {"base": 1, "shoulder_link": 1, "upper_arm_link": 2}
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Pinhole depth camera. Angles in degrees (edge units), ranges in metres."""
+
+    width: int = 640
+    height: int = 480
+    hfov_deg: float = 74.0
+    vfov_deg: float = 50.0
+    min_range_m: float = 0.3
+    max_range_m: float = 1.5
+
+    @property
+    def fx(self) -> float:
+        return (self.width / 2) / np.tan(np.radians(self.hfov_deg) / 2)
+
+    @property
+    def fy(self) -> float:
+        return (self.height / 2) / np.tan(np.radians(self.vfov_deg) / 2)
+
+    @property
+    def cx(self) -> float:
+        return (self.width - 1) / 2
+
+    @property
+    def cy(self) -> float:
+        return (self.height - 1) / 2
+
+    def ray_directions_cam(self) -> np.ndarray:
+        """(H, W, 3) ray directions with z = 1 (so depth scales them to points)."""
+        u, v = np.meshgrid(np.arange(self.width), np.arange(self.height))
+        return np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy,
+                         np.ones_like(u, dtype=float)], axis=-1)
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Depth noise parameters; see the module docstring. ``NoiseModel.ideal()`` is noise-free."""
+
+    sigma_mm_at_0p5: float = 1.0
+    correlated_sigma_mm: float = 0.3
+    correlated_grid: tuple = (12, 16)
+    flying_pixel_prob: float = 0.3
+    edge_jump_m: float = 0.02
+    dropout_prob: float = 0.01
+    dropout_black_prob: float = 0.3
+    grazing_cos: float = 0.12
+    depth_scale: float = 1.0
+    depth_offset_m: float = 0.0
+
+    @classmethod
+    def ideal(cls) -> "NoiseModel":
+        return cls(0.0, 0.0, (12, 16), 0.0, 0.02, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+    def scaled(self, factor: float) -> "NoiseModel":
+        """Same model with the random depth noise (1 and 2) multiplied by ``factor``."""
+        from dataclasses import replace
+
+        return replace(self, sigma_mm_at_0p5=self.sigma_mm_at_0p5 * factor,
+                       correlated_sigma_mm=self.correlated_sigma_mm * factor)
+
+
+@dataclass
+class Scene:
+    """Triangle meshes in the base frame, each with a semantic label and a black flag."""
+
+    vertices: list = field(default_factory=list)   # (V, 3) float64, base frame
+    faces: list = field(default_factory=list)      # (F, 3) int
+    labels: list = field(default_factory=list)     # int, see LABELS
+    black: list = field(default_factory=list)      # bool
+    names: list = field(default_factory=list)
+
+    def add(self, vertices, faces, label, black=False, name=""):
+        self.vertices.append(np.asarray(vertices, dtype=np.float64))
+        self.faces.append(np.asarray(faces, dtype=np.int64))
+        self.labels.append(int(label))
+        self.black.append(bool(black))
+        self.names.append(name)
+
+
+@dataclass
+class Scan:
+    """A rendered depth scan.
+
+    points_cam : (N, 3) float64, metres, camera frame
+    labels : (N,) int8, see ``LABELS``
+    pixels : (N, 2) int, (row, col) of each point
+    depth_m : (H, W) float64, 0 where invalid
+    """
+
+    points_cam: np.ndarray
+    labels: np.ndarray
+    pixels: np.ndarray
+    depth_m: np.ndarray
+
+
+def _box(extents, T):
+    import trimesh
+
+    m = trimesh.creation.box(extents=extents, transform=T)
+    return m.vertices, m.faces
+
+
+def _cylinder(radius, height, T):
+    import trimesh
+
+    m = trimesh.creation.cylinder(radius=radius, height=height, sections=48, transform=T)
+    return m.vertices, m.faces
+
+
+def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool = True,
+                wall: bool | None = None, n_clutter: int | None = None) -> Scene:
+    """Robot at joints ``q`` standing on a table (top at z = 0), plus random clutter.
+
+    Clutter is boxes and cylinders (some of base-like size, r <= 9 cm) whose footprint
+    stays at least 0.2 m from the base axis; ``wall`` adds a vertical wall (None: with probability 0.3).
+    """
+    scene = Scene()
+    for part in robot.posed_meshes(q):
+        scene.add(part.vertices_base, part.faces, _LINK_LABEL.get(part.link, 3),
+                  part.is_black, part.link)
+    cx, cy = rng.uniform(-0.2, 0.2, size=2)
+    scene.add(*_box([1.8, 1.4, 0.05], make_transform(t=[cx, cy, -0.025])), 0, name="table")
+    if clutter:
+        n = int(rng.integers(3, 9)) if n_clutter is None else n_clutter
+        for _ in range(n):
+            half = rng.uniform(0.02, 0.15)  # footprint half-size
+            r = rng.uniform(0.2 + 1.42 * half, 0.8)
+            phi = rng.uniform(0, 2 * np.pi)
+            xy = [r * np.cos(phi), r * np.sin(phi)]
+            yaw = rng.uniform(0, 2 * np.pi)
+            Rz = make_transform([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
+                                 [0, 0, 1]])
+            if rng.random() < 0.5:
+                ext = np.array([2 * half, rng.uniform(0.04, 2 * half), rng.uniform(0.03, 0.3)])
+                T = make_transform(t=[*xy, ext[2] / 2]) @ Rz
+                scene.add(*_box(ext, T), 4, black=rng.random() < 0.2, name="box")
+            else:
+                rad = min(half, 0.09) if rng.random() < 0.5 else half
+                h = rng.uniform(0.05, 0.4)
+                scene.add(*_cylinder(rad, h, make_transform(t=[*xy, h / 2])), 4,
+                          black=rng.random() < 0.3, name="cylinder")
+    if wall if wall is not None else rng.random() < 0.3:
+        d = rng.uniform(0.7, 1.1)
+        phi = rng.uniform(0, 2 * np.pi)
+        T = make_transform([[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0],
+                            [0, 0, 1]], [d * np.cos(phi), d * np.sin(phi), 0.7])
+        scene.add(*_box([0.05, 3.0, 1.6], T), 5, name="wall")
+    return scene
+
+
+def _raycast(scene: Scene, T_base_cam, camera: CameraModel):
+    import open3d as o3d
+
+    rs = o3d.t.geometry.RaycastingScene()
+    for v, f in zip(scene.vertices, scene.faces):
+        rs.add_triangles(v.astype(np.float32), f.astype(np.uint32))
+    dirs_cam = camera.ray_directions_cam().reshape(-1, 3)
+    R, t = T_base_cam[:3, :3], T_base_cam[:3, 3]
+    dirs_base = dirs_cam @ R.T
+    norm = np.linalg.norm(dirs_base, axis=1, keepdims=True)
+    rays = np.hstack([np.broadcast_to(t, dirs_base.shape), dirs_base / norm]).astype(np.float32)
+    ans = rs.cast_rays(o3d.core.Tensor(rays))
+    t_hit = ans["t_hit"].numpy().astype(np.float64)
+    gid = ans["geometry_ids"].numpy().astype(np.int64)
+    normals = ans["primitive_normals"].numpy().astype(np.float64)
+    hit = np.isfinite(t_hit)
+    depth = np.where(hit, t_hit / norm[:, 0], 0.0)  # z in the camera frame
+    cos_inc = np.abs(np.einsum("ij,ij->i", normals, dirs_base / norm))
+    shape = (camera.height, camera.width)
+    gid = np.where(hit, gid, -1)
+    return depth.reshape(shape), gid.reshape(shape), cos_inc.reshape(shape)
+
+
+def _smooth_field(rng, grid, shape):
+    from scipy.ndimage import zoom
+
+    coarse = rng.normal(size=grid)
+    f = zoom(coarse, (shape[0] / grid[0], shape[1] / grid[1]), order=1)
+    return f[: shape[0], : shape[1]]
+
+
+def render(scene: Scene, T_base_cam, camera: CameraModel | None = None,
+           noise: NoiseModel | None = None, rng: np.random.Generator | None = None) -> Scan:
+    """Ray-cast ``scene`` from a camera at ``T_base_cam`` and apply the noise model."""
+    camera = camera or CameraModel()
+    noise = noise or NoiseModel()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    T_base_cam = np.asarray(T_base_cam, dtype=np.float64)
+    depth, gid, cos_inc = _raycast(scene, T_base_cam, camera)
+    labels_geom = np.array(scene.labels + [-1])
+    black_geom = np.array(scene.black + [False])
+    label = labels_geom[gid]
+    black = black_geom[gid]
+    valid = gid >= 0
+    z = depth.copy()
+    # 3. flying pixels at depth discontinuities (computed on the clean depth)
+    if noise.flying_pixel_prob > 0:
+        zz = np.where(valid, z, np.nan)
+        pad = np.pad(zz, 1, mode="edge")
+        neigh = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
+        zmax = np.fmax(np.fmax.reduce(neigh, axis=0), zz)
+        zmin = np.fmin(np.fmin.reduce(neigh, axis=0), zz)
+        with np.errstate(invalid="ignore"):
+            edge = valid & ((zmax - zmin) > noise.edge_jump_m)
+        fly = edge & (rng.random(z.shape) < noise.flying_pixel_prob)
+        z = np.where(fly, zmin + rng.random(z.shape) * (zmax - zmin), z)
+    # 1-2. random and correlated depth noise, growing with z^2
+    scale = (z / 0.5) ** 2
+    if noise.sigma_mm_at_0p5 > 0:
+        z = z + 1e-3 * noise.sigma_mm_at_0p5 * scale * rng.normal(size=z.shape)
+    if noise.correlated_sigma_mm > 0:
+        z = z + 1e-3 * noise.correlated_sigma_mm * scale * _smooth_field(
+            rng, noise.correlated_grid, z.shape)
+    # 5. systematic error
+    z = noise.depth_scale * z + noise.depth_offset_m
+    # 4. dropouts
+    p_drop = np.full(z.shape, noise.dropout_prob)
+    p_drop = np.where(black, p_drop + noise.dropout_black_prob * (1.5 - cos_inc), p_drop)
+    keep = valid & (rng.random(z.shape) >= p_drop) & (cos_inc >= noise.grazing_cos)
+    keep &= (z >= camera.min_range_m) & (z <= camera.max_range_m)
+    rows, cols = np.nonzero(keep)
+    dirs = camera.ray_directions_cam()[rows, cols]
+    pts = dirs * z[rows, cols, None]
+    depth_out = np.where(keep, z, 0.0)
+    return Scan(pts, label[rows, cols].astype(np.int8), np.stack([rows, cols], 1), depth_out)
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0), roll_rad: float = 0.0) -> np.ndarray:
+    """T_base_cam of an OpenCV camera (z forward, y down) at ``eye`` looking at ``target``."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-6:
+        x = np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=1)
+    c, s = np.cos(roll_rad), np.sin(roll_rad)
+    R = R @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    return make_transform(R, eye)
+
+
+def solve_ik(robot: RobotModel, T_base_flange_target, rng: np.random.Generator, *,
+             n_starts: int = 12, q_init=None):
+    """Numerical IK on the DH chain. Returns q (6,) or None when no start converges.
+
+    Solutions are kept with the elbow joint in [-pi, pi] and other joints in [-2pi, 2pi].
+    """
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    Tt = np.asarray(T_base_flange_target, dtype=np.float64)
+
+    def resid(q):
+        T = robot.fk(q)
+        dr = Rotation.from_matrix(Tt[:3, :3].T @ T[:3, :3]).as_rotvec()
+        return np.concatenate([T[:3, 3] - Tt[:3, 3], 0.2 * dr])
+
+    lo = np.array([-2 * np.pi] * 6)
+    hi = -lo
+    lo[2], hi[2] = -np.pi, np.pi
+    best = None
+    for k in range(n_starts):
+        q0 = np.asarray(q_init, float) if (k == 0 and q_init is not None) else \
+            rng.uniform([-np.pi, -np.pi, -np.pi, -np.pi, -np.pi, -np.pi],
+                        [np.pi, 0.0, np.pi, np.pi, np.pi, np.pi])
+        sol = least_squares(resid, q0, bounds=(lo, hi), xtol=1e-12, ftol=1e-12, max_nfev=200)
+        if np.linalg.norm(sol.fun) < 1e-7:
+            q = sol.x
+            if best is None or np.abs(q).sum() < np.abs(best).sum():
+                best = q
+            if k >= 3:
+                break
+    return best
+
+
+def _random_arm_q(rng):
+    """A random joint vector with the arm above the table (eye-to-hand scenes)."""
+    return np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-2.4, -0.7),
+                     rng.uniform(-2.4, 2.4), rng.uniform(-np.pi, np.pi),
+                     rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)])
+
+
+def _arm_clear(robot, q) -> bool:
+    """Crude self/table collision check on the DH frame origins."""
+    frames = robot.fk_frames(q)
+    pts = np.array([F[:3, 3] for F in frames[2:]])
+    if np.any(pts[:, 2] < 0.05):
+        return False
+    radial = np.linalg.norm(pts[:, :2], axis=1)
+    return bool(np.all((radial > 0.16) | (pts[:, 2] > 0.75)))
+
+
+def _visible_base_points(scan: Scan) -> int:
+    return int(np.sum(scan.labels == LABELS["base"]))
+
+
+def _view_around_base(rng, dist_range, elev_range_deg):
+    dist = rng.uniform(*dist_range)
+    elev = np.radians(rng.uniform(*elev_range_deg))
+    az = rng.uniform(0, 2 * np.pi)
+    target = np.array([0.0, 0.0, 0.2]) + rng.normal(scale=[0.05, 0.05, 0.04])
+    eye = target + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az),
+                                    np.sin(elev)])
+    return look_at(eye, target, roll_rad=rng.normal(scale=0.15))
+
+
+def sample_eye_to_hand(robot: RobotModel, rng: np.random.Generator):
+    """Joint vector and fixed camera pose T_base_cam (0.5-1.2 m from the base)."""
+    while True:
+        q = _random_arm_q(rng)
+        if _arm_clear(robot, q):
+            break
+    return q, _view_around_base(rng, (0.55, 1.2), (10, 60))
+
+
+def random_flange_camera_mount(rng: np.random.Generator) -> np.ndarray:
+    """A plausible T_flange_cam: 4-9 cm off the flange axis, looking roughly along +z_flange."""
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_rotvec(rng.normal(scale=0.12, size=3)).as_matrix()
+    t = [rng.uniform(-0.03, 0.03), rng.uniform(0.04, 0.09), rng.uniform(0.02, 0.06)]
+    return make_transform(R, t)
+
+
+def sample_eye_in_hand(robot: RobotModel, rng: np.random.Generator, T_flange_cam,
+                       max_tries: int = 200):
+    """Joint vector whose flange camera looks at the base; (q, T_base_cam) or raises."""
+    T_cam_flange = invert_transform(T_flange_cam)
+    for _ in range(max_tries):
+        T_base_cam = _view_around_base(rng, (0.45, 0.8), (30, 75))
+        q = solve_ik(robot, T_base_cam @ T_cam_flange, rng, n_starts=6)
+        if q is None or not _arm_clear(robot, q):
+            continue
+        return q, robot.fk(q) @ T_flange_cam
+    raise RuntimeError("no reachable eye-in-hand viewpoint found")
+
+
+@dataclass
+class SimulatedCapture:
+    """A simulated capture plus what only the simulator knows (labels, scene, truth)."""
+
+    capture: object  # lrbo_lib.capture.Capture
+    scan: Scan
+    scene: Scene
+    T_base_cam: np.ndarray
+
+
+def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int = 0, *,
+                     noise: NoiseModel | None = None, camera: CameraModel | None = None,
+                     clutter: bool = True, min_base_points: int = 1500,
+                     max_tries: int = 30) -> SimulatedCapture:
+    """Simulate one seeded capture in which the base is visible.
+
+    Viewpoints are re-drawn (deterministically, from the same seed) until at least
+    ``min_base_points`` base/shoulder points survive occlusion and dropouts.
+    """
+    from .capture import Capture
+
+    if mode not in ("eye-in-hand", "eye-to-hand"):
+        raise ValueError(f"mode must be 'eye-in-hand' or 'eye-to-hand', got {mode!r}")
+    model = get_robot(robot)
+    if not model.has_meshes:
+        raise ValueError(f"robot {robot!r} has no meshes to simulate; load them with "
+                         "load_robot_yaml()")
+    rng = np.random.default_rng(seed)
+    T_flange_cam = random_flange_camera_mount(rng) if mode == "eye-in-hand" else None
+    for _ in range(max_tries):
+        if mode == "eye-to-hand":
+            q, T_base_cam = sample_eye_to_hand(model, rng)
+        else:
+            q, T_base_cam = sample_eye_in_hand(model, rng, T_flange_cam)
+        scene = build_scene(model, q, rng, clutter=clutter)
+        scan = render(scene, T_base_cam, camera, noise, rng)
+        if _visible_base_points(scan) >= min_base_points:
+            break
+    else:
+        raise RuntimeError(f"seed {seed}: base not visible after {max_tries} viewpoints")
+    from .transforms import ur_pose_from_transform
+
+    gt = {"T_flange_cam": T_flange_cam} if mode == "eye-in-hand" else {"T_base_cam": T_base_cam}
+    cap = Capture(points_cam=scan.points_cam, robot=model.name, mode=mode, joints_rad=q,
+                  tcp_pose=ur_pose_from_transform(model.fk(q)), ground_truth=gt,
+                  meta={"simulated": True, "seed": int(seed),
+                        "noise": noise.__dict__ if noise else NoiseModel().__dict__})
+    return SimulatedCapture(cap, scan, scene, T_base_cam)
