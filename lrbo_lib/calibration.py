@@ -18,7 +18,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .detection import detect_base_geometric, radius_profile, voxel_down
+from .detection import (detect_base_geometric, detect_rois, radius_profile,
+                        shape_signature_score, voxel_down)
 from .registration import (alignment_quality, refine_icp, register_fpfh_ransac,
                            register_yaw_search)
 from .robots import get_robot, reference_cloud
@@ -37,11 +38,11 @@ class CalibrationConfig:
     method: str = "yaw-search"
     detector: str = "geometric"
     min_roi_points: int = 300
-    min_fitness: float = 0.45
+    min_fitness: float = 0.2
     min_overlap: float = 0.25
-    max_inlier_rmse_m: float = 0.0025
+    max_inlier_rmse_m: float = 0.0032
     min_yaw_margin: float = 0.04
-    max_candidates: int = 6
+    max_candidates: int = 8
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
 
@@ -126,21 +127,39 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     det = detect_base_geometric(capture.points_cam, radius_profile_m=profile,
                                 roi_radius_m=float(radial.max()) + 0.03,
                                 roi_height_m=float(model[:, 2].max()) + 0.03,
-                                max_candidates=cfg.max_candidates)
+                                max_candidates=8)
     timing["detection"] = time.perf_counter() - t
     if not det.ok:
         return _failed(capture, det.reason, timing, n_roi_points=0)
     t = time.perf_counter()
     P = capture.points_cam
     cands = [c for c in det.candidates if len(c.roi_index) >= cfg.min_roi_points]
+    rr, hh = float(radial.max()) + 0.03, float(model[:, 2].max()) + 0.03
+    sig = [shape_signature_score(P, c, c.roi_index, model, roi_radius_m=rr, roi_height_m=hh)
+           for c in cands]
+    order = np.argsort(sig)[::-1]
+    by_circle = sorted(range(len(cands)), key=lambda i: -cands[i].score)
+    cands = [cands[i] for i in order[: cfg.max_candidates]]
+    housing = [det.candidates[i] for i in by_circle[:2]] if cands else []
     if not cands:
         timing["registration"] = time.perf_counter() - t
         return _failed(capture, f"too few points on the base (< {cfg.min_roi_points})", timing,
                        n_roi_points=int(max(len(c.roi_index) for c in det.candidates)))
     if cfg.method == "yaw-search":
-        reg = register_yaw_search([(P[c.roi_index], c.centre_cam, c.normal_cam)
-                                   for c in cands], model, normals)
-        cand = cands[reg.candidate]
+        # each circle is either the base itself or the shoulder-lift housing, which
+        # looks like a base-sized cylinder from many viewpoints (see registration.py)
+        off = robot.link_transforms(robot.reference_q(capture.joints_rad))["upper_arm_link"]
+        off = np.array([off[0, 3], off[1, 3], 0.0])
+        wide = detect_rois(P, housing, rr + np.linalg.norm(off), hh)
+        hyps = [(P[c.roi_index], c.centre_cam, c.normal_cam) for c in cands]
+        hyps += [(P[w], c.centre_cam, c.normal_cam, off) for c, w in zip(housing, wide)]
+        reg = register_yaw_search(hyps, model, normals)
+        if reg.candidate < len(cands):
+            cand = cands[reg.candidate]
+        else:
+            c = housing[reg.candidate - len(cands)]
+            cand = type(c)(c.centre_cam, c.normal_cam, wide[reg.candidate - len(cands)],
+                           c.score, c.n_band_points)
     else:
         best = None
         for c in cands:
@@ -161,7 +180,8 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     keep = np.isfinite(d)
     roi_idx = cand.roi_index[keep]
     fine, _ = voxel_down(P[roi_idx], 0.002)
-    T_cam_base = refine_icp(fine, model, normals, reg.T_cam_base, schedule=cfg.icp_final)
+    T_cam_base = refine_icp(fine, model, normals, reg.T_cam_base, schedule=cfg.icp_final,
+                            tree=tree)
     qa = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
     timing["refine"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0

@@ -26,7 +26,8 @@ from scipy.spatial import cKDTree
 
 from .transforms import check_points
 
-__all__ = ["BaseCandidate", "DetectionResult", "detect_base_geometric", "voxel_down",
+__all__ = ["BaseCandidate", "DetectionResult", "detect_base_geometric", "detect_rois",
+           "shape_signature_score", "voxel_down",
            "radius_profile", "UR5E_RADIUS_PROFILE"]
 
 
@@ -59,8 +60,13 @@ class DetectionResult:
 def voxel_down(points, voxel_m: float):
     """Voxel-grid filter; returns (points (K, 3), index of one input point per voxel (K,))."""
     P = np.asarray(points, dtype=np.float64)
-    keys = np.floor(P / voxel_m).astype(np.int64)
-    _, idx = np.unique(keys, axis=0, return_index=True)
+    if len(P) == 0:
+        return P.copy(), np.zeros(0, dtype=np.int64)
+    ijk = np.floor(P / voxel_m).astype(np.int64)
+    ijk -= ijk.min(0)
+    dims = ijk.max(0) + 1
+    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    _, idx = np.unique(keys, return_index=True)
     return P[idx], idx
 
 
@@ -76,7 +82,7 @@ def _planes(P, rng, max_planes=3, dist=0.006, min_frac=0.05):
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P[remaining]))
         model, inl = pc.segment_plane(dist, 3, 400)
         inl = np.asarray(inl)
-        if len(inl) < max(400, min_frac * len(P)):
+        if len(inl) < max(150, min_frac * len(P)):
             break
         Q = P[remaining[inl]]
         c = Q.mean(0)
@@ -99,7 +105,7 @@ def _refine_circle(xy, r, c0):
     return sol.x
 
 
-def _ransac_circles(xy, radii, cam_xy, rng, *, n_iter=300, tol=0.005, max_circles=6,
+def _ransac_circles(xy, radii, cam_xy, rng, *, n_iter=150, tol=0.005, max_circles=8,
                     min_inliers=25):
     """Circles through 2D points whose expected distance to the axis is ``radii`` (per point).
 
@@ -217,7 +223,7 @@ def detect_base_geometric(points_cam, *, radius_profile_m=UR5E_RADIUS_PROFILE,
     P = check_points(points_cam, "points_cam")
     rng = rng if rng is not None else np.random.default_rng(0)
     Pd, idx_d = voxel_down(P, voxel_m)
-    planes = _planes(Pd, rng)
+    planes = _planes(voxel_down(Pd, 2 * voxel_m)[0], rng)
     if not planes:
         return DetectionResult(False, "no support plane found: is the base's table in view?",
                                time_s=time.perf_counter() - t0)
@@ -230,8 +236,8 @@ def detect_base_geometric(points_cam, *, radius_profile_m=UR5E_RADIUS_PROFILE,
         if band.sum() < 30:
             continue
         bidx = np.nonzero(band)[0]
-        if len(bidx) > 12000:
-            bidx = np.sort(rng.choice(bidx, 12000, replace=False))
+        if len(bidx) > 4000:
+            bidx = np.sort(rng.choice(bidx, 4000, replace=False))
         band = np.zeros(len(Pd), bool)
         band[bidx] = True
         radii = np.interp(h[band], hp, rp)
@@ -251,11 +257,51 @@ def detect_base_geometric(points_cam, *, radius_profile_m=UR5E_RADIUS_PROFILE,
         return DetectionResult(False, "base not visible: no base-like solid of revolution on "
                                "any support plane", planes=planes, time_s=time.perf_counter() - t0)
     cands.sort(key=lambda c: -c[0])
-    out = []
-    for score, centre, n, d, nb in cands[:max_candidates]:
-        rel = P - centre
-        h = rel @ n
-        radial = np.linalg.norm(rel - h[:, None] * n, axis=1)
-        roi = np.nonzero((h > min_height_m) & (h < roi_height_m) & (radial < roi_radius_m))[0]
-        out.append(BaseCandidate(centre, n, roi, float(score), nb))
+    out = [BaseCandidate(centre, n, np.zeros(0, int), float(score), nb)
+           for score, centre, n, d, nb in cands[:max_candidates]]
+    for c, roi in zip(out, detect_rois(P, out, roi_radius_m, roi_height_m, min_height_m)):
+        c.roi_index = roi
     return DetectionResult(True, "", out, planes, time.perf_counter() - t0)
+
+
+def shape_signature_score(points_cam, candidate, roi_index, model_base, *, cell_m=0.02,
+                          roi_radius_m=0.3, roi_height_m=0.75) -> float:
+    """Yaw-invariant check that a candidate's ROI looks like the posed reference model.
+
+    Points are binned by (height above the plane, distance from the axis); the score
+    is (fraction of ROI points in cells the model occupies) x (fraction of model cells
+    that hold ROI points). A clutter cylinder has no shoulder or upper arm and scores low.
+    """
+    nh, nr = int(np.ceil(roi_height_m / cell_m)), int(np.ceil(roi_radius_m / cell_m))
+    mh = np.clip((model_base[:, 2] / cell_m).astype(int), 0, nh - 1)
+    mr = np.clip((np.linalg.norm(model_base[:, :2], axis=1) / cell_m).astype(int), 0, nr - 1)
+    occ = np.zeros((nh, nr), bool)
+    occ[mh, mr] = True
+    from scipy.ndimage import binary_dilation
+
+    occ_d = binary_dilation(occ)
+    rel = np.asarray(points_cam)[roi_index] - candidate.centre_cam
+    h = rel @ candidate.normal_cam
+    r = np.linalg.norm(rel - h[:, None] * candidate.normal_cam, axis=1)
+    ih = np.clip((h / cell_m).astype(int), 0, nh - 1)
+    ir = np.clip((r / cell_m).astype(int), 0, nr - 1)
+    if len(ih) == 0:
+        return 0.0
+    fit = float(np.mean(occ_d[ih, ir]))
+    hit = np.zeros((nh, nr), bool)
+    hit[ih, ir] = True
+    cov = float(np.sum(hit & occ) / max(occ.sum(), 1))
+    return fit * cov
+
+
+def detect_rois(points_cam, candidates, roi_radius_m, roi_height_m, min_height_m=0.01):
+    """ROI indices per candidate: points above its plane inside a cylinder about its axis."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    out = []
+    for c in candidates:
+        rel = P - c.centre_cam
+        h = rel @ c.normal_cam
+        radial = np.linalg.norm(rel - h[:, None] * c.normal_cam, axis=1)
+        out.append(np.nonzero((h > min_height_m) & (h < roi_height_m) &
+                              (radial < roi_radius_m))[0])
+    return out

@@ -5,14 +5,15 @@ Methods
 ``yaw-search`` (default)
     The detector gives the support-plane normal and the base axis foot, which fix
     five of the six degrees of freedom up to a few millimetres. The sixth, the yaw
-    about the near-symmetric base axis, is searched exhaustively (every 7.5 degrees)
+    about the near-symmetric base axis, is searched exhaustively (every 12 degrees)
     with a cheap truncated-distance score; the best few hypotheses are refined by
     point-to-plane ICP (robust Tukey kernel, coarse to fine) and compared. The
-    shoulder and upper arm break the cylinder's symmetry; when the runner-up yaw
+    shoulder and upper arm break the cylinder's symmetry. ICP is lrbo's own
+    Gauss-Newton point-to-plane ICP with a Tukey kernel on a KD-tree built once; when the runner-up yaw
     scores almost as well the result is flagged ``ambiguous yaw``.
 ``fpfh-ransac``
     The plain Open3D baseline: FPFH features, RANSAC on feature matches, then the
-    same ICP refinement. It needs no plane or axis.
+    same ICP refinement (lrbo's own point-to-plane ICP, below). It needs no plane or axis.
 ``icp``
     ICP alone from a given initial guess.
 
@@ -27,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from .transforms import invert_transform, make_transform, rotation_error_deg
 
@@ -67,20 +69,38 @@ def _o3d_cloud(points, normals=None):
 
 
 def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
-               schedule=((0.02, 20), (0.008, 20), (0.004, 30))) -> np.ndarray:
-    """Coarse-to-fine point-to-plane ICP (Tukey kernel). Returns T_cam_base."""
-    import open3d as o3d
+               schedule=((0.02, 20), (0.008, 20), (0.004, 30)),
+               tree: cKDTree | None = None, max_points: int = 3000) -> np.ndarray:
+    """Coarse-to-fine point-to-plane ICP with a Tukey kernel. Returns T_cam_base.
 
-    reg = o3d.pipelines.registration
-    src = _o3d_cloud(points_roi_cam)
-    tgt = _o3d_cloud(model_base, normals_base)
-    T_base_cam = invert_transform(T_cam_base_init)
+    ``schedule`` lists (max correspondence distance in metres, iterations); the Tukey
+    width equals the distance of each stage. Pass a prebuilt ``tree`` of
+    ``model_base`` to reuse it across calls. At most ``max_points`` scan points are
+    used (an even stride over the input).
+    """
+    src = np.asarray(points_roi_cam, dtype=np.float64)
+    if len(src) > max_points:  # deterministic stride subsample
+        src = src[:: int(np.ceil(len(src) / max_points))]
+    tree = tree or cKDTree(model_base)
+    T = invert_transform(T_cam_base_init)  # T_base_cam, estimated directly
     for dist, iters in schedule:
-        est = reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist))
-        r = reg.registration_icp(src, tgt, dist, T_base_cam, est,
-                                 reg.ICPConvergenceCriteria(1e-7, 1e-7, iters))
-        T_base_cam = np.asarray(r.transformation)
-    return invert_transform(T_base_cam)
+        for _ in range(iters):
+            p = src @ T[:3, :3].T + T[:3, 3]
+            d, j = tree.query(p, distance_upper_bound=dist)
+            ok = np.isfinite(d)
+            if ok.sum() < 6:
+                break
+            p, q, n = p[ok], model_base[j[ok]], normals_base[j[ok]]
+            r = np.einsum("ij,ij->i", p - q, n)
+            w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
+            J = np.hstack([np.cross(p, n), n])
+            H = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
+            x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
+            dT = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:])
+            T = dT @ T
+            if np.linalg.norm(x) < 1e-7:
+                break
+    return invert_transform(T)
 
 
 def alignment_quality(points_roi_cam, model_base, normals_base, T_cam_base, *,
@@ -118,29 +138,41 @@ def downsample_model(model_base, normals_base, voxel_m: float):
     return model_base[idx], normals_base[idx]
 
 
-def _coverage_score(src_base, model_c, normals_c, cam_base, tree_model, tol):
-    """fitness x coverage: both directions must agree, so clutter and gaps both cost."""
+def _coverage_score(src_base, model_c, normals_c, cam_base, tree_model, tol,
+                    tree_src=None, T_cam_base=None):
+    """fitness x coverage: both directions must agree, so clutter and gaps both cost.
+
+    ``tree_src`` (a KD-tree of the scan in the camera frame) with ``T_cam_base`` avoids
+    rebuilding a tree of the transformed scan for every hypothesis.
+    """
     d1, _ = tree_model.query(src_base, distance_upper_bound=tol)
     fit = float(np.mean(np.isfinite(d1)))
     facing = np.einsum("ij,ij->i", normals_c, cam_base - model_c) > 0
     if not facing.any():
         return 0.0, fit, 0.0
-    d2, _ = cKDTree(src_base).query(model_c[facing], distance_upper_bound=tol)
+    if tree_src is None:
+        d2, _ = cKDTree(src_base).query(model_c[facing], distance_upper_bound=tol)
+    else:
+        m = model_c[facing] @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+        d2, _ = tree_src.query(m, distance_upper_bound=tol)
     cov = float(np.mean(np.isfinite(d2)))
     return fit * cov, fit, cov
 
 
 def register_yaw_search(candidates, model_base, normals_base, *,
-                        yaw_step_deg: float = 7.5, n_refine: int = 4,
-                        coarse_voxel_m: float = 0.012, icp_voxel_m: float = 0.005,
+                        yaw_step_deg: float = 12.0, n_refine: int = 4,
+                        coarse_voxel_m: float = 0.02, icp_voxel_m: float = 0.005,
                         inlier_m: float = 0.005) -> RegistrationResult:
     """Axis-constrained global search over (candidate, yaw), then ICP on the best few.
 
     Parameters
     ----------
-    candidates : list of (points_roi_cam (M, 3), centre_cam (3,), normal_cam (3,))
+    candidates : list of (points_roi_cam (M, 3), centre_cam (3,), normal_cam (3,)[, offset_base (3,)])
         Base hypotheses from the detector: ROI points, base-axis foot on the support
-        plane and the plane normal, all in the camera frame (metres).
+        plane and the plane normal, all in the camera frame (metres). With
+        ``offset_base`` the detected circle is taken to be a model part at that
+        horizontal offset from the base axis (in the base frame, e.g. the shoulder-lift
+        housing), so the base foot moves with the yaw: centre - R(yaw) @ offset.
     model_base, normals_base : (K, 3) reference model and its normals, base frame.
 
     Every yaw of every candidate is scored by fitness x coverage at 1.5 cm; the best
@@ -155,14 +187,21 @@ def register_yaw_search(candidates, model_base, normals_base, *,
     tree_c, tree_f = cKDTree(mc), cKDTree(mf)
     yaws = np.radians(np.arange(0.0, 360.0, yaw_step_deg))
     pool = []  # (score, candidate index, yaw)
-    for k, (P, centre, normal) in enumerate(candidates):
-        coarse, _ = voxel_down(np.asarray(P, dtype=np.float64), coarse_voxel_m)
-        R0 = _axis_frame(normal)
+    def pose(k, yaw):
+        P, centre, normal, *off = candidates[k]
+        c, s = np.cos(yaw), np.sin(yaw)
+        R = _axis_frame(normal) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        return R, (np.asarray(centre) - R @ off[0]) if off else np.asarray(centre)
+
+    for k, cand in enumerate(candidates):
+        coarse, _ = voxel_down(np.asarray(cand[0], dtype=np.float64), coarse_voxel_m)
+        tree_s = cKDTree(coarse)
         for yaw in yaws:
-            c, s = np.cos(yaw), np.sin(yaw)
-            R = R0 @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+            R, centre = pose(k, yaw)
             src = (coarse - centre) @ R  # into the base frame
-            pool.append((_coverage_score(src, mc, nc, -(centre @ R), tree_c, 0.015)[0], k, yaw))
+            sc = _coverage_score(src, mc, nc, -(centre @ R), tree_c, 0.015, tree_s,
+                                 make_transform(R, centre))[0]
+            pool.append((sc, k, yaw))
     pool.sort(key=lambda p: -p[0])
     picked = []
     for sc, k, yaw in pool:  # non-maximum suppression over yaw, per candidate
@@ -174,14 +213,13 @@ def register_yaw_search(candidates, model_base, normals_base, *,
     hyps = []
     fines = {}
     for _, k, yaw in picked:
-        P, centre, normal = candidates[k]
         if k not in fines:
-            fines[k] = voxel_down(np.asarray(P, dtype=np.float64), icp_voxel_m)[0]
+            fines[k] = voxel_down(np.asarray(candidates[k][0], dtype=np.float64),
+                                  icp_voxel_m)[0]
         fine = fines[k]
-        c, s = np.cos(yaw), np.sin(yaw)
-        T0 = make_transform(_axis_frame(normal) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
-                            centre)
-        T = refine_icp(fine, mf, nf, T0, schedule=((0.03, 15), (0.012, 15), (0.006, 10)))
+        T0 = make_transform(*pose(k, yaw))
+        T = refine_icp(fine, mf, nf, T0, schedule=((0.03, 10), (0.012, 10), (0.006, 8)),
+                       tree=tree_f, max_points=1500)
         Tbc = invert_transform(T)
         src = fine @ Tbc[:3, :3].T + Tbc[:3, 3]
         sc, fit, cov = _coverage_score(src, mf, nf, Tbc[:3, 3], tree_f, inlier_m)

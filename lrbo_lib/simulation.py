@@ -351,6 +351,11 @@ def _arm_clear(robot, q) -> bool:
     return bool(np.all((radial > 0.16) | (pts[:, 2] > 0.75)))
 
 
+def _near_mask(scene, T_base_cam, camera):
+    depth, gid, _ = _raycast(scene, T_base_cam, camera or CameraModel())
+    return (gid >= 0) & (depth < (camera or CameraModel()).min_range_m)
+
+
 def _visible_base_points(scan: Scan) -> int:
     return int(np.sum(scan.labels == LABELS["base"]))
 
@@ -413,7 +418,9 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
     """Simulate one seeded capture in which the base is visible.
 
     Viewpoints are re-drawn (deterministically, from the same seed) until at least
-    ``min_base_points`` base/shoulder points survive occlusion and dropouts.
+    ``min_base_points`` base/shoulder points survive occlusion and dropouts, and less
+    than 3% of the image is blocked by geometry closer than the minimum range (the
+    robot's own arm in front of the lens).
     """
     from .capture import Capture
 
@@ -432,7 +439,9 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
             q, T_base_cam = sample_eye_in_hand(model, rng, T_flange_cam)
         scene = build_scene(model, q, rng, clutter=clutter)
         scan = render(scene, T_base_cam, camera, noise, rng)
-        if _visible_base_points(scan) >= min_base_points:
+        # a real operator never calibrates with the arm right in front of the lens
+        too_close = np.mean((scan.depth_m == 0) & _near_mask(scene, T_base_cam, camera))
+        if _visible_base_points(scan) >= min_base_points and too_close < 0.03:
             break
     else:
         raise RuntimeError(f"seed {seed}: base not visible after {max_tries} viewpoints")

@@ -1,0 +1,468 @@
+"""Command-line interface: ``lrbo simulate | calibrate | demo | info``.
+
+Exit codes
+----------
+0  success (for ``calibrate`` and ``demo``: every result passed its quality checks)
+1  unexpected internal error (one line on stderr; ``LRBO_DEBUG=1`` shows the traceback)
+2  bad input: unreadable or invalid capture, unknown robot, bad option, ...
+3  the calibration ran but its quality checks failed: the result is UNTRUSTED
+
+Errors are reported as exactly one line ``lrbo: error: <message>`` on stderr, never
+as a traceback. Everything produced by ``simulate`` and ``demo`` is simulated and is
+labelled so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "build_parser", "json_safe", "json_dumps"]
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_UNTRUSTED = 0, 1, 2, 3
+MODES = ("eye-in-hand", "eye-to-hand")
+UNITS = ("m", "mm")
+
+
+class _UsageError(Exception):
+    """Raised instead of argparse's SystemExit(2) so that main() returns 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump (see --help for usage)
+        raise _UsageError(f"{message} (see '{self.prog} --help')")
+
+
+# ------------------------------------------------------------------ helpers
+def _err(message) -> None:
+    text = " ".join(str(message).split())  # exactly one line
+    print(f"lrbo: error: {text}", file=sys.stderr)
+
+
+def json_safe(obj):
+    """Recursively convert numpy values and tuples to JSON types; NaN/inf become None."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        return json_safe(obj.item())
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def json_dumps(obj, indent: int = 2, _level: int = 0) -> str:
+    """``json.dumps`` of a :func:`json_safe` object, with flat lists of scalars on one line
+    (so 4x4 matrices read as four rows). Raises ValueError on NaN/inf."""
+    pad, inner = " " * (indent * _level), " " * (indent * (_level + 1))
+    if isinstance(obj, dict):
+        if not obj:
+            return "{}"
+        items = [f"{inner}{json.dumps(str(k))}: {json_dumps(v, indent, _level + 1)}"
+                 for k, v in obj.items()]
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(obj, list):
+        if all(not isinstance(v, (dict, list)) for v in obj):
+            return json.dumps(obj, allow_nan=False)
+        items = [inner + json_dumps(v, indent, _level + 1) for v in obj]
+        return "[\n" + ",\n".join(items) + "\n" + pad + "]"
+    return json.dumps(obj, allow_nan=False)
+
+
+def _fmt(v, nd=4) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    return "n/a" if not math.isfinite(f) else f"{f:.{nd}f}"
+
+
+def _is_simulated(captures) -> bool:
+    return bool(captures) and all(bool((c.meta or {}).get("simulated")) for c in captures)
+
+
+def _progress(iterable, total, desc, enabled):
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, unit="capture", file=sys.stderr,
+                disable=not enabled, leave=False)
+
+
+def _say(line, bar_active=False) -> None:
+    if bar_active:
+        from tqdm import tqdm
+
+        tqdm.write(line, file=sys.stdout)
+    else:
+        print(line)
+
+
+# ---------------------------------------------------------------- simulate
+def _simulate_folders(robot, mode, out, seed, count, units, noise_scale, *, quiet=False):
+    """Simulate ``count`` captures into out/capture_000...; returns [(folder, n_points)]."""
+    from .capture import save_capture
+    from .simulation import LABELS, NoiseModel, simulate_capture
+
+    if count < 1:
+        raise ValueError(f"--count must be at least 1, got {count}")
+    if not math.isfinite(noise_scale) or noise_scale < 0:
+        raise ValueError(f"--noise-scale must be a finite number >= 0, got {noise_scale}")
+    if units not in UNITS:
+        raise ValueError(f"--units must be 'm' or 'mm', got {units!r}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    noise = NoiseModel().scaled(noise_scale)
+    written = []
+    bar = count > 1
+    for i in _progress(range(count), count, f"simulating {mode}", bar):
+        sim = simulate_capture(robot, mode, seed=seed + i, noise=noise)
+        cap = sim.capture
+        cap.meta = dict(cap.meta or {}, simulated=True, noise_scale=float(noise_scale),
+                        labels={"file": "labels.npy", "names": dict(LABELS)})
+        folder = save_capture(cap, out / f"capture_{i:03d}", units=units)
+        labels = np.asarray(sim.scan.labels, dtype=np.int8)
+        if len(labels) != len(cap.points_cam):
+            raise RuntimeError("simulator labels and points disagree in length")
+        np.save(folder / "labels.npy", labels)
+        written.append((folder, len(cap.points_cam)))
+        if not quiet:
+            _say(f"wrote {folder}  robot {cap.robot}  mode {mode}  {len(cap.points_cam)} points "
+                 f"(units {units}, seed {seed + i})  [SIMULATED]", bar)
+    return written
+
+
+def cmd_simulate(args) -> int:
+    written = _simulate_folders(args.robot, args.mode, args.out, args.seed, args.count,
+                                args.units, args.noise_scale)
+    print(f"{len(written)} simulated capture(s) written to {args.out} "
+          "(simulated cell; ground truth in capture.json is simulated)")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------- calibrate
+def _check_same_rig(captures, tol_deg=0.05, tol_mm=0.5) -> None:
+    """Several captures are combined as views of ONE camera mounting; when they carry
+    ground truth, it must agree (ValueError otherwise: they come from different rigs)."""
+    from .transforms import transform_errors
+
+    gts = [(c, next(iter(c.ground_truth.values()))) for c in captures if c.ground_truth]
+    if len(gts) < 2:
+        return
+    c0, X0 = gts[0]
+    for c, X in gts[1:]:
+        e = transform_errors(X, X0)
+        if e["rotation_deg"] > tol_deg or e["translation_mm"] > tol_mm:
+            name = next(iter(c.ground_truth))
+            raise ValueError(
+                f"captures {c0.source} and {c.source} have different ground-truth {name} "
+                f"({e['rotation_deg']:.2f} deg / {e['translation_mm']:.1f} mm apart): they do "
+                "not come from one camera mounting, so they cannot be combined; calibrate "
+                "them one at a time")
+
+
+def _run_calibration(folders, method, detector):
+    from .calibration import CalibrationConfig, calibrate
+    from .capture import load_captures
+
+    captures = load_captures(folders)
+    _check_same_rig(captures)
+    result = calibrate(captures, CalibrationConfig(method=method, detector=detector),
+                       progress=len(captures) > 1)
+    return captures, result
+
+
+def _result_document(captures, result) -> dict:
+    from . import __version__
+
+    doc = result.to_dict()
+    sim = _is_simulated(captures)
+    if isinstance(doc.get("error_vs_ground_truth"), dict):
+        doc["error_vs_ground_truth"]["simulated"] = sim
+    doc.setdefault("captures", [c.source for c in captures])
+    doc.setdefault("simulated", sim)
+    doc.setdefault("lrbo_version", __version__)
+    return json_safe(doc)
+
+
+_QUALITY_KEYS = (("fitness", "fitness", 4), ("overlap", "overlap", 4),
+                 ("inlier_rmse_mm", "inlier RMSE mm", 3), ("n_roi_points", "ROI points", 0),
+                 ("yaw_margin", "yaw margin", 3), ("detection_score", "detection score", 0),
+                 ("n_candidates", "base candidates", 0), ("n_used", "captures used", 0),
+                 ("n_captures", "captures", 0), ("spread_rotation_deg", "spread deg", 4),
+                 ("spread_translation_mm", "spread mm", 3))
+
+
+def _print_summary(captures, result, method) -> None:
+    from scipy.spatial.transform import Rotation
+
+    sim = _is_simulated(captures)
+    robots = sorted({c.robot for c in captures})
+    print(f"lrbo calibrate: {len(captures)} capture(s), mode {result.mode}, robot "
+          f"{', '.join(robots)}, method {method}" + ("  [SIMULATED data]" if sim else ""))
+    for c in captures:
+        tag = "  [simulated]" if (c.meta or {}).get("simulated") else ""
+        print(f"  {c.source}: {len(c.points_cam)} points{tag}")
+    X = np.asarray(result.X, dtype=float)
+    what = ("camera pose in the flange frame" if result.mode == "eye-in-hand"
+            else "camera pose in the base frame")
+    if np.all(np.isfinite(X)):
+        print(f"X = {result.x_name} ({what}; metres):")
+        for row in X:
+            print("  [" + "  ".join(f"{v: .5f}" for v in row) + "]")
+        t_mm = 1000.0 * X[:3, 3]
+        rv = Rotation.from_matrix(X[:3, :3]).as_rotvec(degrees=True)
+        print(f"translation: [{t_mm[0]:.2f}, {t_mm[1]:.2f}, {t_mm[2]:.2f}] mm  "
+              f"(|t| = {np.linalg.norm(t_mm):.2f} mm)")
+        print(f"rotation vector: [{rv[0]:.4f}, {rv[1]:.4f}, {rv[2]:.4f}] deg  "
+              f"(angle {np.linalg.norm(rv):.4f} deg)")
+    else:
+        print(f"X = {result.x_name}: not available (no alignment was found)")
+    q = result.quality
+    print(f"quality: {'OK' if result.ok else 'NOT OK'}"
+          + (f" ({q.get('reason')})" if q.get("reason") else ""))
+    nums = [f"{label} {_fmt(q[k], nd)}" for k, label, nd in _QUALITY_KEYS if k in q]
+    if nums:
+        print("  " + ", ".join(nums))
+    for pc in result.extra.get("per_capture", []):
+        err = pc.get("error") or {}
+        e = (f", error {_fmt(err.get('rotation_deg'))} deg / "
+             f"{_fmt(err.get('translation_mm'), 2)} mm" if err else "")
+        print(f"  - {pc.get('source')}: {'ok' if pc.get('ok') else 'NOT ok'}"
+              + (f" ({pc['reason']})" if pc.get("reason") else "") + e)
+    if result.timing_s:
+        print("timing: " + ", ".join(f"{k} {float(v):.2f} s" for k, v in result.timing_s.items()))
+    if result.error:
+        label = "(simulated ground truth)" if sim else "(ground truth from capture.json)"
+        print(f"error vs ground truth {label}: rotation "
+              f"{_fmt(result.error.get('rotation_deg'))} deg, translation "
+              f"{_fmt(result.error.get('translation_mm'), 3)} mm")
+
+
+def cmd_calibrate(args) -> int:
+    if args.out and Path(args.out).is_dir():
+        raise ValueError(f"--out {args.out} is a folder; give a file name such as result.json")
+    captures, result = _run_calibration(args.captures, args.method, args.detector)
+    _print_summary(captures, result, args.method)
+    if args.out:
+        out = Path(args.out)
+        doc = _result_document(captures, result)
+        if out.parent and not out.parent.exists():
+            out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json_dumps(doc) + "\n")
+        print(f"result written to {out}")
+    if not result.ok:
+        print(f"UNTRUSTED: {result.quality.get('reason') or 'quality checks failed'}")
+        return EXIT_UNTRUSTED
+    return EXIT_OK
+
+
+# -------------------------------------------------------------------- demo
+#: A trusted demo result further than this from the simulated truth counts as WRONG.
+DEMO_TOL_DEG, DEMO_TOL_MM = 1.0, 5.0
+
+
+def cmd_demo(args) -> int:
+    """Simulate ``count`` captures per mode, save them, reload and calibrate each one.
+
+    Every simulated seed is a different cell (its own camera mounting), so the captures
+    are calibrated one at a time and the table summarises them (median / max error).
+    Exit 0 when each mode gives at least one trusted result and no trusted result is
+    further than DEMO_TOL_DEG / DEMO_TOL_MM from the simulated truth; 3 otherwise.
+    """
+    if args.count < 1:
+        raise ValueError(f"--count must be at least 1, got {args.count}")
+    print(f"lrbo demo: SIMULATED UR5e cell, {args.count} capture(s) per mode, seeds "
+          f"{args.seed}..{args.seed + args.count - 1}; each capture is calibrated on its own")
+    with tempfile.TemporaryDirectory(prefix="lrbo-demo-") as tmp:
+        root = Path(args.out) if args.out else Path(tmp)
+        rows, notes = [], []
+        for mode in MODES:
+            t0 = time.perf_counter()
+            written = _simulate_folders("ur5e", mode, root / mode, args.seed, args.count,
+                                        "m", 1.0, quiet=True)
+            t_sim = time.perf_counter() - t0
+            n_ok = n_wrong = 0
+            rot, tr, t_cal = [], [], 0.0
+            for folder, _ in _progress(written, len(written), f"calibrating {mode}",
+                                       len(written) > 1):
+                t0 = time.perf_counter()
+                (cap,), res = _run_calibration([folder], "yaw-search", "geometric")
+                t_cal += time.perf_counter() - t0
+                err = res.error or {}
+                r_deg, t_mm = err.get("rotation_deg"), err.get("translation_mm")
+                if res.ok:
+                    n_ok += 1
+                    rot.append(r_deg)
+                    tr.append(t_mm)
+                    if r_deg is None or r_deg > DEMO_TOL_DEG or t_mm > DEMO_TOL_MM:
+                        n_wrong += 1
+                        notes.append(f"WRONG ({mode}, {folder.name}): trusted but "
+                                     f"{_fmt(r_deg, 3)} deg / {_fmt(t_mm, 2)} mm off")
+                else:
+                    notes.append(f"UNTRUSTED ({mode}, {folder.name}): "
+                                 f"{res.quality.get('reason')}")
+            n = len(written)
+            rows.append((mode, n, n_ok, n_wrong, rot, tr, t_cal / n, t_sim / n))
+
+        def stat(v, nd):
+            return "n/a" if not v else f"{_fmt(np.median(v), nd)} / {_fmt(np.max(v), nd)}"
+
+        head = (f"{'mode':<12} {'captures':>8} {'trusted':>8} {'wrong':>6} "
+                f"{'rot_err_deg med/max':>20} {'trans_err_mm med/max':>21} "
+                f"{'calib_s/capture':>16} {'sim_s/capture':>14}")
+        print("SIMULATED results (errors of trusted results against the simulated ground "
+              "truth):")
+        print(head)
+        print("-" * len(head))
+        for mode, n, n_ok, n_wrong, rot, tr, tc, ts in rows:
+            print(f"{mode:<12} {n:>8} {f'{n_ok}/{n}':>8} {n_wrong:>6} {stat(rot, 3):>20} "
+                  f"{stat(tr, 2):>21} {tc:>16.2f} {ts:>14.2f}")
+        for line in notes:
+            print(line)
+        if args.out:
+            print(f"simulated captures kept in {root}")
+    # like a combined calibration, a mode is ok when it yields a trusted result and no
+    # trusted result is wrong; captures the quality checks reject are reported above
+    ok = all(n_ok >= 1 and n_wrong == 0 for _, n, n_ok, n_wrong, *_ in rows)
+    n_all, n_trusted = sum(r[1] for r in rows), sum(r[2] for r in rows)
+    print(f"demo: {'OK' if ok else 'NOT OK'} ({n_trusted} of {n_all} simulated captures "
+          f"trusted; {sum(r[3] for r in rows)} trusted result(s) off by more than "
+          f"{DEMO_TOL_DEG} deg / {DEMO_TOL_MM} mm)")
+    return EXIT_OK if ok else EXIT_UNTRUSTED
+
+
+# -------------------------------------------------------------------- info
+def _version(module_name):
+    import importlib
+
+    try:
+        mod = importlib.import_module(module_name)
+    except Exception as exc:  # noqa: BLE001 - report any import failure as a line
+        return f"not importable ({type(exc).__name__}: {' '.join(str(exc).split())[:80]})"
+    return str(getattr(mod, "__version__", "unknown version"))
+
+
+def cmd_info(args) -> int:
+    from . import __version__
+    from .robots import available_robots, get_robot
+
+    print(f"lrbo {__version__}  (python {sys.version.split()[0]}, {sys.platform})")
+    for name in ("numpy", "scipy", "open3d", "torch", "pyvista", "vtk"):
+        print(f"  {name:<8} {_version(name)}")
+    print("known robots:")
+    for name in available_robots():
+        try:
+            meshes = get_robot(name).has_meshes
+        except Exception:  # noqa: BLE001
+            meshes = False
+        print(f"  {name:<8} DH kinematics" + (", meshes (can be simulated)" if meshes else ""))
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------ parser
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = _Parser(prog="lrbo", description="Marker-less hand-eye calibration from one point "
+                "cloud of the robot base (simulated cell included).",
+                epilog="exit codes: 0 ok, 1 internal error, 2 bad input, 3 calibration ran "
+                       "but the result is UNTRUSTED (quality checks failed). "
+                       "Set LRBO_DEBUG=1 to see tracebacks of internal errors.")
+    p.add_argument("--version", action="version", version=f"lrbo {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    s = sub.add_parser("simulate", help="write simulated capture folders (cloud.ply + "
+                       "capture.json + labels.npy)")
+    s.add_argument("--robot", default="ur5e", help="robot name (default ur5e)")
+    s.add_argument("--mode", choices=MODES, default="eye-to-hand",
+                   help="camera mounting (default eye-to-hand)")
+    s.add_argument("--out", required=True, metavar="DIR",
+                   help="output folder; captures go to DIR/capture_000, ...")
+    s.add_argument("--seed", type=int, default=0, help="seed of the first capture (default 0)")
+    s.add_argument("--count", type=int, default=1, help="number of captures (default 1)")
+    s.add_argument("--units", choices=UNITS, default="m", help="units of cloud.ply (default m)")
+    s.add_argument("--noise-scale", type=float, default=1.0, metavar="F",
+                   help="multiply the random depth noise by F (default 1)")
+    s.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("calibrate", help="calibrate from capture folders")
+    c.add_argument("captures", nargs="+", metavar="CAPTURE_DIR",
+                   help="capture folder(s), all of the same mode")
+    c.add_argument("--out", metavar="result.json", help="write the result as JSON")
+    c.add_argument("--method", choices=("yaw-search", "fpfh-ransac"), default="yaw-search",
+                   help="registration method (default yaw-search)")
+    c.add_argument("--detector", choices=("geometric",), default="geometric",
+                   help="base detector (default geometric)")
+    c.set_defaults(func=cmd_calibrate)
+
+    d = sub.add_parser("demo", help="simulate and calibrate both modes (SIMULATED)")
+    d.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    d.add_argument("--count", type=int, default=3, help="captures per mode (default 3)")
+    d.add_argument("--out", metavar="DIR", help="keep the simulated captures here "
+                   "(default: a temporary folder, deleted afterwards)")
+    d.set_defaults(func=cmd_demo)
+
+    i = sub.add_parser("info", help="library versions and known robots")
+    i.set_defaults(func=cmd_info)
+    return p
+
+
+def main(argv=None) -> int:
+    """Run the CLI; returns the exit code (see the module docstring)."""
+    from .capture import CaptureError
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        _err(exc)
+        return EXIT_BAD_INPUT
+    except SystemExit as exc:  # --help / --version
+        return exc.code if isinstance(exc.code, int) else EXIT_OK
+    if getattr(args, "func", None) is None:
+        _err("a command is required: simulate, calibrate, demo or info (see 'lrbo --help')")
+        return EXIT_BAD_INPUT
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return 130
+    except (CaptureError, ValueError, FileNotFoundError, json.JSONDecodeError) as exc:
+        if os.environ.get("LRBO_DEBUG") == "1":
+            raise
+        _err(exc)
+        return EXIT_BAD_INPUT
+    except OSError as exc:  # permission denied, is a directory, disk full, ...
+        if os.environ.get("LRBO_DEBUG") == "1":
+            raise
+        _err(exc)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - one line, never a traceback
+        if os.environ.get("LRBO_DEBUG") == "1":
+            raise
+        _err(f"unexpected {type(exc).__name__}: {exc} (set LRBO_DEBUG=1 for the traceback)")
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())
