@@ -45,6 +45,8 @@ class CalibrationConfig:
     max_candidates: int = 8
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
+    max_spread_deg: float = 0.5
+    max_spread_mm: float = 5.0
 
 
 @dataclass
@@ -80,7 +82,8 @@ class CalibrationResult:
              "T_cam_base": self.T_cam_base.tolist(), "quality": self.quality,
              "timing_s": self.timing_s}
         if self.error is not None:
-            d["error_vs_ground_truth"] = dict(self.error, simulated=True)
+            d["error_vs_ground_truth"] = dict(self.error,
+                                              simulated=bool(self.extra.get("simulated", False)))
         d.update({k: v for k, v in self.extra.items() if k != "per_capture_results"})
         return d
 
@@ -209,7 +212,8 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     if gt:
         error = transform_errors(X, gt["T_flange_cam" if capture.mode == "eye-in-hand"
                                      else "T_base_cam"])
-    return CalibrationResult(capture.mode, X, T_cam_base, quality, timing, error, roi_idx)
+    return CalibrationResult(capture.mode, X, T_cam_base, quality, timing, error, roi_idx,
+                             extra={"simulated": bool(capture.meta.get("simulated", False))})
 
 
 def calibrate(captures, config: CalibrationConfig | None = None,
@@ -220,6 +224,7 @@ def calibrate(captures, config: CalibrationConfig | None = None,
     results (see :func:`lrbo_lib.transforms.mean_transform`). Per-capture results are
     kept in ``result.extra["per_capture"]``.
     """
+    cfg = config or CalibrationConfig()
     captures = list(captures)
     if not captures:
         raise ValueError("calibrate needs at least one capture")
@@ -233,7 +238,7 @@ def calibrate(captures, config: CalibrationConfig | None = None,
         from tqdm.auto import tqdm
 
         it = tqdm(captures, desc="calibrating", unit="capture")
-    results = [calibrate_capture(c, config) for c in it]
+    results = [calibrate_capture(c, cfg) for c in it]
     good = [r for r in results if r.ok]
     per = [{"source": c.source, "ok": r.ok, "reason": r.quality["reason"], "error": r.error}
            for c, r in zip(captures, results)]
@@ -243,10 +248,20 @@ def calibrate(captures, config: CalibrationConfig | None = None,
              "n_captures": len(results)}
         nan = np.full((4, 4), np.nan)
         return CalibrationResult(captures[0].mode, nan, nan, q, timing,
-                                 extra={"per_capture": per, "per_capture_results": results})
+                                 extra={"per_capture": per, "per_capture_results": results,
+                                    "simulated": bool(captures[0].meta.get("simulated"))})
     X, w = mean_transform([r.X for r in good])
     spread = [transform_errors(r.X, X) for r in good]
-    q = {"ok": True, "reason": "", "n_used": len(good), "n_captures": len(results),
+    spread_r = float(np.median([s["rotation_deg"] for s in spread]))
+    spread_t = float(np.median([s["translation_mm"] for s in spread]))
+    reasons = []
+    if spread_r > cfg.max_spread_deg or spread_t > cfg.max_spread_mm:
+        reasons.append(f"captures disagree (median spread {spread_r:.2f} deg / {spread_t:.1f} mm):"
+                       " same camera mounting?")
+    if np.sum(w > 0.5) < max(1, len(good) // 2 + (len(good) > 1)):
+        reasons.append("robust mean rejected most captures")
+    q = {"ok": not reasons, "reason": "; ".join(reasons), "n_used": len(good),
+         "n_captures": len(results),
          "weights": [round(float(v), 3) for v in w],
          "spread_rotation_deg": round(float(np.median([s["rotation_deg"] for s in spread])), 4),
          "spread_translation_mm": round(float(np.median([s["translation_mm"] for s in spread])), 3)}
@@ -255,4 +270,5 @@ def calibrate(captures, config: CalibrationConfig | None = None,
     if gt:
         error = transform_errors(X, next(iter(gt.values())))
     return CalibrationResult(captures[0].mode, X, good[0].T_cam_base, q, timing, error,
-                             extra={"per_capture": per, "per_capture_results": results})
+                             extra={"per_capture": per, "per_capture_results": results,
+                                    "simulated": bool(captures[0].meta.get("simulated"))})

@@ -118,7 +118,12 @@ def _say(line, bar_active=False) -> None:
 
 # ---------------------------------------------------------------- simulate
 def _simulate_folders(robot, mode, out, seed, count, units, noise_scale, *, quiet=False):
-    """Simulate ``count`` captures into out/capture_000...; returns [(folder, n_points)]."""
+    """Simulate ``count`` captures into out/capture_000...; returns [(folder, n_points)].
+
+    All captures share one camera rig (``rig_seed=seed``): the same camera mount
+    (eye-in-hand) or the same fixed camera (eye-to-hand), with a new robot pose each,
+    so they can be combined by ``lrbo calibrate``.
+    """
     from .capture import save_capture
     from .simulation import LABELS, NoiseModel, simulate_capture
 
@@ -135,7 +140,7 @@ def _simulate_folders(robot, mode, out, seed, count, units, noise_scale, *, quie
     written = []
     bar = count > 1
     for i in _progress(range(count), count, f"simulating {mode}", bar):
-        sim = simulate_capture(robot, mode, seed=seed + i, noise=noise)
+        sim = simulate_capture(robot, mode, seed=seed + i, noise=noise, rig_seed=seed)
         cap = sim.capture
         cap.meta = dict(cap.meta or {}, simulated=True, noise_scale=float(noise_scale),
                         labels={"file": "labels.npy", "names": dict(LABELS)})

@@ -71,7 +71,8 @@ def voxel_down(points, voxel_m: float):
 
 
 def _planes(P, rng, max_planes=3, dist=0.006, min_frac=0.05):
-    import open3d as o3d
+    from ._o3d import o3d as _load_o3d
+    o3d = _load_o3d()
 
     out = []
     remaining = np.arange(len(P))

@@ -60,7 +60,8 @@ class RegistrationResult:
 
 
 def _o3d_cloud(points, normals=None):
-    import open3d as o3d
+    from ._o3d import o3d as _load_o3d
+    o3d = _load_o3d()
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
     if normals is not None:
@@ -243,7 +244,8 @@ def register_fpfh_ransac(points_roi_cam, model_base, normals_base, *, voxel_m: f
                          seed: int = 0, refine: bool = True,
                          inlier_m: float = 0.005) -> RegistrationResult:
     """Plain Open3D FPFH + RANSAC (+ the same ICP refinement) baseline."""
-    import open3d as o3d
+    from ._o3d import o3d as _load_o3d
+    o3d = _load_o3d()
 
     reg = o3d.pipelines.registration
     t0 = time.perf_counter()

@@ -208,7 +208,8 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
 
 
 def _raycast(scene: Scene, T_base_cam, camera: CameraModel):
-    import open3d as o3d
+    from ._o3d import o3d as _load_o3d
+    o3d = _load_o3d()
 
     rs = o3d.t.geometry.RaycastingScene()
     for v, f in zip(scene.vertices, scene.faces):
@@ -414,13 +415,17 @@ class SimulatedCapture:
 def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int = 0, *,
                      noise: NoiseModel | None = None, camera: CameraModel | None = None,
                      clutter: bool = True, min_base_points: int = 1500,
-                     max_tries: int = 30) -> SimulatedCapture:
+                     max_tries: int = 30, rig_seed: int | None = None) -> SimulatedCapture:
     """Simulate one seeded capture in which the base is visible.
 
     Viewpoints are re-drawn (deterministically, from the same seed) until at least
     ``min_base_points`` base/shoulder points survive occlusion and dropouts, and less
     than 3% of the image is blocked by geometry closer than the minimum range (the
     robot's own arm in front of the lens).
+
+    ``rig_seed`` fixes the camera rig across captures so that several captures can be
+    combined: the same ``T_flange_cam`` (eye-in-hand) or the same fixed ``T_base_cam``
+    (eye-to-hand) for every ``seed``; the robot pose still varies with ``seed``.
     """
     from .capture import Capture
 
@@ -431,9 +436,17 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
         raise ValueError(f"robot {robot!r} has no meshes to simulate; load them with "
                          "load_robot_yaml()")
     rng = np.random.default_rng(seed)
-    T_flange_cam = random_flange_camera_mount(rng) if mode == "eye-in-hand" else None
+    rig = np.random.default_rng(rig_seed) if rig_seed is not None else rng
+    T_flange_cam = random_flange_camera_mount(rig) if mode == "eye-in-hand" else None
+    fixed_cam = (_view_around_base(rig, (0.55, 1.2), (10, 60))
+                 if (mode == "eye-to-hand" and rig_seed is not None) else None)
     for _ in range(max_tries):
-        if mode == "eye-to-hand":
+        if fixed_cam is not None:
+            q = _random_arm_q(rng)
+            while not _arm_clear(model, q):
+                q = _random_arm_q(rng)
+            T_base_cam = fixed_cam
+        elif mode == "eye-to-hand":
             q, T_base_cam = sample_eye_to_hand(model, rng)
         else:
             q, T_base_cam = sample_eye_in_hand(model, rng, T_flange_cam)
@@ -450,6 +463,6 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
     gt = {"T_flange_cam": T_flange_cam} if mode == "eye-in-hand" else {"T_base_cam": T_base_cam}
     cap = Capture(points_cam=scan.points_cam, robot=model.name, mode=mode, joints_rad=q,
                   tcp_pose=ur_pose_from_transform(model.fk(q)), ground_truth=gt,
-                  meta={"simulated": True, "seed": int(seed),
+                  meta={"simulated": True, "seed": int(seed), "rig_seed": rig_seed,
                         "noise": noise.__dict__ if noise else NoiseModel().__dict__})
     return SimulatedCapture(cap, scan, scene, T_base_cam)

@@ -172,8 +172,10 @@ def mean_transform(transforms, *, max_iter: int = 20, huber_deg: float = 0.5,
     """Robust mean of several transforms on SE(3).
 
     Rotation: iteratively reweighted chordal mean (Huber weights on the geodesic
-    residual); translation: iteratively reweighted (Huber) mean. Returns the mean
-    transform and the final per-input weights in [0, 1], so that outliers are visible.
+    residual); translation: iteratively reweighted (Huber) mean; then inputs further
+    than 5 x the Huber width (and 3 x the median residual) are dropped (weight 0).
+    Returns the mean transform and the final per-input weights in [0, 1], so that
+    outliers are visible.
     """
     Ts = [check_transform(T, f"transforms[{i}]") for i, T in enumerate(transforms)]
     if not Ts:
@@ -194,4 +196,13 @@ def mean_transform(transforms, *, max_iter: int = 20, huber_deg: float = 0.5,
         if np.allclose(w_new, w):
             break
         w = w_new
+    # Huber influence is bounded but never zero: finish by dropping gross outliers
+    ang = np.array([np.degrees(Rotation.from_matrix(R.T @ Ri).magnitude()) for Ri in Rs])
+    dist = 1000.0 * np.linalg.norm(ts - t, axis=1)
+    keep = (ang < max(5 * huber_deg, 3 * np.median(ang))) & \
+        (dist < max(5 * huber_mm, 3 * np.median(dist)))
+    if keep.any() and not keep.all():
+        w = np.where(keep, w, 0.0)
+        R = project_to_so3(np.einsum("i,ijk->jk", w, Rs))
+        t = (w[:, None] * ts).sum(0) / w.sum()
     return make_transform(R, t), w

@@ -81,9 +81,10 @@ def test_simulate_writes_capture_folders(sim_dir, capsys):
         assert (labels == 1).sum() > 500  # base points present
         assert capture.meta["simulated"] is True
         assert capture.ground_truth and "T_base_cam" in capture.ground_truth
-    # different seeds are different cells
+    # one --count run is one camera rig: same fixed camera, different robot poses
     a, b = (load_capture(sim_dir / n) for n in ("capture_000", "capture_001"))
-    assert not np.allclose(a.ground_truth["T_base_cam"], b.ground_truth["T_base_cam"])
+    assert np.allclose(a.ground_truth["T_base_cam"], b.ground_truth["T_base_cam"])
+    assert not np.allclose(a.joints_rad, b.joints_rad)
 
 
 def test_simulate_output_is_labelled(tmp_path, capsys):
@@ -138,9 +139,23 @@ def test_mm_round_trip_eye_in_hand(tmp_path, capsys):
     assert doc["error_vs_ground_truth"]["translation_mm"] < 5.0
 
 
-def test_captures_from_different_rigs_are_refused(sim_dir, capsys):
+def test_captures_of_one_rig_combine(sim_dir, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    rc = main(["calibrate", str(sim_dir / "capture_000"), str(sim_dir / "capture_001"),
+               "--out", str(out)])
+    capsys.readouterr()
+    doc = json.loads(out.read_text())
+    assert rc == 0 and doc["quality"]["n_used"] == 2
+    assert doc["error_vs_ground_truth"]["rotation_deg"] < 1.0
+    assert doc["error_vs_ground_truth"]["translation_mm"] < 5.0
+
+
+def test_captures_from_different_rigs_are_refused(sim_dir, tmp_path, capsys):
+    other = tmp_path / "other"
+    assert main(["simulate", "--mode", "eye-to-hand", "--out", str(other), "--seed", "7"]) == 0
+    capsys.readouterr()
     line = _one_line_error(capsys, ["calibrate", str(sim_dir / "capture_000"),
-                                    str(sim_dir / "capture_001")])
+                                    str(other / "capture_000")])
     assert "different ground-truth" in line
 
 

@@ -268,10 +268,6 @@ def test_mean_transform_downweights_an_outlier():
     assert 1000 * np.linalg.norm(plain - T[:3, 3]) > 1.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "mean_transform uses Huber weights, whose influence is bounded but never zero: one gross "
-    "outlier still pulls the mean by about huber_mm / n in translation and huber_deg / n in "
-    "rotation (0.67 mm / 0.17 deg with 3 inliers), the usual multi-capture case"))
 def test_mean_transform_rejects_an_outlier_among_few():
     rng = np.random.default_rng(12)
     T = tf.random_transform(rng)
