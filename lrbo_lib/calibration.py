@@ -45,6 +45,7 @@ class CalibrationConfig:
     max_candidates: int = 8
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
+    max_base_distance_m: float = 1.15
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
 
@@ -202,6 +203,13 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
         reasons.append(f"low overlap {qa['overlap']:.2f} < {cfg.min_overlap}")
     if qa["inlier_rmse_m"] > cfg.max_inlier_rmse_m:
         reasons.append(f"high inlier RMSE {1000 * qa['inlier_rmse_m']:.2f} mm")
+    dist = float(np.linalg.norm(T_cam_base[:3, 3]))
+    quality["base_distance_m"] = round(dist, 3)
+    if dist > cfg.max_base_distance_m:
+        # depth noise grows with z^2; a rotation error of a few tenths of a degree then
+        # moves the camera position in the base frame by more than 5 mm (lever arm)
+        reasons.append(f"base {dist:.2f} m from the camera (> {cfg.max_base_distance_m} m): "
+                       "expected camera-position error above 5 mm, move the camera closer")
     if cfg.method == "yaw-search" and reg.yaw_margin < cfg.min_yaw_margin:
         reasons.append(f"ambiguous yaw (margin {reg.yaw_margin:.3f} < {cfg.min_yaw_margin})")
     quality["ok"] = not reasons

@@ -16,7 +16,7 @@ from lrbo_lib.simulation import simulate_capture  # noqa: E402
 
 @pytest.fixture(scope="module")
 def calibrated():
-    sim = simulate_capture("ur5e", "eye-to-hand", seed=0)
+    sim = simulate_capture("ur5e", "eye-to-hand", seed=1)
     return sim, calibrate_capture(sim.capture)
 
 
