@@ -31,6 +31,9 @@ from lrbo_lib import (CalibrationConfig, calibrate_capture, load_capture,  # noq
                       save_capture, simulate_capture)
 
 ROT_OK_DEG, TRANS_OK_MM = 1.0, 5.0
+#: "base visible": at least this share of the base's image footprint is unoccluded
+#: (lrbo_lib.simulation.base_visible_fraction); the success bar is stated on these.
+VISIBLE_FRACTION = 0.5
 
 
 def run_method(captures, method, desc):
@@ -46,12 +49,15 @@ def run_method(captures, method, desc):
         rows.append({"seed": seed, "ok": r.ok, "correct": correct, "rotation_deg": rot,
                      "translation_mm": tr, "reason": r.quality.get("reason", ""),
                      "n_roi_points": r.quality.get("n_roi_points", 0),
+                     "base_distance_m": float(np.linalg.norm(cap.T_cam_base_gt()[:3, 3])),
+                     "base_visible_fraction": cap.meta.get("base_visible_fraction", np.nan),
                      "timing_s": r.timing_s})
     return rows
 
 
 def summarise(rows):
     n = len(rows)
+    vis = np.array([r["base_visible_fraction"] >= VISIBLE_FRACTION for r in rows])
     correct = np.array([r["correct"] for r in rows])
     ok = np.array([r["ok"] for r in rows])
     rot = np.array([r["rotation_deg"] for r in rows], float)
@@ -65,6 +71,8 @@ def summarise(rows):
     return {
         "n": n,
         "success_rate": float(correct.mean()),
+        "n_visible": int(vis.sum()),
+        "success_rate_visible": float(correct[vis].mean()) if vis.any() else float("nan"),
         "accepted": int(ok.sum()),
         "unflagged_failures": int(np.sum(ok & ~correct)),
         "flagged_but_correct": int(np.sum(~ok & correct)),
@@ -159,7 +167,8 @@ def main(argv=None):
 
     print("\nSingle-shot calibration, SIMULATED UR5e cell "
           f"(success = rotation < {ROT_OK_DEG} deg and translation < {TRANS_OK_MM} mm)\n")
-    hdr = (f"{'mode / method':34s} {'N':>4s} {'success':>8s} {'unflagged':>9s} "
+    hdr = (f"{'mode / method':34s} {'N':>4s} {'success':>8s} {'N vis':>5s} {'succ vis':>8s} "
+           f"{'unflagged':>9s} "
            f"{'flag-ok':>7s} {'med rot°':>9s} {'med mm':>7s} {'p90 rot°':>9s} {'p90 mm':>7s} "
            f"{'med t(s)':>8s}")
     print(hdr)
@@ -167,11 +176,13 @@ def main(argv=None):
     for key, s in summary.items():
         if not isinstance(s, dict):
             continue
-        print(f"{key:34s} {s['n']:4d} {100 * s['success_rate']:7.1f}% {s['unflagged_failures']:9d} "
+        print(f"{key:34s} {s['n']:4d} {100 * s['success_rate']:7.1f}% {s['n_visible']:5d} "
+              f"{100 * s['success_rate_visible']:7.1f}% {s['unflagged_failures']:9d} "
               f"{s['flagged_but_correct']:7d} {s['median_rot_deg_accepted']:9.3f} "
               f"{s['median_trans_mm_accepted']:7.2f} {s['p90_rot_deg_accepted']:9.3f} "
               f"{s['p90_trans_mm_accepted']:7.2f} {s['median_time_s']:8.2f}")
-    print("\n(median/p90 errors over accepted results, i.e. quality ok; 'unflagged' = wrong "
+    print(f"\n('vis' = captures with >= {100 * VISIBLE_FRACTION:.0f}% of the base's image footprint "
+          "unoccluded; median/p90 errors over accepted results, i.e. quality ok; 'unflagged' = wrong "
           "answers reported as ok; 'flag-ok' = correct answers flagged as untrusted)")
     print("\nMedian per-stage time (s):")
     for key, s in summary.items():
@@ -198,7 +209,7 @@ def main(argv=None):
                                "rows": {f"{m} / {k}": v for (m, k), v in results.items()},
                                "date": time.strftime("%Y-%m-%d %H:%M")}, indent=1,
                               default=float))
-    print(f"\nwrote {out.relative_to(ROOT)} and figures/single_shot.png")
+    print(f"\nwrote {out} and figures/single_shot.png")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ Transforms are (4, 4) float64 arrays, ``T_a_b`` maps frame-b points into frame a
 metres and radians inside.
 """
 
-from .calibration import (METHODS, CalibrationConfig, CalibrationResult, calibrate,
+from .calibration import (DETECTORS, METHODS, CalibrationConfig, CalibrationResult, calibrate,
                           calibrate_capture, hand_eye_from_base_pose)
 from .capture import Capture, CaptureError, load_capture, load_captures, save_capture
 from .detection import DetectionResult, detect_base_geometric
@@ -23,7 +23,7 @@ from .transforms import (check_points, check_transform, invert_transform, make_t
 __version__ = "0.1.0"
 
 __all__ = [
-    "METHODS", "CalibrationConfig", "CalibrationResult", "calibrate", "calibrate_capture",
+    "DETECTORS", "METHODS", "CalibrationConfig", "CalibrationResult", "calibrate", "calibrate_capture",
     "hand_eye_from_base_pose", "Capture", "CaptureError", "load_capture", "load_captures",
     "save_capture", "DetectionResult", "detect_base_geometric", "RegistrationResult",
     "register_fpfh_ransac", "register_yaw_search", "RobotModel", "available_robots",

@@ -20,15 +20,18 @@ import numpy as np
 
 from .detection import (detect_base_geometric, detect_rois, radius_profile,
                         shape_signature_score, voxel_down)
-from .registration import (alignment_quality, refine_icp, register_fpfh_ransac,
+from .registration import (alignment_quality, refine_icp, support_plane_model,
+                           support_plane_points, register_fpfh_ransac,
                            register_yaw_search)
 from .robots import get_robot, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
-           "hand_eye_from_base_pose", "METHODS"]
+           "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
 
 METHODS = ("yaw-search", "fpfh-ransac")
+#: Base detectors :func:`calibrate_capture` accepts.
+DETECTORS = ("geometric",)
 
 
 @dataclass
@@ -45,6 +48,10 @@ class CalibrationConfig:
     max_candidates: int = 8
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
+    final_max_points: int = 4000
+    use_support_plane: bool = True
+    support_radius_m: tuple = (0.10, 0.35)
+    support_max_points: int = 3000
     max_base_distance_m: float = 1.15
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
@@ -120,6 +127,8 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     cfg = config or CalibrationConfig()
     if cfg.method not in METHODS:
         raise ValueError(f"unknown method {cfg.method!r}; choose from {', '.join(METHODS)}")
+    if cfg.detector not in DETECTORS:
+        raise ValueError(f"unknown detector {cfg.detector!r}; choose from {', '.join(DETECTORS)}")
     timing = {}
     t0 = time.perf_counter()
     robot = get_robot(capture.robot)
@@ -185,13 +194,32 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     roi_idx = cand.roi_index[keep]
     fine, _ = voxel_down(P[roi_idx], 0.002)
     T_cam_base = refine_icp(fine, model, normals, reg.T_cam_base, schedule=cfg.icp_final,
-                            tree=tree)
+                            tree=tree, max_points=cfg.final_max_points)
+    n_plane = 0
+    if cfg.use_support_plane:
+        # the base stands on its mounting surface (base z = 0): a large, well-measured
+        # plane that pins the two tilt angles and the height far better than the base
+        plane_idx, _ = support_plane_points(P, det.planes, T_cam_base,
+                                            radius_m=cfg.support_radius_m)
+        if len(plane_idx) >= 200:
+            table = P[plane_idx]
+            if len(table) > cfg.support_max_points:
+                table = table[:: int(np.ceil(len(table) / cfg.support_max_points))]
+            src = fine
+            if len(src) > cfg.final_max_points:
+                src = src[:: int(np.ceil(len(src) / cfg.final_max_points))]
+            tm, tn = support_plane_model(cfg.support_radius_m)
+            both_m, both_n = np.vstack([model, tm]), np.vstack([normals, tn])
+            T_cam_base = refine_icp(np.vstack([src, table]), both_m, both_n, T_cam_base,
+                                    schedule=cfg.icp_final[-1:], max_points=len(src) + len(table))
+            n_plane = len(table)
     qa = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
     timing["refine"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0
     quality = {"fitness": round(reg.fitness, 4), "overlap": round(qa["overlap"], 4),
                "inlier_rmse_mm": round(1000 * qa["inlier_rmse_m"], 3),
                "n_roi_points": int(len(roi_idx)), "yaw_margin": round(reg.yaw_margin, 4),
+               "n_support_plane_points": int(n_plane),
                "detection_score": round(cand.score, 3), "n_candidates": len(det.candidates),
                "method": cfg.method, "detector": cfg.detector}
     reasons = []

@@ -414,9 +414,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("captures", nargs="+", metavar="CAPTURE_DIR",
                    help="capture folder(s), all of the same mode")
     c.add_argument("--out", metavar="result.json", help="write the result as JSON")
-    c.add_argument("--method", choices=("yaw-search", "fpfh-ransac"), default="yaw-search",
+    from .calibration import DETECTORS, METHODS
+
+    c.add_argument("--method", choices=METHODS, default="yaw-search",
                    help="registration method (default yaw-search)")
-    c.add_argument("--detector", choices=("geometric",), default="geometric",
+    c.add_argument("--detector", choices=DETECTORS, default="geometric",
                    help="base detector (default geometric)")
     c.set_defaults(func=cmd_calibrate)
 

@@ -70,19 +70,38 @@ def voxel_down(points, voxel_m: float):
     return P[idx], idx
 
 
-def _planes(P, rng, max_planes=3, dist=0.006, min_frac=0.05):
-    from ._o3d import o3d as _load_o3d
-    o3d = _load_o3d()
+def _fit_plane_ransac(P, rng, dist, n_iter=400, n_eval=3000):
+    """Deterministic (seeded) RANSAC plane: returns the inlier index of the best plane."""
+    n = len(P)
+    ev = P if n <= n_eval else P[rng.choice(n, n_eval, replace=False)]
+    tri = P[rng.integers(0, n, size=(n_iter, 3))]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(normals, axis=1)
+    good = norm > 1e-9
+    normals, tri = normals[good] / norm[good, None], tri[good]
+    if len(normals) == 0:
+        return np.zeros(0, dtype=np.int64)
+    d = -np.einsum("ij,ij->i", normals, tri[:, 0])
+    counts = (np.abs(ev @ normals.T + d) < dist).sum(0)
+    best = int(np.argmax(counts))
+    nrm, off = normals[best], d[best]
+    for _ in range(2):  # least-squares polish on all inliers
+        inl = np.flatnonzero(np.abs(P @ nrm + off) < dist)
+        if len(inl) < 3:
+            break
+        c = P[inl].mean(0)
+        nrm = np.linalg.svd(P[inl] - c, full_matrices=False)[2][2]
+        off = -nrm @ c
+    return np.flatnonzero(np.abs(P @ nrm + off) < dist)
 
+
+def _planes(P, rng, max_planes=3, dist=0.006, min_frac=0.05):
     out = []
     remaining = np.arange(len(P))
-    o3d.utility.random.seed(int(rng.integers(2**31)))
     for _ in range(max_planes):
         if len(remaining) < 500:
             break
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P[remaining]))
-        model, inl = pc.segment_plane(dist, 3, 400)
-        inl = np.asarray(inl)
+        inl = _fit_plane_ransac(P[remaining], rng, dist)
         if len(inl) < max(150, min_frac * len(P)):
             break
         Q = P[remaining[inl]]

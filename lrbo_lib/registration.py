@@ -33,6 +33,7 @@ from scipy.spatial.transform import Rotation
 from .transforms import invert_transform, make_transform, rotation_error_deg
 
 __all__ = ["RegistrationResult", "register_yaw_search", "downsample_model", "register_fpfh_ransac", "refine_icp",
+           "support_plane_points", "support_plane_model",
            "alignment_quality"]
 
 
@@ -102,6 +103,40 @@ def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
             if np.linalg.norm(x) < 1e-7:
                 break
     return invert_transform(T)
+
+
+def support_plane_points(points_cam, planes_cam, T_cam_base, *, radius_m=(0.10, 0.35),
+                         tol_m: float = 0.015, max_tilt_deg: float = 3.0,
+                         max_offset_m: float = 0.01):
+    """Scan points on the surface the base stands on, in an annulus around the base axis.
+
+    A detected plane (``[n, d]``, camera frame, n.p + d = 0) is used only if it *is* the
+    base's mounting surface under the current estimate ``T_cam_base``: its normal within
+    ``max_tilt_deg`` of the base z axis and the base origin within ``max_offset_m`` of it.
+    Returns (index into ``points_cam`` (K,), plane (4,)) or (empty, None).
+    """
+    P = np.asarray(points_cam, dtype=np.float64)
+    z_axis, origin = T_cam_base[:3, 2], T_cam_base[:3, 3]
+    for pl in planes_cam:
+        n, d = np.asarray(pl[:3], dtype=np.float64), float(pl[3])
+        if abs(n @ z_axis) < np.cos(np.radians(max_tilt_deg)) or abs(n @ origin + d) > max_offset_m:
+            continue
+        rel = P - origin
+        h = rel @ z_axis
+        r = np.linalg.norm(rel - h[:, None] * z_axis, axis=1)
+        idx = np.flatnonzero((np.abs(P @ n + d) < tol_m) & (r > radius_m[0]) & (r < radius_m[1]))
+        return idx, np.concatenate([n, [d]])
+    return np.zeros(0, dtype=np.int64), None
+
+
+def support_plane_model(radius_m=(0.10, 0.35), spacing_m: float = 0.005):
+    """Grid points (base frame, z = 0) of the mounting surface annulus and their normals (+z)."""
+    g = np.arange(-radius_m[1], radius_m[1] + spacing_m / 2, spacing_m)
+    x, y = np.meshgrid(g, g)
+    r = np.hypot(x, y)
+    m = (r >= radius_m[0] - 0.02) & (r <= radius_m[1] + 0.02)
+    pts = np.column_stack([x[m], y[m], np.zeros(m.sum())])
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
 
 
 def alignment_quality(points_roi_cam, model_base, normals_base, T_cam_base, *,

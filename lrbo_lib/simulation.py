@@ -45,6 +45,7 @@ __all__ = [
     "LABELS",
     "build_scene",
     "render",
+    "base_visible_fraction",
     "look_at",
     "solve_ik",
     "sample_eye_to_hand",
@@ -231,6 +232,33 @@ def _raycast(scene: Scene, T_base_cam, camera: CameraModel):
     return depth.reshape(shape), gid.reshape(shape), cos_inc.reshape(shape)
 
 
+def base_visible_fraction(scene: Scene, T_base_cam, camera: CameraModel | None = None) -> float:
+    """Share of the base's (base + shoulder) image footprint that no other object hides.
+
+    Two noise-free ray casts: the whole scene, and the base alone. Pixels outside the
+    camera's range are ignored. 1.0 = nothing in front of the base; 0.0 = fully hidden
+    (or out of view).
+    """
+    camera = camera or CameraModel()
+    T_base_cam = np.asarray(T_base_cam, dtype=np.float64)
+    base = LABELS["base"]
+    keep = [i for i, lab in enumerate(scene.labels) if lab == base]
+    alone = Scene([scene.vertices[i] for i in keep], [scene.faces[i] for i in keep],
+                  [base] * len(keep), [scene.black[i] for i in keep],
+                  [scene.names[i] for i in keep])
+    labels_geom = np.array(scene.labels + [-1])
+
+    def footprint(sc, labs):
+        depth, gid, _ = _raycast(sc, T_base_cam, camera)
+        in_range = (depth >= camera.min_range_m) & (depth <= camera.max_range_m)
+        return in_range & (labs[gid] == base)
+
+    total = footprint(alone, np.array(alone.labels + [-1])).sum()
+    if total == 0:
+        return 0.0
+    return float(footprint(scene, labels_geom).sum() / total)
+
+
 def _smooth_field(rng, grid, shape):
     from scipy.ndimage import zoom
 
@@ -361,23 +389,32 @@ def _visible_base_points(scan: Scan) -> int:
     return int(np.sum(scan.labels == LABELS["base"]))
 
 
-def _view_around_base(rng, dist_range, elev_range_deg):
-    dist = rng.uniform(*dist_range)
-    elev = np.radians(rng.uniform(*elev_range_deg))
-    az = rng.uniform(0, 2 * np.pi)
-    target = np.array([0.0, 0.0, 0.2]) + rng.normal(scale=[0.05, 0.05, 0.04])
-    eye = target + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az),
-                                    np.sin(elev)])
-    return look_at(eye, target, roll_rad=rng.normal(scale=0.15))
+def _view_around_base(rng, dist_range, elev_range_deg, base_dist_range=None):
+    """Camera looking at a point near the base, ``dist_range`` m from it.
+
+    With ``base_dist_range`` the eye is also re-drawn until its distance to the base
+    frame origin lies in that range.
+    """
+    while True:
+        dist = rng.uniform(*dist_range)
+        elev = np.radians(rng.uniform(*elev_range_deg))
+        az = rng.uniform(0, 2 * np.pi)
+        target = np.array([0.0, 0.0, 0.2]) + rng.normal(scale=[0.05, 0.05, 0.04])
+        eye = target + dist * np.array([np.cos(elev) * np.cos(az), np.cos(elev) * np.sin(az),
+                                        np.sin(elev)])
+        roll = rng.normal(scale=0.15)
+        if base_dist_range is None or (
+                base_dist_range[0] <= np.linalg.norm(eye) <= base_dist_range[1]):
+            return look_at(eye, target, roll_rad=roll)
 
 
 def sample_eye_to_hand(robot: RobotModel, rng: np.random.Generator):
-    """Joint vector and fixed camera pose T_base_cam (0.5-1.2 m from the base)."""
+    """Joint vector and fixed camera pose T_base_cam, the camera 0.5-1.2 m from the base origin."""
     while True:
         q = _random_arm_q(rng)
         if _arm_clear(robot, q):
             break
-    return q, _view_around_base(rng, (0.55, 1.2), (10, 60))
+    return q, _view_around_base(rng, (0.55, 1.2), (10, 60), base_dist_range=(0.5, 1.2))
 
 
 def random_flange_camera_mount(rng: np.random.Generator) -> np.ndarray:
@@ -438,7 +475,7 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
     rng = np.random.default_rng(seed)
     rig = np.random.default_rng(rig_seed) if rig_seed is not None else rng
     T_flange_cam = random_flange_camera_mount(rig) if mode == "eye-in-hand" else None
-    fixed_cam = (_view_around_base(rig, (0.55, 1.2), (10, 60))
+    fixed_cam = (_view_around_base(rig, (0.55, 1.2), (10, 60), base_dist_range=(0.5, 1.2))
                  if (mode == "eye-to-hand" and rig_seed is not None) else None)
     for _ in range(max_tries):
         if fixed_cam is not None:
@@ -464,5 +501,7 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
     cap = Capture(points_cam=scan.points_cam, robot=model.name, mode=mode, joints_rad=q,
                   tcp_pose=ur_pose_from_transform(model.fk(q)), ground_truth=gt,
                   meta={"simulated": True, "seed": int(seed), "rig_seed": rig_seed,
-                        "noise": noise.__dict__ if noise else NoiseModel().__dict__})
+                        "noise": noise.__dict__ if noise else NoiseModel().__dict__,
+                        "base_visible_fraction": round(base_visible_fraction(
+                            scene, T_base_cam, camera), 4)})
     return SimulatedCapture(cap, scan, scene, T_base_cam)

@@ -2,6 +2,7 @@
 # Idempotent fresh-machine setup for lrbo (Debian/Ubuntu, CPU only).
 #
 #   bash scripts/setup.sh            # from the repository root (or anywhere)
+#   bash scripts/setup.sh --browser  # also Debian's chromium, for the browser tests
 #
 # 1. system libraries open3d-cpu / vtk need (apt, only as root and only if missing)
 # 2. .venv with python3.11 (or python3) if missing
@@ -14,6 +15,12 @@ say() { echo "[setup] $*"; }
 
 # --- 1. system packages -------------------------------------------------------------
 APT_PACKAGES=(libusb-1.0-0 libgomp1 libegl1 libgl1)
+for arg in "$@"; do
+  case "$arg" in
+    --browser) APT_PACKAGES+=(chromium) ;;
+    *) say "ERROR: unknown option $arg (use --browser)"; exit 2 ;;
+  esac
+done
 missing=()
 if command -v dpkg >/dev/null 2>&1; then
   for p in "${APT_PACKAGES[@]}"; do

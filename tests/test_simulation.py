@@ -240,6 +240,35 @@ def test_eye_in_hand_capture_ground_truth():
     assert np.median(d) < 0.0015 and np.percentile(d, 99) < 0.003
 
 
+def test_eye_to_hand_camera_distance_in_range():
+    """The issue's fixed camera: 0.5-1.2 m from the base frame origin."""
+    dists = [np.linalg.norm(simulation.simulate_capture(mode="eye-to-hand", seed=s)
+                            .T_base_cam[:3, 3]) for s in range(6)]
+    assert all(0.5 <= d <= 1.2 for d in dists), dists
+
+
+def test_base_visible_fraction():
+    sim = simulation.simulate_capture(mode="eye-to-hand", seed=1, clutter=False)
+    full = simulation.base_visible_fraction(sim.scene, sim.T_base_cam)
+    assert 0.0 < full <= 1.0
+    assert sim.capture.meta["base_visible_fraction"] == pytest.approx(full, abs=1e-4)
+    # a large box right in front of the lens hides everything
+    cam = sim.T_base_cam
+    blocker = trimesh.creation.box(extents=[2.0, 2.0, 0.01],
+                                   transform=cam @ make_transform(None, [0, 0, 0.35]))
+    hidden = Scene(list(sim.scene.vertices) + [blocker.vertices],
+                   list(sim.scene.faces) + [blocker.faces], list(sim.scene.labels) + [4],
+                   list(sim.scene.black) + [False], list(sim.scene.names) + ["blocker"])
+    assert simulation.base_visible_fraction(hidden, cam) == 0.0
+    # half of the image blocked: the fraction drops but stays in [0, 1]
+    half = trimesh.creation.box(extents=[2.0, 2.0, 0.01],
+                                transform=cam @ make_transform(None, [1.0, 0, 0.35]))
+    part = Scene(list(sim.scene.vertices) + [half.vertices],
+                 list(sim.scene.faces) + [half.faces], list(sim.scene.labels) + [4],
+                 list(sim.scene.black) + [False], list(sim.scene.names) + ["half"])
+    assert 0.0 <= simulation.base_visible_fraction(part, cam) <= full
+
+
 def test_simulate_capture_errors():
     with pytest.raises(ValueError, match="mode must be 'eye-in-hand' or 'eye-to-hand'"):
         simulation.simulate_capture(mode="eye_in_hand")

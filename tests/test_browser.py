@@ -1,0 +1,230 @@
+"""End-to-end browser tests: every notebook in JupyterLab, in headless Debian chromium.
+
+Run alone with ``pytest -m browser tests/test_browser.py``. Needs the Debian
+``chromium`` package (``scripts/setup.sh --browser`` installs it) and Playwright for
+Python; Playwright's own browser download is never used. Skipped when chromium is
+missing, unless ``LRBO_REQUIRE_BROWSER=1`` (set by ``.ci/run``), which turns the skip
+into a failure.
+
+For each notebook the suite (1) starts JupyterLab headless on 127.0.0.1 with a copy of
+``notebooks/`` (so that the committed notebooks stay output-free), (2) opens it with
+``?reset``, waits for the kernel to be ``Idle`` and runs all cells, (3) saves it and
+checks through the contents API that every code cell ran and none has an error output,
+(4) checks by pixel statistics that a 3D view shows geometry (base ROI green, model
+orange), polling until it does, and (5) writes screenshots to ``figures/browser/``.
+The calibration notebook also moves one widget and waits for the result table to change.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.browser
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted(p.name for p in (ROOT / "notebooks").glob("*.ipynb"))
+SHOTS = ROOT / "figures" / "browser"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+#: environment variables that would make lrbo_lib.viz pick static images
+STATIC_ENV = ("PYTEST_CURRENT_TEST", "CI", "PYVISTA_OFF_SCREEN", "LRBO_VIZ_STATIC",
+              "MPLBACKEND")
+RUN_TIMEOUT_S = 420
+
+
+def _require_browser():
+    if CHROMIUM is None:
+        msg = "Debian chromium not installed (apt-get install chromium)"
+        if os.environ.get("LRBO_REQUIRE_BROWSER") == "1":
+            pytest.fail(msg)
+        pytest.skip(msg)
+    pytest.importorskip("playwright.sync_api")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _get_json(url: str):
+    with urllib.request.urlopen(url, timeout=10) as r:
+        return json.loads(r.read().decode())
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    """A JupyterLab server on 127.0.0.1 serving a copy of notebooks/; yields its base URL."""
+    _require_browser()
+    root = tmp_path_factory.mktemp("lab")
+    for name in NOTEBOOKS:
+        shutil.copy(ROOT / "notebooks" / name, root / name)
+    port = _free_port()
+    env = {k: v for k, v in os.environ.items() if k not in STATIC_ENV}
+    env["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkEGLRenderWindow"
+    env["JUPYTER_CONFIG_DIR"] = str(root / ".jupyter")  # no user settings leak in
+    log = open(root / "lab.log", "w")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root",
+         "--ip=127.0.0.1", f"--port={port}", "--ServerApp.token=",
+         "--ServerApp.password=", "--ServerApp.disable_check_xsrf=True",
+         f"--ServerApp.root_dir={root}", "--LabApp.news_url=None",
+         "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"],
+        cwd=root, env=env, stdout=log, stderr=subprocess.STDOUT)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 90
+    while True:
+        try:
+            _get_json(f"{url}/api/status")
+            break
+        except OSError:
+            if proc.poll() is not None or time.time() > deadline:
+                log.close()
+                raise RuntimeError("JupyterLab did not start:\n"
+                                   + (root / "lab.log").read_text()[-3000:])
+            time.sleep(0.5)
+    try:
+        yield url, root
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def browser(lab):
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def _pixel_stats(png: bytes) -> dict:
+    """Share of non-background, green (ROI) and orange (model) pixels in a PNG."""
+    import io
+
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    bg = img[0:4, 0:4].reshape(-1, 3).mean(0)
+    non_bg = np.abs(img - bg).sum(-1) > 40
+    green = (g > 150) & (r < 120) & (b < 120)          # limegreen (50, 205, 50)
+    orange = (r > 200) & (g > 100) & (g < 180) & (b < 60)  # darkorange (255, 140, 0)
+    return {"non_background": float(non_bg.mean()), "green": float(green.mean()),
+            "orange": float(orange.mean()), "distinct": int(len(np.unique(
+                img[::4, ::4].reshape(-1, 3) // 16, axis=0)))}
+
+
+def _view_shows_geometry(s: dict) -> bool:
+    return (s["non_background"] > 0.02 and s["green"] > 0.0005 and s["orange"] > 0.0005
+            and s["distinct"] > 8)
+
+
+def _run_all(page, url, name):
+    page.goto(f"{url}/lab/tree/{name}?reset", wait_until="domcontentloaded")
+    page.wait_for_selector(".jp-Notebook", timeout=90_000)
+    page.get_by_text("Idle", exact=False).first.wait_for(timeout=120_000)
+    page.get_by_role("menuitem", name="Run", exact=True).click()
+    page.get_by_text("Run All Cells", exact=True).click()
+    # done = every code cell has an execution count and none is queued or running
+    page.wait_for_function(
+        """() => {
+            const prompts = [...document.querySelectorAll('.jp-CodeCell .jp-InputPrompt')];
+            return prompts.length > 0 && prompts.every(p => /\\[\\d+\\]/.test(p.textContent));
+        }""", timeout=RUN_TIMEOUT_S * 1000, polling=1000)
+
+
+def _saved_outputs(page, url, name):
+    page.keyboard.press("Control+s")
+    deadline = time.time() + 30
+    while time.time() < deadline:
+        nb = _get_json(f"{url}/api/contents/{name}?content=1")["content"]
+        code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+        if code and all(c.get("execution_count") for c in code):
+            return code
+        time.sleep(0.5)
+    raise AssertionError(f"{name}: saved notebook lacks execution counts")
+
+
+def _find_view(page, timeout_s=90):
+    """Poll the 3D views (trame iframes) until one shows geometry; return (element, stats)."""
+    deadline = time.time() + timeout_s
+    stats = {}
+    while time.time() < deadline:
+        for el in page.query_selector_all(".jp-OutputArea-output iframe"):
+            el.scroll_into_view_if_needed()
+            box = el.bounding_box()
+            if not box or box["width"] < 100 or box["height"] < 100:
+                continue
+            stats = _pixel_stats(el.screenshot())
+            if _view_shows_geometry(stats):
+                return el, stats
+        time.sleep(1.0)
+    raise AssertionError(f"no 3D view with geometry within {timeout_s} s; last stats {stats}")
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_notebook_in_browser(lab, browser, name):
+    url, _ = lab
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    stem = Path(name).stem
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    try:
+        _run_all(page, url, name)
+        code = _saved_outputs(page, url, name)
+        errors = [o for c in code for o in c.get("outputs", []) if o["output_type"] == "error"]
+        assert not errors, f"{name}: error output {errors[0]['ename']}: {errors[0]['evalue']}"
+        view, stats = _find_view(page)
+        view.screenshot(path=str(SHOTS / f"{stem}_view.png"))
+        if stem.endswith("calibration"):
+            _move_widget(page, stem)
+        page.screenshot(path=str(SHOTS / f"{stem}.png"), full_page=False)
+    finally:
+        page.close()
+
+
+def _move_widget(page, stem):
+    """Change the method dropdown of the calibration panel; the table must change."""
+    panel = page.locator(".lrbo-calibration-panel").first
+    panel.scroll_into_view_if_needed()
+    table = panel.locator(".lrbo-result-table")
+    before = table.inner_text()
+    select = panel.locator("select").nth(1)  # capture, method, detector
+    current = select.input_value()
+    target = "fpfh-ransac" if current != "fpfh-ransac" else "yaw-search"
+    select.select_option(target)
+    page.wait_for_function(
+        """([sel, before]) => {
+            const t = document.querySelector(sel);
+            return t && t.innerText !== before;
+        }""", arg=[".lrbo-calibration-panel .lrbo-result-table", before], timeout=120_000,
+        polling=500)
+    after = table.inner_text()
+    assert target in after and after != before
+    panel.screenshot(path=str(SHOTS / f"{stem}_panel_{target}.png"))
+    select.select_option(current)
+    page.wait_for_function(
+        """([sel, t]) => { const e = document.querySelector(sel); return e && e.innerText.includes(t); }""",
+        arg=[".lrbo-calibration-panel .lrbo-result-table", current], timeout=120_000,
+        polling=500)
