@@ -48,10 +48,10 @@ class CalibrationConfig:
     max_candidates: int = 8
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
-    final_max_points: int = 4000
+    final_max_points: int = 8000
     use_support_plane: bool = True
     support_radius_m: tuple = (0.10, 0.35)
-    support_max_points: int = 3000
+    support_max_points: int = 4000
     max_base_distance_m: float = 1.15
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
@@ -193,8 +193,10 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     keep = np.isfinite(d)
     roi_idx = cand.roi_index[keep]
     fine, _ = voxel_down(P[roi_idx], 0.002)
-    T_cam_base = refine_icp(fine, model, normals, reg.T_cam_base, schedule=cfg.icp_final,
-                            tree=tree, max_points=cfg.final_max_points)
+    if len(fine) > cfg.final_max_points:  # deterministic stride subsample
+        fine = fine[:: int(np.ceil(len(fine) / cfg.final_max_points))]
+    T_cam_base = refine_icp(fine, model, normals, reg.T_cam_base, schedule=cfg.icp_final[:-1],
+                            tree=tree, max_points=len(fine))
     n_plane = 0
     if cfg.use_support_plane:
         # the base stands on its mounting surface (base z = 0): a large, well-measured
@@ -205,14 +207,15 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
             table = P[plane_idx]
             if len(table) > cfg.support_max_points:
                 table = table[:: int(np.ceil(len(table) / cfg.support_max_points))]
-            src = fine
-            if len(src) > cfg.final_max_points:
-                src = src[:: int(np.ceil(len(src) / cfg.final_max_points))]
             tm, tn = support_plane_model(cfg.support_radius_m)
-            both_m, both_n = np.vstack([model, tm]), np.vstack([normals, tn])
-            T_cam_base = refine_icp(np.vstack([src, table]), both_m, both_n, T_cam_base,
-                                    schedule=cfg.icp_final[-1:], max_points=len(src) + len(table))
+            T_cam_base = refine_icp(np.vstack([fine, table]), np.vstack([model, tm]),
+                                    np.vstack([normals, tn]), T_cam_base,
+                                    schedule=cfg.icp_final[-1:],
+                                    max_points=len(fine) + len(table))
             n_plane = len(table)
+    if not n_plane:
+        T_cam_base = refine_icp(fine, model, normals, T_cam_base, schedule=cfg.icp_final[-1:],
+                                tree=tree, max_points=len(fine))
     qa = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
     timing["refine"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0

@@ -100,7 +100,7 @@ def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
             x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
             dT = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:])
             T = dT @ T
-            if np.linalg.norm(x) < 1e-7:
+            if np.linalg.norm(x) < 1e-6:  # 1 um / 1 urad
                 break
     return invert_transform(T)
 

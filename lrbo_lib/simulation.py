@@ -11,7 +11,8 @@ Depth is ray-cast with Open3D's ``RaycastingScene``, so hidden surfaces are hidd
 
 Noise model (:class:`NoiseModel`, defaults = "L215u-like")
 ---------------------------------------------------------
-1. **Random depth noise** along the viewing ray, Gaussian with
+1. **Random depth noise** on the depth z of each pixel (the point moves along its
+   viewing ray, since points are rebuilt as ray direction x z), Gaussian with
    ``sigma(z) = sigma_mm_at_0p5 * (z / 0.5 m)^2`` (1.0 mm at 0.5 m, 4 mm at 1 m).
 2. **Spatially correlated noise**: a smooth random field (Gaussian on a coarse
    ``correlated_grid`` upsampled bilinearly over the image), also scaled with z^2;
@@ -25,6 +26,14 @@ Noise model (:class:`NoiseModel`, defaults = "L215u-like")
    ``dropout_black_prob`` plus more at oblique incidence; all surfaces viewed at
    grazing angles (``|cos(incidence)| < grazing_cos``) are lost.
 5. **Systematic error** (off by default): ``z' = depth_scale * z + depth_offset_m``.
+
+Viewpoints
+----------
+Eye-to-hand: a fixed camera 0.5-1.2 m from the base frame origin, 10-60 degrees above
+the table, looking at the lower robot. Eye-in-hand: a camera on the flange (a random
+plausible ``T_flange_cam``) with joint vectors from IK that put it 0.45-0.8 m from the
+base, with the arm not hiding the lens. :func:`base_visible_fraction` reports how much
+of the base is hidden by the arm or clutter (stored in ``capture.meta``).
 """
 
 from __future__ import annotations

@@ -131,7 +131,8 @@ def scene_plotter(points_cam, *, roi_index=None, T_cam_base=None, model_points_b
     -------
     pyvista.Plotter
         Actors are named ``scan``, ``roi``, ``model``, ``frame_<frame>_<x|y|z>``,
-        ``frame_labels-points``/``-labels``, ``title`` and ``legend``, so that layers can
+        ``frame_labels-points``/``-labels`` (off screen; 3D text ``frame_label_<frame>`` in
+        interactive views, where vtk.js draws no 2D labels), ``title`` and ``legend``, so that layers can
         be toggled (``plotter.actors["roi"].SetVisibility(False)``).
     """
     if off_screen is None:
@@ -141,7 +142,10 @@ def scene_plotter(points_cam, *, roi_index=None, T_cam_base=None, model_points_b
     P = np.asarray(points_cam, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3:
         raise ValueError(f"points_cam must have shape (N, 3), got {P.shape}")
-    pl = pv.Plotter(off_screen=off_screen, window_size=list(window_size))
+    # notebook=True pins pyvista's Jupyter path: its own kernel detection can fail when
+    # a widget callback (not a cell) builds the view
+    pl = pv.Plotter(off_screen=off_screen, window_size=list(window_size),
+                    notebook=(not off_screen and _in_jupyter_kernel()) or None)
     pl.set_background("white")
     pl.add_points(P, color=LAYERS["scan"][0], point_size=2, name="scan", label=text["scan"])
     if roi_index is not None:
@@ -162,15 +166,31 @@ def scene_plotter(points_cam, *, roi_index=None, T_cam_base=None, model_points_b
         for k, line in enumerate(_axes_lines(T, axis_length_m)):
             pl.add_mesh(line, color=_AXIS_COLOURS[k], line_width=5,
                         name=f"frame_{name}_{'xyz'[k]}")
-    pl.add_point_labels(np.array([T[:3, 3] for T in frames.values()]),
-                        [text[n] for n in frames], name="frame_labels", font_size=14,
-                        point_size=8, point_color="black", shape_opacity=0.3,
-                        always_visible=True)
+    if off_screen:
+        pl.add_point_labels(np.array([T[:3, 3] for T in frames.values()]),
+                            [text[n] for n in frames], name="frame_labels", font_size=14,
+                            point_size=8, point_color="black", shape_opacity=0.3,
+                            always_visible=True)
     if title:
         pl.add_text(title, position="upper_left", font_size=11, color="black", name="title")
     # square box: pyvista 0.49 places "upper right" legends by their height (size[1])
     pl.add_legend(bcolor="white", face="circle", size=(0.22, 0.22), name="legend")
     _set_view(pl, P, roi_index, frames)
+    if not off_screen:
+        # vtk.js (the interactive browser view) draws no 2D label actors: use 3D text
+        # meshes facing the initial view instead
+        toward = np.asarray(pl.camera.position) - np.asarray(pl.camera.focal_point)
+        toward /= np.linalg.norm(toward)
+        up = np.asarray(pl.camera.up, dtype=np.float64)
+        up = up - (up @ toward) * toward
+        up /= np.linalg.norm(up)
+        R = np.column_stack([np.cross(up, toward), up, toward])  # text x, y, normal
+        for name, T in frames.items():
+            txt = pv.Text3D(text[name], depth=0.0)
+            pts = np.asarray(txt.points, dtype=np.float64)
+            pts = (pts - pts.min(0)) * (0.3 * axis_length_m / max(np.ptp(pts[:, 1]), 1e-9))
+            txt.points = pts @ R.T + T[:3, 3] + 0.1 * axis_length_m * (R[:, 0] + R[:, 1])
+            pl.add_mesh(txt, color="black", name=f"frame_label_{name}")
     return pl
 
 

@@ -70,6 +70,13 @@ else
   .venv/bin/pip install -q -r environment.txt
   echo "$want" > "$stamp"
 fi
+# dash (an open3d dependency) drops a legacy JupyterLab source extension that makes
+# JupyterLab ask for a rebuild on every start; lrbo does not use it
+legacy=.venv/share/jupyter/lab/extensions/dash-jupyterlab.tgz
+if [ -f "$legacy" ]; then
+  say "removing $legacy (unused; avoids JupyterLab's 'Build Recommended' dialog)"
+  rm -f "$legacy"
+fi
 if ! v="$(.venv/bin/python -c 'import lrbo_lib; print(lrbo_lib.__version__)')"; then
   say "ERROR: lrbo_lib does not import in .venv; rerun with LRBO_SETUP_FORCE=1"
   exit 1

@@ -76,6 +76,11 @@ def lab(tmp_path_factory):
     env = {k: v for k, v in os.environ.items() if k not in STATIC_ENV}
     env["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkEGLRenderWindow"
     env["JUPYTER_CONFIG_DIR"] = str(root / ".jupyter")  # no user settings leak in
+    labconfig = root / ".jupyter" / "labconfig"
+    labconfig.mkdir(parents=True)
+    (labconfig / "page_config.json").write_text(json.dumps({
+        "buildCheck": False, "buildAvailable": False,
+        "disabledExtensions": {"@jupyterlab/apputils-extension:announcements": True}}))
     log = open(root / "lab.log", "w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root",
@@ -144,7 +149,10 @@ def _view_shows_geometry(s: dict) -> bool:
 def _run_all(page, url, name):
     page.goto(f"{url}/lab/tree/{name}?reset", wait_until="domcontentloaded")
     page.wait_for_selector(".jp-Notebook", timeout=90_000)
-    page.get_by_text("Idle", exact=False).first.wait_for(timeout=120_000)
+    page.wait_for_function(  # the status bar (its text, visible or for screen readers)
+        """() => { const s = document.querySelector('#jp-main-statusbar');
+                   return s && s.textContent.includes('| Idle'); }""",
+        timeout=120_000, polling=500)
     page.get_by_role("menuitem", name="Run", exact=True).click()
     page.get_by_text("Run All Cells", exact=True).click()
     # done = every code cell has an execution count and none is queued or running
@@ -167,17 +175,22 @@ def _saved_outputs(page, url, name):
     raise AssertionError(f"{name}: saved notebook lacks execution counts")
 
 
-def _find_view(page, timeout_s=90):
+def _find_view(page, timeout_s=90, scope=".jp-OutputArea-output"):
     """Poll the 3D views (trame iframes) until one shows geometry; return (element, stats)."""
     deadline = time.time() + timeout_s
     stats = {}
     while time.time() < deadline:
-        for el in page.query_selector_all(".jp-OutputArea-output iframe"):
-            el.scroll_into_view_if_needed()
-            box = el.bounding_box()
-            if not box or box["width"] < 100 or box["height"] < 100:
+        from playwright.sync_api import Error as PlaywrightError
+
+        for el in page.query_selector_all(f"{scope} iframe"):
+            try:  # a view being replaced (widget re-run) may detach under our feet
+                el.scroll_into_view_if_needed(timeout=5_000)
+                box = el.bounding_box()
+                if not box or box["width"] < 100 or box["height"] < 100:
+                    continue
+                stats = _pixel_stats(el.screenshot(timeout=10_000))
+            except PlaywrightError:
                 continue
-            stats = _pixel_stats(el.screenshot())
             if _view_shows_geometry(stats):
                 return el, stats
         time.sleep(1.0)
@@ -222,9 +235,11 @@ def _move_widget(page, stem):
         polling=500)
     after = table.inner_text()
     assert target in after and after != before
+    _find_view(page, scope=".lrbo-calibration-panel")  # the view was rebuilt and shows it
     panel.screenshot(path=str(SHOTS / f"{stem}_panel_{target}.png"))
     select.select_option(current)
     page.wait_for_function(
         """([sel, t]) => { const e = document.querySelector(sel); return e && e.innerText.includes(t); }""",
         arg=[".lrbo-calibration-panel .lrbo-result-table", current], timeout=120_000,
         polling=500)
+    _find_view(page, scope=".lrbo-calibration-panel")
