@@ -10,7 +10,9 @@ place. Controls:
 - ``noise``: depth-noise factor for *simulated* captures (re-simulates the same seed
   with :meth:`NoiseModel.scaled`; disabled for recorded captures);
 - ``icp_coarse_mm`` / ``icp_fine_mm``: correspondence distances (Tukey widths) of the
-  two final ICP stages, millimetres.
+  two final ICP stages, millimetres;
+- ``layers``: which layers the 3D view draws (scan, ROI, model, frames); changing it
+  redraws the view without re-running the calibration.
 
 The panel displays itself (``panel`` as the last line of a cell); it never prints.
 The 3D view follows :func:`lrbo_lib.viz.set_backend`: interactive trame in JupyterLab,
@@ -23,7 +25,11 @@ from dataclasses import replace
 
 import numpy as np
 
-__all__ = ["CalibrationPanel"]
+__all__ = ["CalibrationPanel", "LAYER_NAMES"]
+
+#: Layers of the panel's 3D view (actor names in :func:`lrbo_lib.viz.scene_plotter`;
+#: "frames" covers every ``frame_*`` actor).
+LAYER_NAMES = ("scan", "roi", "model", "frames")
 
 
 def _result_table(result, capture):
@@ -84,6 +90,7 @@ class CalibrationPanel:
         self.capture = None
         self.result = None
         self.runs = 0
+        self.visible = {}
         style = {"description_width": "120px"}
         self.controls = {
             "capture": W.Dropdown(options=list(self._sources), description="capture",
@@ -101,12 +108,15 @@ class CalibrationPanel:
                                          description="ICP fine (mm)", style=style,
                                          continuous_update=False),
         }
+        self.layers = W.SelectMultiple(options=list(LAYER_NAMES), value=list(LAYER_NAMES),
+                                       description="3D layers", style=style, rows=4)
+        self.layers.observe(lambda change: self.redraw(), names="value")
         self.status = W.HTML()
         self.table = W.HTML()
         self.view = W.Output(layout=W.Layout(min_height="300px"))
         for c in self.controls.values():
             c.observe(self._on_change, names="value")
-        left = W.VBox(list(self.controls.values()) + [self.status])
+        left = W.VBox(list(self.controls.values()) + [self.layers, self.status])
         self.widget = W.VBox([W.HBox([left, self.table]), self.view])
         self.widget.add_class("lrbo-calibration-panel")
         self.run()
@@ -140,9 +150,6 @@ class CalibrationPanel:
     # -- actions -----------------------------------------------------------------------
     def run(self):
         """Re-run calibration with the current controls and refresh the view and table."""
-        from IPython.display import display
-
-        from . import viz
         from .calibration import calibrate_capture
 
         self.status.value = "<i>running ...</i>"
@@ -154,11 +161,26 @@ class CalibrationPanel:
         verdict = "trusted" if self.result.ok else "NOT trusted"
         self.status.value = (f"run {self.runs}: {self.result.x_name} {verdict}, "
                              f"{self.result.timing_s.get('total', float('nan')):.2f} s")
+        self.redraw()
+        return self.result
+
+    def redraw(self):
+        """Rebuild the 3D view of the last result with the selected layers."""
+        from IPython.display import display
+
+        from . import viz
+
         plotter = viz.result_plotter(self.capture, self.result, window_size=(800, 520))
+        shown = set(self.layers.value)
+        for name, actor in plotter.actors.items():
+            layer = "frames" if name.startswith("frame_") else name
+            if layer in LAYER_NAMES:
+                actor.SetVisibility(layer in shown)
+        #: actor name -> visible, as last drawn (the plotter closes once shown headless)
+        self.visible = {n: bool(a.GetVisibility()) for n, a in plotter.actors.items()}
         self.view.clear_output(wait=True)
         with self.view:
             display(plotter.show(return_viewer=True))
-        return self.result
 
     def _on_change(self, change):
         self.run()

@@ -77,3 +77,14 @@ def test_panel_errors():
     with pytest.raises(ValueError, match="unknown detector"):
         calibrate_capture(simulate_capture("ur5e", "eye-to-hand", seed=1).capture,
                           CalibrationConfig(detector="magic"))
+
+
+def test_layer_toggle_redraws_without_rerun(panel):
+    runs = panel.runs
+    panel.layers.value = ("scan", "frames")
+    assert panel.runs == runs  # no recalibration
+    vis = panel.visible
+    assert vis["scan"] and not vis["roi"] and not vis["model"]
+    assert all(v for n, v in vis.items() if n.startswith("frame_"))
+    panel.layers.value = ("scan", "roi", "model", "frames")
+    assert all(panel.visible[n] for n in ("scan", "roi", "model"))
