@@ -11,8 +11,11 @@ metres and radians inside.
 from .calibration import (DETECTORS, METHODS, CalibrationConfig, CalibrationResult, calibrate,
                           calibrate_capture, hand_eye_from_base_pose)
 from .capture import Capture, CaptureError, load_capture, load_captures, save_capture
+from .datasets import generate_registration_dataset, load_registration_dataset
 from .detection import DetectionResult, detect_base_geometric
-from .registration import RegistrationResult, register_fpfh_ransac, register_yaw_search
+from .metrics import registration_metrics
+from .registration import (RegistrationResult, register_fgr_fpfh, register_fpfh_ransac,
+                           register_icp_centroid, register_yaw_search)
 from .robots import RobotModel, available_robots, get_robot, load_robot_yaml, reference_cloud
 from .simulation import CameraModel, NoiseModel, SimulatedCapture, simulate_capture
 from .transforms import (check_points, check_transform, invert_transform, make_transform,
@@ -26,7 +29,9 @@ __all__ = [
     "DETECTORS", "METHODS", "CalibrationConfig", "CalibrationResult", "calibrate", "calibrate_capture",
     "hand_eye_from_base_pose", "Capture", "CaptureError", "load_capture", "load_captures",
     "save_capture", "DetectionResult", "detect_base_geometric", "RegistrationResult",
-    "register_fpfh_ransac", "register_yaw_search", "RobotModel", "available_robots",
+    "register_fpfh_ransac", "register_yaw_search", "register_fgr_fpfh",
+    "register_icp_centroid", "generate_registration_dataset", "load_registration_dataset",
+    "registration_metrics", "RobotModel", "available_robots",
     "get_robot", "load_robot_yaml", "reference_cloud", "CameraModel", "NoiseModel",
     "SimulatedCapture", "simulate_capture", "check_points", "check_transform",
     "invert_transform", "make_transform", "mean_transform", "rotation_error_deg",

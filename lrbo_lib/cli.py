@@ -384,6 +384,31 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
+# ----------------------------------------------------------------- dataset
+def cmd_dataset(args) -> int:
+    from tqdm import tqdm
+
+    from .datasets import generate_registration_dataset
+
+    robots = [r.strip() for r in args.robots.split(",") if r.strip()]
+    if not robots:
+        raise ValueError("--robots needs at least one robot name")
+
+    def progress(it, total, desc):
+        return tqdm(it, total=total, desc=desc, unit="view", file=sys.stderr)
+
+    t0 = time.perf_counter()
+    man = generate_registration_dataset(
+        args.out, robots, n_viewpoints=args.viewpoints, n_augment=args.augment, hsr=args.hsr,
+        distance_m=args.distance, seed=args.seed, progress=progress)
+    for name, info in man["robots"].items():
+        print(f"{name}: {info['pairs']['train']} train / {info['pairs']['test']} test pairs "
+              f"(SIMULATED; {info['skipped_views']} views skipped, too few points), "
+              f"reference {info['reference_points']} points")
+    print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK
+
+
 # ------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
@@ -429,6 +454,23 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: a temporary folder, deleted afterwards)")
     d.set_defaults(func=cmd_demo)
 
+    ds = sub.add_parser("dataset", help="generate training/evaluation datasets (SIMULATED)")
+    dsub = ds.add_subparsers(dest="kind", metavar="KIND", parser_class=_Parser, required=True)
+    r = dsub.add_parser("registration", help="partial base scans + model pairs (paper's "
+                        "procedure: viewpoints, hidden-surface removal, x10 augmentation)")
+    r.add_argument("--robots", default="ur5e", help="comma-separated robots (default ur5e)")
+    r.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    r.add_argument("--viewpoints", type=int, default=90, help="viewpoints per robot (default "
+                   "90: elevations 10-80 deg x azimuth every 20 deg)")
+    r.add_argument("--augment", type=int, default=10,
+                   help="random rigid transforms per scan (default 10)")
+    r.add_argument("--hsr", choices=("zbuffer", "katz", "both"), default="zbuffer",
+                   help="hidden-surface removal (default zbuffer ray casting)")
+    r.add_argument("--distance", type=float, default=0.5, metavar="M",
+                   help="camera distance to the base, metres (default 0.5)")
+    r.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    r.set_defaults(func=cmd_dataset)
+
     i = sub.add_parser("info", help="library versions and known robots")
     i.set_defaults(func=cmd_info)
     return p
@@ -447,7 +489,8 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # --help / --version
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     if getattr(args, "func", None) is None:
-        _err("a command is required: simulate, calibrate, demo or info (see 'lrbo --help')")
+        _err("a command is required: simulate, calibrate, demo, dataset or info "
+             "(see 'lrbo --help')")
         return EXIT_BAD_INPUT
     try:
         return int(args.func(args))

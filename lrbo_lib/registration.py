@@ -32,7 +32,8 @@ from scipy.spatial.transform import Rotation
 
 from .transforms import invert_transform, make_transform, rotation_error_deg
 
-__all__ = ["RegistrationResult", "register_yaw_search", "downsample_model", "register_fpfh_ransac", "refine_icp",
+__all__ = ["RegistrationResult", "register_yaw_search", "downsample_model", "register_fpfh_ransac", "register_fgr_fpfh",
+           "register_icp_centroid", "refine_icp",
            "support_plane_points", "support_plane_model",
            "alignment_quality"]
 
@@ -275,22 +276,39 @@ def register_yaw_search(candidates, model_base, normals_base, *,
     return res
 
 
-def register_fpfh_ransac(points_roi_cam, model_base, normals_base, *, voxel_m: float = 0.01,
-                         seed: int = 0, refine: bool = True,
-                         inlier_m: float = 0.005) -> RegistrationResult:
-    """Plain Open3D FPFH + RANSAC (+ the same ICP refinement) baseline."""
+def _fpfh_inputs(points_src, model_base, normals_base, voxel_m):
     from ._o3d import o3d as _load_o3d
     o3d = _load_o3d()
 
     reg = o3d.pipelines.registration
-    t0 = time.perf_counter()
-    o3d.utility.random.seed(seed)
-    src = _o3d_cloud(points_roi_cam).voxel_down_sample(voxel_m)
+    src = _o3d_cloud(points_src).voxel_down_sample(voxel_m)
     tgt = _o3d_cloud(model_base, normals_base).voxel_down_sample(voxel_m)
     src.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel_m, max_nn=30))
     src.orient_normals_towards_camera_location(np.zeros(3))
     feat = [reg.compute_fpfh_feature(pc, o3d.geometry.KDTreeSearchParamHybrid(
         radius=5 * voxel_m, max_nn=100)) for pc in (src, tgt)]
+    return o3d, reg, src, tgt, feat
+
+
+def _finish(points_src, model_base, normals_base, T, refine, inlier_m, method, t0):
+    from .detection import voxel_down
+
+    fine, _ = voxel_down(np.asarray(points_src, dtype=np.float64), 0.003)
+    if refine:
+        T = refine_icp(fine, model_base, normals_base, T)
+    q = alignment_quality(fine, model_base, normals_base, T, inlier_m=inlier_m)
+    return RegistrationResult(T, q["fitness"], q["overlap"], q["inlier_rmse_m"], q["n_inliers"],
+                              float("nan"), method + ("+icp" if refine else ""),
+                              time.perf_counter() - t0)
+
+
+def register_fpfh_ransac(points_roi_cam, model_base, normals_base, *, voxel_m: float = 0.01,
+                         seed: int = 0, refine: bool = True,
+                         inlier_m: float = 0.005) -> RegistrationResult:
+    """Plain Open3D FPFH + RANSAC (+ the same ICP refinement) baseline."""
+    t0 = time.perf_counter()
+    o3d, reg, src, tgt, feat = _fpfh_inputs(points_roi_cam, model_base, normals_base, voxel_m)
+    o3d.utility.random.seed(seed)
     r = reg.registration_ransac_based_on_feature_matching(
         src, tgt, feat[0], feat[1], True, 1.5 * voxel_m,
         reg.TransformationEstimationPointToPoint(False), 3,
@@ -298,12 +316,32 @@ def register_fpfh_ransac(points_roi_cam, model_base, normals_base, *, voxel_m: f
          reg.CorrespondenceCheckerBasedOnDistance(1.5 * voxel_m)],
         reg.RANSACConvergenceCriteria(100000, 0.999))
     T = invert_transform(np.asarray(r.transformation))
-    fine = np.asarray(src.points) if not refine else points_roi_cam
-    if refine:
-        from .detection import voxel_down
+    res = _finish(points_roi_cam, model_base, normals_base, T, refine, inlier_m, "fpfh-ransac",
+                  t0)
+    res.method = "fpfh-ransac"
+    return res
 
-        fine, _ = voxel_down(points_roi_cam, 0.003)
-        T = refine_icp(fine, model_base, normals_base, T)
-    q = alignment_quality(fine, model_base, normals_base, T, inlier_m=inlier_m)
-    return RegistrationResult(T, q["fitness"], q["overlap"], q["inlier_rmse_m"], q["n_inliers"],
-                              float("nan"), "fpfh-ransac", time.perf_counter() - t0)
+
+def register_fgr_fpfh(points_src, model_base, normals_base, *, voxel_m: float = 0.01,
+                      refine: bool = False, inlier_m: float = 0.005) -> RegistrationResult:
+    """Open3D Fast Global Registration on FPFH matches (optionally + lrbo's ICP)."""
+    t0 = time.perf_counter()
+    o3d, reg, src, tgt, feat = _fpfh_inputs(points_src, model_base, normals_base, voxel_m)
+    r = reg.registration_fgr_based_on_feature_matching(
+        src, tgt, feat[0], feat[1],
+        reg.FastGlobalRegistrationOption(maximum_correspondence_distance=1.5 * voxel_m))
+    T = invert_transform(np.asarray(r.transformation))
+    return _finish(points_src, model_base, normals_base, T, refine, inlier_m, "fgr-fpfh", t0)
+
+
+def register_icp_centroid(points_src, model_base, normals_base, *,
+                          inlier_m: float = 0.005) -> RegistrationResult:
+    """Plain point-to-plane ICP from an identity rotation with the centroids aligned.
+
+    The local-method baseline: it has no global search, so it fails whenever the true
+    rotation is far from identity.
+    """
+    t0 = time.perf_counter()
+    P = np.asarray(points_src, dtype=np.float64)
+    T = make_transform(None, P.mean(0) - np.asarray(model_base).mean(0))
+    return _finish(P, model_base, normals_base, T, True, inlier_m, "icp", t0)
