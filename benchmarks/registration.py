@@ -11,7 +11,8 @@ Usage::
     python benchmarks/registration.py --data data/datasets/registration [--max-pairs 200]
 
 Methods: ``icp`` (point-to-plane ICP from the centroids), ``fgr-fpfh``,
-``fgr-fpfh+icp``, ``fpfh-ransac+icp`` (Open3D FPFH features). Go-ICP (py-goicp) and
+``fgr-fpfh+icp``, ``fpfh-ransac+icp`` (Open3D FPFH features) and ``learned+icp``
+(lrbo_lib.learned_registration, weights in data/models/). Go-ICP (py-goicp) and
 TEASER++ do not install from the package registries on this machine (no wheel / build
 fails), so they are reported as not run. The foundation's ``yaw-search`` needs the
 support plane under the base to fix its axis; the isolated base scans of this dataset
@@ -37,12 +38,21 @@ from lrbo_lib.metrics import registration_metrics  # noqa: E402
 from lrbo_lib.registration import (register_fgr_fpfh, register_fpfh_ransac,  # noqa: E402
                                    register_icp_centroid)
 
+def _learned(P, M, N, origin):
+    from lrbo_lib.learned_registration import register_learned
+
+    return register_learned(P, M, N, sensor_origin=origin)
+
+
 METHODS = {
     "icp": lambda P, M, N: register_icp_centroid(P, M, N),
     "fgr-fpfh": lambda P, M, N: register_fgr_fpfh(P, M, N, refine=False),
     "fgr-fpfh+icp": lambda P, M, N: register_fgr_fpfh(P, M, N, refine=True),
     "fpfh-ransac+icp": lambda P, M, N: register_fpfh_ransac(P, M, N, refine=True),
+    "learned+icp": _learned,
 }
+#: methods that also take the camera centre in the source frame (normal orientation)
+NEEDS_ORIGIN = {"learned+icp"}
 NOT_RUN = {"go-icp": "py-goicp does not build here", "teaser++": "no teaserpp wheel on PyPI",
            "yaw-search": "needs the support plane; pairs are isolated base scans"}
 
@@ -111,7 +121,8 @@ def main(argv=None):
         for i in tqdm(idx, desc=name, unit="pair", file=sys.stderr):
             pair = test[int(i)]
             t0 = time.perf_counter()
-            res = METHODS[name](pair.source_points, M, N)
+            extra = (pair.sensor_origin,) if name in NEEDS_ORIGIN else ()
+            res = METHODS[name](pair.source_points, M, N, *extra)
             dt = time.perf_counter() - t0
             m = registration_metrics(res.T_cam_base, pair.T_src_base, pair.source_points, M)
             m.update(sps=len(pair.source_points), tps=len(M), time_s=dt)

@@ -21,7 +21,7 @@ import numpy as np
 from .detection import (detect_base_geometric, detect_rois, radius_profile,
                         shape_signature_score, voxel_down)
 from .registration import (alignment_quality, refine_icp, support_plane_model,
-                           support_plane_points, register_fpfh_ransac,
+                           support_plane_points,
                            register_yaw_search)
 from .robots import get_robot, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors
@@ -29,7 +29,10 @@ from .transforms import invert_transform, mean_transform, transform_errors
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
            "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
 
-METHODS = ("yaw-search", "fpfh-ransac")
+#: Registration methods :func:`calibrate_capture` accepts: lrbo's axis-constrained yaw
+#: search (default), the learned matcher, and the classical baselines of
+#: benchmarks/registration.py (FPFH + RANSAC + ICP, FGR + ICP, plain ICP).
+METHODS = ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
 #: Base detectors :func:`calibrate_capture` accepts.
 DETECTORS = ("geometric",)
 
@@ -46,6 +49,7 @@ class CalibrationConfig:
     max_inlier_rmse_m: float = 0.0032
     min_yaw_margin: float = 0.04
     max_candidates: int = 8
+    learned_candidates: int = 3
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
     final_max_points: int = 8000
@@ -174,9 +178,18 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
             cand = type(c)(c.centre_cam, c.normal_cam, wide[reg.candidate - len(cands)],
                            c.score, c.n_band_points)
     else:
+        from .registration import PAIR_METHODS
+
+        pair_name = {"learned": "learned+icp", "fpfh-ransac": "fpfh-ransac+icp",
+                     "fgr-fpfh": "fgr-fpfh+icp", "icp": "icp"}[cfg.method]
+
+        def register(pts):  # camera-frame ROI: the sensor is at the origin
+            return PAIR_METHODS[pair_name](pts, model, normals, np.zeros(3))
+        if cfg.method == "learned":
+            cands = cands[: cfg.learned_candidates]
         best = None
         for c in cands:
-            r = register_fpfh_ransac(P[c.roi_index], model, normals)
+            r = register(P[c.roi_index])
             if best is None or r.fitness * r.overlap > best[0].fitness * best[0].overlap:
                 best = (r, c)
         reg, cand = best

@@ -409,6 +409,53 @@ def cmd_dataset(args) -> int:
     return EXIT_OK
 
 
+# ------------------------------------------------------------------- train
+def cmd_train(args) -> int:
+    from tqdm import tqdm
+
+    from .learned_registration import DEFAULT_WEIGHTS, train_registration
+
+    def progress(it, total, desc):
+        return tqdm(it, total=total, desc=desc, file=sys.stderr)
+
+    figs = Path(args.figures)
+    figs.mkdir(parents=True, exist_ok=True)
+    log_path = figs / "registration_training_log.jsonl"
+    out = Path(args.out or DEFAULT_WEIGHTS)
+    t0 = time.perf_counter()
+    res = train_registration(args.data, out, robot=args.robot, epochs=args.epochs,
+                             seed=args.seed, max_pairs=args.max_pairs, log_path=log_path,
+                             progress=progress, time_budget_s=args.time_budget_min * 60.0
+                             if args.time_budget_min else None)
+    hist = res["history"]
+    _training_figure(hist, figs / "registration_training.png")
+    last = hist[-1]
+    print(f"trained {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on SIMULATED data: "
+          f"loss {last['loss']:.3f}, test-split correspondence recall (2 cm) "
+          f"{last['val_recall_2cm']:.3f}, overlap accuracy {last['val_overlap_acc']:.3f}")
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB), {log_path} and "
+          f"{figs / 'registration_training.png'}")
+    return EXIT_OK
+
+
+def _training_figure(hist, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    ep = [h["epoch"] for h in hist]
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    a, b = fig.subplots(1, 2)
+    a.plot(ep, [h["loss"] for h in hist], "o-")
+    a.set(xlabel="epoch", ylabel="training loss (CE + BCE)", title="loss (simulated data)")
+    b.plot(ep, [h["val_recall_2cm"] for h in hist], "o-", label="correspondence recall @ 2 cm")
+    b.plot(ep, [h["val_overlap_acc"] for h in hist], "s-", label="overlap accuracy")
+    b.set(xlabel="epoch", ylim=(0, 1), title="test split (simulated)")
+    b.legend()
+    fig.savefig(path, dpi=110)
+
+
 # ------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
@@ -470,6 +517,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help="camera distance to the base, metres (default 0.5)")
     r.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     r.set_defaults(func=cmd_dataset)
+
+    tr = sub.add_parser("train", help="train a learned model on a generated dataset")
+    tsub = tr.add_subparsers(dest="kind", metavar="KIND", parser_class=_Parser, required=True)
+    t = tsub.add_parser("registration", help="the learned base registration (CPU)")
+    t.add_argument("--data", required=True, metavar="DIR", help="'lrbo dataset registration' output")
+    t.add_argument("--robot", default="ur5e")
+    t.add_argument("--epochs", type=int, default=20)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--max-pairs", type=int, default=0, help="use at most N training pairs")
+    t.add_argument("--time-budget-min", type=float, default=0,
+                   help="stop after the epoch that passes this many minutes (0: none)")
+    t.add_argument("--out", metavar="FILE", help="weights file (default "
+                   "data/models/registration_ur5e.pt)")
+    t.add_argument("--figures", default="figures", metavar="DIR",
+                   help="where the training log and curve go (default figures)")
+    t.set_defaults(func=cmd_train)
 
     i = sub.add_parser("info", help="library versions and known robots")
     i.set_defaults(func=cmd_info)

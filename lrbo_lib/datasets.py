@@ -25,7 +25,8 @@ into the source frame. Layout of a dataset folder::
     DIR/manifest.json             parameters, seed, counts, split, lrbo version
     DIR/<robot>/reference.npz     points_base, normals_base (float32), q_ref_rad
     DIR/<robot>/train.npz         points (M, 3) float32, offsets (K+1,), T_src_base (K, 4, 4),
-    DIR/<robot>/test.npz          viewpoint (K,), elevation_deg, azimuth_deg, hsr (K,)
+    DIR/<robot>/test.npz          viewpoint (K,), elevation_deg, azimuth_deg, hsr (K,),
+                                  sensor_origin (K, 3): the camera centre in the source frame
 """
 
 from __future__ import annotations
@@ -179,7 +180,7 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
                 T_aug = _random_rigid(rng, max_translation_m)
                 src = pts @ T_aug[:3, :3].T + T_aug[:3, 3]
                 rows[split_of[v]].append((src.astype(np.float32), T_aug @ T_cam_base, v,
-                                          elev, az, method))
+                                          elev, az, method, T_aug[:3, 3].copy()))
         counts = {}
         for split, rr in rows.items():
             offsets = np.cumsum([0] + [len(r[0]) for r in rr])
@@ -191,7 +192,8 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
                 viewpoint=np.array([r[2] for r in rr], dtype=np.int64),
                 elevation_deg=np.array([r[3] for r in rr], dtype=np.float64),
                 azimuth_deg=np.array([r[4] for r in rr], dtype=np.float64),
-                hsr=np.array([r[5] for r in rr], dtype="U8"))
+                hsr=np.array([r[5] for r in rr], dtype="U8"),
+                sensor_origin=np.array([r[6] for r in rr], dtype=np.float64).reshape(-1, 3))
             counts[split] = len(rr)
         manifest["robots"][robot.name] = {"pairs": counts, "skipped_views": skipped,
                                           "reference_points": int(len(model))}
@@ -213,6 +215,7 @@ class RegistrationPair:
     elevation_deg: float
     azimuth_deg: float
     hsr: str
+    sensor_origin: np.ndarray  # (3,) camera centre in the source frame (for normal signs)
 
 
 class RegistrationSplit:
@@ -243,7 +246,8 @@ class RegistrationSplit:
         return RegistrationPair(d["points"][o[i]:o[i + 1]].astype(np.float64),
                                 d["T_src_base"][i].astype(np.float64), self.robot,
                                 int(d["viewpoint"][i]), float(d["elevation_deg"][i]),
-                                float(d["azimuth_deg"][i]), str(d["hsr"][i]))
+                                float(d["azimuth_deg"][i]), str(d["hsr"][i]),
+                                d["sensor_origin"][i].astype(np.float64))
 
     def __iter__(self):
         return (self[i] for i in range(len(self)))

@@ -26,7 +26,7 @@ from .transforms import check_transform, rotation_error_deg
 
 __all__ = ["rmse_rotation", "rmse_translation", "rre_deg", "rte_m", "euler_zyx_deg",
            "re_deg", "overlap_ratio", "registration_metrics", "SUCCESS_LOOSE",
-           "SUCCESS_STRICT", "is_success"]
+           "SUCCESS_STRICT", "is_success", "evaluate_registration", "summarise_registration"]
 
 #: (max RRE degrees, max RTE metres)
 SUCCESS_LOOSE = (5.0, 0.05)
@@ -125,3 +125,58 @@ def registration_metrics(T_est, T_gt, source_points=None, reference_points=None,
     if source_points is not None and reference_points is not None:
         out["or"] = overlap_ratio(source_points, reference_points, T_est, **or_kwargs)
     return out
+
+
+def evaluate_registration(split, methods=None, *, max_pairs: int = 0, progress=None):
+    """Run pair-registration methods on a dataset split; one row per (method, pair).
+
+    Parameters
+    ----------
+    split : :class:`lrbo_lib.datasets.RegistrationSplit`
+    methods : iterable of names in :data:`lrbo_lib.registration.PAIR_METHODS` (default all)
+    max_pairs : evenly spread subset of the split (0: all pairs)
+    progress : optional ``tqdm``-like callable
+
+    Returns a pandas DataFrame with the metrics, SPS/TPS, time_s, and the estimate.
+    """
+    import time
+
+    import pandas as pd
+
+    from .registration import PAIR_METHODS
+
+    names = list(methods or PAIR_METHODS)
+    unknown = [n for n in names if n not in PAIR_METHODS]
+    if unknown:
+        raise ValueError(f"unknown methods {unknown}; choose from {list(PAIR_METHODS)}")
+    idx = np.arange(len(split))
+    if max_pairs and max_pairs < len(idx):
+        idx = np.unique(np.linspace(0, len(idx) - 1, max_pairs).astype(int))
+    M, N = split.reference_points, split.reference_normals
+    rows = []
+    for name in names:
+        it = progress(idx, total=len(idx), desc=name) if progress else idx
+        for i in it:
+            pair = split[int(i)]
+            t0 = time.perf_counter()
+            res = PAIR_METHODS[name](pair.source_points, M, N, pair.sensor_origin)
+            dt = time.perf_counter() - t0
+            m = registration_metrics(res.T_cam_base, pair.T_src_base, pair.source_points, M)
+            rows.append({"method": name, "pair": int(i), **m, "sps": len(pair.source_points),
+                         "tps": len(M), "time_s": dt, "T_est": res.T_cam_base})
+    return pd.DataFrame(rows)
+
+
+def summarise_registration(rows):
+    """The paper's registration table (means) plus medians and success rates, per method."""
+    g = rows.groupby("method", sort=False)
+    table = g[["rmse_r", "rmse_t", "rre_deg", "rte_m", "re_deg", "or", "sps", "tps",
+               "time_s"]].mean()
+    table.columns = ["RMSE[R]", "RMSE[T]", "RRE (deg)", "RTE (m)", "RE (deg)", "OR",
+                     "SPS", "TPS", "T (s)"]
+    table["median RRE (deg)"] = g["rre_deg"].median()
+    table["median RTE (mm)"] = 1000 * g["rte_m"].median()
+    table["success (5 deg, 5 cm)"] = g["success"].mean()
+    table["strict success (1 deg, 5 mm)"] = g["success_strict"].mean()
+    table["N"] = g.size()
+    return table

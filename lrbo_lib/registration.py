@@ -345,3 +345,20 @@ def register_icp_centroid(points_src, model_base, normals_base, *,
     P = np.asarray(points_src, dtype=np.float64)
     T = make_transform(None, P.mean(0) - np.asarray(model_base).mean(0))
     return _finish(P, model_base, normals_base, T, True, inlier_m, "icp", t0)
+
+
+def _pair_learned(P, M, N, origin):
+    from .learned_registration import register_learned
+
+    return register_learned(P, M, N, sensor_origin=origin)
+
+
+#: Registration methods for isolated scan/model pairs (the registration dataset):
+#: name -> callable(points_src, model_base, normals_base, sensor_origin) -> RegistrationResult
+PAIR_METHODS = {
+    "icp": lambda P, M, N, o: register_icp_centroid(P, M, N),
+    "fgr-fpfh": lambda P, M, N, o: register_fgr_fpfh(P, M, N, refine=False),
+    "fgr-fpfh+icp": lambda P, M, N, o: register_fgr_fpfh(P, M, N, refine=True),
+    "fpfh-ransac+icp": lambda P, M, N, o: register_fpfh_ransac(P, M, N, refine=True),
+    "learned+icp": _pair_learned,
+}

@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 import pyvista as pv  # noqa: E402
 
 __all__ = ["jupyter_backend", "set_backend", "scene_plotter", "result_plotter",
+           "registration_plotter", "registration_error_figure",
            "add_layer_toggles", "depth_image_figure", "screenshot", "LAYERS"]
 
 #: Layer name -> (colour, default legend text). Actor names are these keys.
@@ -214,6 +215,65 @@ def result_plotter(capture, result, **kwargs) -> pv.Plotter:
                          T_cam_base=T_cam_base if ok else None, model_points_base=model_base,
                          T_cam_flange=T_cam_base @ capture.T_base_flange() if ok else None,
                          **kwargs)
+
+
+def registration_plotter(pairs, *, ncols: int = 3, window_size=(1200, 420),
+                         off_screen=None) -> pv.Plotter:
+    """Side-by-side views of registration results, each in the reference (base) frame.
+
+    Parameters
+    ----------
+    pairs : list of (title, source_points (N, 3), reference_points (M, 3), T_src_base (4, 4))
+        The source is mapped into the base frame by inv(T_src_base) and drawn in the
+        workbench's ROI colour (green) over the reference model (orange), the colours of
+        :func:`scene_plotter`. A NaN transform (failed method) shows the reference only.
+    """
+    if off_screen is None:
+        off_screen = (_backend or set_backend()) == "static"
+    n = len(pairs)
+    if n == 0:
+        raise ValueError("registration_plotter needs at least one pair")
+    cols = min(ncols, n)
+    rows = int(np.ceil(n / cols))
+    pl = pv.Plotter(shape=(rows, cols), off_screen=off_screen,
+                    window_size=[window_size[0], window_size[1] * rows],
+                    notebook=(not off_screen and _in_jupyter_kernel()) or None)
+    for k, (title, src, ref, T) in enumerate(pairs):
+        pl.subplot(k // cols, k % cols)
+        pl.set_background("white")
+        pl.add_points(np.asarray(ref, dtype=np.float64), color=LAYERS["model"][0], point_size=2,
+                      name=f"model_{k}")
+        T = np.asarray(T, dtype=np.float64)
+        if np.all(np.isfinite(T)):
+            Ti = np.linalg.inv(T)
+            S = np.asarray(src, dtype=np.float64) @ Ti[:3, :3].T + Ti[:3, 3]
+            pl.add_points(S, color=LAYERS["roi"][0], point_size=3, name=f"source_{k}")
+        pl.add_text(title, font_size=9, color="black", name=f"title_{k}")
+        pl.view_isometric()
+    return pl
+
+
+def registration_error_figure(rows, *, title="registration errors (simulated test pairs)"):
+    """Error bars (mean ± SD) of RRE, RTE and OR per method, like the paper's comparison.
+
+    ``rows``: the DataFrame of :func:`lrbo_lib.metrics.evaluate_registration`.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(13, 3.8), layout="constrained")
+    axes = fig.subplots(1, 3)
+    g = rows.groupby("method", sort=False)
+    names = list(g.groups)
+    for ax, col, lab in zip(axes, ("rre_deg", "rte_m", "or"),
+                            ("RRE (deg)", "RTE (m)", "overlap ratio OR")):
+        mean, sd = g[col].mean(), g[col].std().fillna(0.0)
+        ax.errorbar(range(len(names)), mean[names], yerr=sd[names], fmt="o", capsize=4)
+        ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
+        ax.set_ylabel(lab)
+        if col != "or":
+            ax.set_yscale("symlog", linthresh=1.0 if col == "rre_deg" else 0.01)
+    fig.suptitle(title + " - lower RRE/RTE and higher OR are better")
+    return fig
 
 
 def add_layer_toggles(plotter: pv.Plotter, layers=("scan", "roi", "model")) -> list[str]:

@@ -149,3 +149,34 @@ def test_classical_baselines_on_a_pair(small_dataset):
         assert res.T_cam_base.shape == (4, 4) and np.all(np.isfinite(res.T_cam_base))
         m = metrics.registration_metrics(res.T_cam_base, p.T_src_base)
         assert np.isfinite(m["rre_deg"])
+
+
+def test_evaluate_and_summarise(small_dataset):
+    test = load_registration_dataset(small_dataset[0], "test")
+    rows = metrics.evaluate_registration(test, ["icp", "fpfh-ransac+icp"], max_pairs=2)
+    assert len(rows) == 4 and set(rows["method"]) == {"icp", "fpfh-ransac+icp"}
+    table = metrics.summarise_registration(rows)
+    for col in ("RMSE[R]", "RMSE[T]", "RRE (deg)", "RTE (m)", "RE (deg)", "OR", "SPS", "TPS",
+                "T (s)", "strict success (1 deg, 5 mm)"):
+        assert col in table.columns
+    assert (table["N"] == 2).all()
+    with pytest.raises(ValueError, match="unknown methods"):
+        metrics.evaluate_registration(test, ["magic"])
+
+
+def test_registration_plotter_shows_scan_and_model(small_dataset):
+    pv = pytest.importorskip("pyvista")  # noqa: F841
+    from lrbo_lib import viz
+
+    test = load_registration_dataset(small_dataset[0], "test")
+    p = test[0]
+    pl = viz.registration_plotter([("truth", p.source_points, test.reference_points,
+                                    p.T_src_base),
+                                   ("failed", p.source_points, test.reference_points,
+                                    np.full((4, 4), np.nan))], off_screen=True)
+    img = viz.screenshot(pl)
+    r, g, b = (img[..., k].astype(int) for k in range(3))
+    assert np.sum((g > 150) & (r < 120) & (b < 120)) > 500   # the aligned scan, green
+    assert np.sum((r > 200) & (g > 100) & (g < 180) & (b < 60)) > 500  # the model, orange
+    with pytest.raises(ValueError):
+        viz.registration_plotter([])

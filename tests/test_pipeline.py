@@ -229,5 +229,5 @@ def test_joints_in_degrees_raise():
 
 
 def test_methods_listed():
-    assert calibration.METHODS == ("yaw-search", "fpfh-ransac")
+    assert calibration.METHODS == ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
     assert CalibrationConfig().method in calibration.METHODS
