@@ -84,14 +84,16 @@ def figure(summary, path):
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     for ax, key, lab in zip(axes, ("rre_deg", "rte_m", "or"),
                             ("RRE (deg)", "RTE (m)", "overlap ratio OR")):
-        vals = [summary[n]["_values"][key] for n in names]
-        ax.errorbar(range(len(names)), [np.nanmean(v) for v in vals],
-                    yerr=[np.nanstd(v) for v in vals], fmt="o", capsize=4)
+        vals = [np.asarray(summary[n]["_values"][key], float) for n in names]
+        mean = np.array([np.nanmean(v) for v in vals])
+        sd = np.array([np.nanstd(v) for v in vals])
+        low = np.minimum(sd, 0.95 * mean) if key != "or" else sd  # keep log axes positive
+        ax.errorbar(range(len(names)), mean, yerr=[low, sd], fmt="o", capsize=4)
         ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
         ax.set_ylabel(lab)
-        ax.set_title(f"{lab}: mean ± SD (simulated test split)")
+        ax.set_title(f"{lab}: mean ± SD (simulated test split)", fontsize=10)
         if key != "or":
-            ax.set_yscale("symlog", linthresh=0.01 if key == "rte_m" else 1.0)
+            ax.set_yscale("log")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -155,6 +157,7 @@ def main(argv=None):
     out.write_text(json.dumps({"simulated": True, "argv": sys.argv[1:], "n_pairs": len(idx),
                                "summary": {k: {kk: vv for kk, vv in v.items() if kk != "_values"}
                                            for k, v in summary.items()},
+                               "per_pair": {k: v["_values"] for k, v in summary.items()},
                                "not_run": NOT_RUN, "ground_truth_or": float(np.mean(gt_or)), "date": time.strftime("%Y-%m-%d %H:%M")},
                               indent=1))
     print(f"\nwrote {out} and figures/registration.png")

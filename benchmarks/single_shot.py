@@ -202,14 +202,15 @@ def main(argv=None):
             same = sum(1 for d in mm if d[0])
             print(f"  {mode}: {same}/{len(mm)} captures re-read from mm files gave the same "
                   f"verdict; max |X diff| = {np.nanmax([d[3] for d in mm]):.2e}")
-    figure(results, ROOT / "figures" / "single_shot.png")
+    fig_name = "single_shot.png" if args.method == "yaw-search" else f"single_shot_{args.method}.png"
+    figure(results, ROOT / "figures" / fig_name)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"simulated": True, "argv": sys.argv[1:], "summary": summary,
                                "rows": {f"{m} / {k}": v for (m, k), v in results.items()},
                                "date": time.strftime("%Y-%m-%d %H:%M")}, indent=1,
                               default=float))
-    print(f"\nwrote {out} and figures/single_shot.png")
+    print(f"\nwrote {out} and figures/{fig_name}")
 
 
 if __name__ == "__main__":

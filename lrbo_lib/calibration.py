@@ -24,7 +24,7 @@ from .registration import (alignment_quality, refine_icp, support_plane_model,
                            support_plane_points,
                            register_yaw_search)
 from .robots import get_robot, reference_cloud
-from .transforms import invert_transform, mean_transform, transform_errors
+from .transforms import invert_transform, mean_transform, rotation_error_deg, transform_errors
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
            "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
@@ -50,6 +50,9 @@ class CalibrationConfig:
     min_yaw_margin: float = 0.04
     max_candidates: int = 8
     learned_candidates: int = 3
+    max_axis_tilt_deg: float = 5.0
+    max_plane_offset_m: float = 0.02
+    cross_check: bool = True
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
     final_max_points: int = 8000
@@ -256,6 +259,26 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
                        "expected camera-position error above 5 mm, move the camera closer")
     if cfg.method == "yaw-search" and reg.yaw_margin < cfg.min_yaw_margin:
         reasons.append(f"ambiguous yaw (margin {reg.yaw_margin:.3f} < {cfg.min_yaw_margin})")
+    if cfg.method != "yaw-search":
+        # methods without the axis constraint can fit the model upside down or on
+        # other geometry: the registered base must stand on the detected support plane
+        n = np.asarray(cand.normal_cam, dtype=np.float64)
+        tilt = float(np.degrees(np.arccos(np.clip(T_cam_base[:3, 2] @ n, -1.0, 1.0))))
+        offset = float((T_cam_base[:3, 3] - np.asarray(cand.centre_cam)) @ n)
+        quality["axis_tilt_deg"] = round(tilt, 2)
+        if tilt > cfg.max_axis_tilt_deg or abs(offset) > cfg.max_plane_offset_m:
+            reasons.append(f"registered base does not stand on the detected support plane "
+                           f"(axis tilt {tilt:.1f} deg, height offset {1000 * offset:.0f} mm)")
+        elif cfg.cross_check:
+            # an independent answer: the axis-constrained yaw search on the same ROI
+            check = register_yaw_search([(P[cand.roi_index], cand.centre_cam, cand.normal_cam)],
+                                        model, normals)
+            d_rot = float(rotation_error_deg(check.T_cam_base, T_cam_base))
+            d_t = float(np.linalg.norm(check.T_cam_base[:3, 3] - T_cam_base[:3, 3]))
+            quality["cross_check_deg"] = round(d_rot, 3)
+            if d_rot > 2.0 or d_t > 0.01:
+                reasons.append(f"the axis-constrained search on the same ROI disagrees "
+                               f"({d_rot:.1f} deg, {1000 * d_t:.0f} mm): ambiguous fit")
     quality["ok"] = not reasons
     quality["reason"] = "; ".join(reasons)
     X = hand_eye_from_base_pose(capture.mode, T_cam_base, capture.T_base_flange())

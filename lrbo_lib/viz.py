@@ -266,12 +266,13 @@ def registration_error_figure(rows, *, title="registration errors (simulated tes
     names = list(g.groups)
     for ax, col, lab in zip(axes, ("rre_deg", "rte_m", "or"),
                             ("RRE (deg)", "RTE (m)", "overlap ratio OR")):
-        mean, sd = g[col].mean(), g[col].std().fillna(0.0)
-        ax.errorbar(range(len(names)), mean[names], yerr=sd[names], fmt="o", capsize=4)
+        mean, sd = g[col].mean()[names].to_numpy(), g[col].std().fillna(0.0)[names].to_numpy()
+        low = np.minimum(sd, 0.95 * mean) if col != "or" else sd  # keep log axes positive
+        ax.errorbar(range(len(names)), mean, yerr=[low, sd], fmt="o", capsize=4)
         ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
         ax.set_ylabel(lab)
         if col != "or":
-            ax.set_yscale("symlog", linthresh=1.0 if col == "rre_deg" else 0.01)
+            ax.set_yscale("log")
     fig.suptitle(title + " - lower RRE/RTE and higher OR are better")
     return fig
 

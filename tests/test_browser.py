@@ -164,15 +164,23 @@ def _run_all(page, url, name):
 
 
 def _saved_outputs(page, url, name):
-    page.keyboard.press("Control+s")
-    deadline = time.time() + 30
-    while time.time() < deadline:
-        nb = _get_json(f"{url}/api/contents/{name}?content=1")["content"]
-        code = [c for c in nb["cells"] if c["cell_type"] == "code"]
-        if code and all(c.get("execution_count") for c in code):
-            return code
-        time.sleep(0.5)
-    raise AssertionError(f"{name}: saved notebook lacks execution counts")
+    """Save the notebook and read it back through the contents API (retrying the save:
+    a key press can land in a 3D view's iframe instead of the notebook)."""
+    for attempt in range(4):
+        save = page.locator(".jp-NotebookPanel-toolbar [data-command='docmanager:save']")
+        if save.count():
+            save.first.click()
+        else:
+            page.locator(".jp-Notebook").first.click(position={"x": 5, "y": 5})
+            page.keyboard.press("Control+s")
+        deadline = time.time() + 15
+        while time.time() < deadline:
+            nb = _get_json(f"{url}/api/contents/{name}?content=1")["content"]
+            code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+            if code and all(c.get("execution_count") for c in code):
+                return code
+            time.sleep(0.5)
+    raise AssertionError(f"{name}: saved notebook lacks execution counts after 4 saves")
 
 
 def _find_view(page, timeout_s=90, scope=".jp-OutputArea-output"):
