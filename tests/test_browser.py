@@ -175,7 +175,11 @@ def _saved_outputs(page, url, name):
             page.keyboard.press("Control+s")
         deadline = time.time() + 15
         while time.time() < deadline:
-            nb = _get_json(f"{url}/api/contents/{name}?content=1")["content"]
+            try:  # a read while the server is still writing the file can fail (400)
+                nb = _get_json(f"{url}/api/contents/{name}?content=1")["content"]
+            except (OSError, ValueError):
+                time.sleep(0.5)
+                continue
             code = [c for c in nb["cells"] if c["cell_type"] == "code"]
             if code and all(c.get("execution_count") for c in code):
                 return code
