@@ -35,24 +35,8 @@ sys.path.insert(0, str(ROOT))
 
 from lrbo_lib.datasets import load_registration_dataset  # noqa: E402
 from lrbo_lib.metrics import registration_metrics  # noqa: E402
-from lrbo_lib.registration import (register_fgr_fpfh, register_fpfh_ransac,  # noqa: E402
-                                   register_icp_centroid)
+from lrbo_lib.registration import PAIR_METHODS as METHODS  # noqa: E402
 
-def _learned(P, M, N, origin):
-    from lrbo_lib.learned_registration import register_learned
-
-    return register_learned(P, M, N, sensor_origin=origin)
-
-
-METHODS = {
-    "icp": lambda P, M, N: register_icp_centroid(P, M, N),
-    "fgr-fpfh": lambda P, M, N: register_fgr_fpfh(P, M, N, refine=False),
-    "fgr-fpfh+icp": lambda P, M, N: register_fgr_fpfh(P, M, N, refine=True),
-    "fpfh-ransac+icp": lambda P, M, N: register_fpfh_ransac(P, M, N, refine=True),
-    "learned+icp": _learned,
-}
-#: methods that also take the camera centre in the source frame (normal orientation)
-NEEDS_ORIGIN = {"learned+icp"}
 NOT_RUN = {"go-icp": "py-goicp does not build here", "teaser++": "no teaserpp wheel on PyPI",
            "yaw-search": "needs the support plane; pairs are isolated base scans"}
 
@@ -123,8 +107,7 @@ def main(argv=None):
         for i in tqdm(idx, desc=name, unit="pair", file=sys.stderr):
             pair = test[int(i)]
             t0 = time.perf_counter()
-            extra = (pair.sensor_origin,) if name in NEEDS_ORIGIN else ()
-            res = METHODS[name](pair.source_points, M, N, *extra)
+            res = METHODS[name](pair.source_points, M, N, pair.sensor_origin)
             dt = time.perf_counter() - t0
             m = registration_metrics(res.T_cam_base, pair.T_src_base, pair.source_points, M)
             m.update(sps=len(pair.source_points), tps=len(M), time_s=dt)
