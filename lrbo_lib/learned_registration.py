@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .transforms import invert_transform, make_transform
+from .transforms import invert_transform, make_transform, rotation_error_deg
 
 __all__ = ["point_features", "RegistrationNet", "train_registration", "register_learned",
            "load_registration_model", "DEFAULT_WEIGHTS"]
@@ -365,8 +365,8 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
     picked = []
     for h in order:
         Rh = R[h]
-        if any(np.degrees(np.arccos(np.clip((np.trace(Rh.T @ R[g]) - 1) / 2, -1, 1))) < 10
-               and np.linalg.norm(t[h] - t[g]) < 0.03 for g in picked):
+        if any(rotation_error_deg(Rh, R[g]) < 10 and np.linalg.norm(t[h] - t[g]) < 0.03
+               for g in picked):
             continue
         picked.append(h)
         inl = np.linalg.norm(moved[h] - B, axis=1) < inlier_m
