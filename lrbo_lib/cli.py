@@ -400,12 +400,39 @@ def cmd_dataset(args) -> int:
     t0 = time.perf_counter()
     man = generate_registration_dataset(
         args.out, robots, n_viewpoints=args.viewpoints, n_augment=args.augment, hsr=args.hsr,
-        distance_m=args.distance, seed=args.seed, progress=progress)
+        distance_m=args.distance[0] if len(args.distance) == 1 else args.distance,
+        seed=args.seed, progress=progress)
     for name, info in man["robots"].items():
         print(f"{name}: {info['pairs']['train']} train / {info['pairs']['test']} test pairs "
               f"(SIMULATED; {info['skipped_views']} views skipped, too few points), "
               f"reference {info['reference_points']} points")
     print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK
+
+
+def cmd_dataset_detection(args) -> int:
+    from tqdm import tqdm
+
+    from .scenes import SCENE_KINDS, export_kitti, generate_detection_dataset
+
+    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
+    if any(k not in SCENE_KINDS for k in kinds) or not kinds:
+        raise ValueError(f"--kinds must be a comma-separated subset of {','.join(SCENE_KINDS)}")
+
+    def progress(it, total, desc):
+        return tqdm(it, total=total, desc=desc, unit="scene", file=sys.stderr)
+
+    t0 = time.perf_counter()
+    if not args.kitti_only:
+        man = generate_detection_dataset(args.out, args.scenes, robot=args.robot, seed=args.seed,
+                                         kinds=kinds, progress=progress)
+        n_empty = sum(not r["has_robot"] for r in man["scenes"])
+        print(f"{man['counts']['train']} train / {man['counts']['test']} test scenes "
+              f"(SIMULATED; {n_empty} without a robot) in {time.perf_counter() - t0:.1f} s")
+    if args.kitti:
+        c = export_kitti(args.out, args.kitti, progress=progress)
+        print(f"KITTI layout: {c['scenes']} scenes, {c['boxes']} boxes -> {args.kitti}")
+    print(f"wrote {args.out}")
     return EXIT_OK
 
 
@@ -513,10 +540,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random rigid transforms per scan (default 10)")
     r.add_argument("--hsr", choices=("zbuffer", "katz", "both"), default="zbuffer",
                    help="hidden-surface removal (default zbuffer ray casting)")
-    r.add_argument("--distance", type=float, default=0.5, metavar="M",
-                   help="camera distance to the base, metres (default 0.5)")
+    r.add_argument("--distance", type=float, nargs="+", default=[0.5], metavar="M",
+                   help="camera distance(s) to the base, metres (default 0.5, the paper's); "
+                        "several values scan every viewpoint from each")
     r.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     r.set_defaults(func=cmd_dataset)
+    dd = dsub.add_parser("detection", help="full-frame scenes with the robot-base box label "
+                         "(eye-in-hand and eye-to-hand, distractors, robot-free scenes)")
+    dd.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    dd.add_argument("--scenes", type=int, default=1170, help="scenes (default 1170, the "
+                    "paper's count; 60/40 train/test)")
+    dd.add_argument("--robot", default="ur5e")
+    dd.add_argument("--kinds", default="cell,distractors,paper6,empty",
+                    help="scene kinds to draw from (default all four)")
+    dd.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    dd.add_argument("--kitti", metavar="DIR", help="also export the labels in KITTI's layout here")
+    dd.add_argument("--kitti-only", action="store_true",
+                    help="only export an existing --out dataset to --kitti")
+    dd.set_defaults(func=cmd_dataset_detection)
 
     tr = sub.add_parser("train", help="train a learned model on a generated dataset")
     tsub = tr.add_subparsers(dest="kind", metavar="KIND", parser_class=_Parser, required=True)

@@ -7,6 +7,9 @@ The procedure follows the paper's registration data preparation (simulated data 
 2. **Viewpoints.** Cameras on a sphere around the base looking at it, ``distance_m``
    (default 0.5 m) away: elevations 10, 27.5, 45, 62.5 and 80° × azimuths every 20°, which
    is the paper's 90 viewpoints. ``n_viewpoints`` below 90 takes an evenly spread subset.
+   ``distance_m`` may also be a list (e.g. 0.5, 0.8, 1.1 m, the range of an eye-to-hand
+   camera): every viewpoint direction is then scanned from each distance, and the depth
+   noise grows accordingly.
 3. **Hidden-surface removal**, one of:
    - ``"zbuffer"``: the posed meshes are ray cast by the simulated L215u-like camera
      (:func:`lrbo_lib.simulation.render`), so noise, dropouts on black parts and flying
@@ -142,11 +145,15 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    views = registration_viewpoints(n_viewpoints, distance_m=distance_m)
+    dists = np.atleast_1d(np.asarray(distance_m, dtype=np.float64))
+    if dists.ndim != 1 or np.any(dists <= 0.1) or np.any(dists > 3.0):
+        raise ValueError(f"distance_m must be metres in (0.1, 3.0], got {distance_m!r}")
+    views = registration_viewpoints(n_viewpoints, distance_m=float(dists[0]))
     n_train = max(1, min(len(views) - 1, int(round(train_fraction * len(views)))))
     manifest = {"kind": "registration", "simulated": True, "seed": int(seed),
                 "robots": {}, "n_viewpoints": len(views), "n_augment": int(n_augment),
-                "hsr": list(methods), "distance_m": distance_m,
+                "hsr": list(methods), "distance_m": (float(dists[0]) if len(dists) == 1
+                                                     else dists.tolist()),
                 "max_translation_m": max_translation_m, "train_fraction": train_fraction,
                 "voxel_m": voxel_m, "noise": noise.__dict__, "split_by": "viewpoint",
                 "reference_q_rad": REFERENCE_Q_RAD.tolist(), "min_points": min_points}
@@ -163,11 +170,15 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
         order = rng.permutation(len(views))
         split_of = {int(v): ("train" if k < n_train else "test") for k, v in enumerate(order)}
         rows = {"train": [], "test": []}
-        jobs = [(v, m) for v in range(len(views)) for m in methods]
+        jobs = [(v, m, d) for v in range(len(views)) for m in methods for d in dists]
         it = progress(jobs, total=len(jobs), desc=f"{robot.name} viewpoints") if progress else jobs
         skipped = 0
-        for v, method in it:
+        for v, method, dist in it:
             elev, az, T_base_cam = views[v]
+            if dist != dists[0]:  # same direction, another distance
+                T_base_cam = T_base_cam.copy()
+                T_base_cam[:3, 3] = _TARGET_BASE + (dist / dists[0]) * (T_base_cam[:3, 3]
+                                                                        - _TARGET_BASE)
             pts = (_scan_zbuffer(robot, T_base_cam, noise, rng) if method == "zbuffer"
                    else _scan_katz(model, T_base_cam, noise, rng))
             if voxel_m:
@@ -180,7 +191,7 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
                 T_aug = _random_rigid(rng, max_translation_m)
                 src = pts @ T_aug[:3, :3].T + T_aug[:3, 3]
                 rows[split_of[v]].append((src.astype(np.float32), T_aug @ T_cam_base, v,
-                                          elev, az, method, T_aug[:3, 3].copy()))
+                                          elev, az, method, T_aug[:3, 3].copy(), dist))
         counts = {}
         for split, rr in rows.items():
             offsets = np.cumsum([0] + [len(r[0]) for r in rr])
@@ -193,7 +204,8 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
                 elevation_deg=np.array([r[3] for r in rr], dtype=np.float64),
                 azimuth_deg=np.array([r[4] for r in rr], dtype=np.float64),
                 hsr=np.array([r[5] for r in rr], dtype="U8"),
-                sensor_origin=np.array([r[6] for r in rr], dtype=np.float64).reshape(-1, 3))
+                sensor_origin=np.array([r[6] for r in rr], dtype=np.float64).reshape(-1, 3),
+                distance_m=np.array([r[7] for r in rr], dtype=np.float64))
             counts[split] = len(rr)
         manifest["robots"][robot.name] = {"pairs": counts, "skipped_views": skipped,
                                           "reference_points": int(len(model))}
