@@ -36,11 +36,11 @@ ROT_OK_DEG, TRANS_OK_MM = 1.0, 5.0
 VISIBLE_FRACTION = 0.5
 
 
-def run_method(captures, method, desc):
+def run_method(captures, method, desc, detector="geometric"):
     from tqdm import tqdm
 
     rows = []
-    cfg = CalibrationConfig(method=method)
+    cfg = CalibrationConfig(method=method, detector=detector)
     for seed, cap in tqdm(captures, desc=desc, unit="capture", file=sys.stderr):
         r = calibrate_capture(cap, cfg)
         err = r.error or {"rotation_deg": np.nan, "translation_mm": np.nan}
@@ -141,6 +141,7 @@ def main(argv=None):
     ap.add_argument("--seed0", type=int, default=1000)
     ap.add_argument("--modes", default="eye-in-hand,eye-to-hand")
     ap.add_argument("--method", default="yaw-search")
+    ap.add_argument("--detector", default="geometric", help="geometric or learned")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--mm-check", type=int, default=5, help="captures re-read from mm files")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "single_shot.json"))
@@ -157,9 +158,11 @@ def main(argv=None):
         calibrate_capture(caps[0][1])  # warm the reference-model cache
         methods = [args.method] + ([] if args.no_baseline else ["fpfh-ransac"])
         for method in methods:
-            rows = run_method(caps, method, f"{mode} {method}")
-            results[(mode, method)] = rows
-            summary[f"{mode} / {method}"] = summarise(rows)
+            det = args.detector if method == args.method else "geometric"
+            label = method if det == "geometric" else f"{method} + {det} detector"
+            rows = run_method(caps, method, f"{mode} {label}", det)
+            results[(mode, label)] = rows
+            summary[f"{mode} / {label}"] = summarise(rows)
         if args.mm_check:
             summary[f"{mode} / mm-files"] = [list(map(lambda v: v if not isinstance(v, float)
                                                       else round(v, 4), d))
@@ -167,7 +170,7 @@ def main(argv=None):
 
     print("\nSingle-shot calibration, SIMULATED UR5e cell "
           f"(success = rotation < {ROT_OK_DEG} deg and translation < {TRANS_OK_MM} mm)\n")
-    hdr = (f"{'mode / method':34s} {'N':>4s} {'success':>8s} {'N vis':>5s} {'succ vis':>8s} "
+    hdr = (f"{'mode / method':44s} {'N':>4s} {'success':>8s} {'N vis':>5s} {'succ vis':>8s} "
            f"{'unflagged':>9s} "
            f"{'flag-ok':>7s} {'med rot°':>9s} {'med mm':>7s} {'p90 rot°':>9s} {'p90 mm':>7s} "
            f"{'med t(s)':>8s}")
@@ -176,7 +179,7 @@ def main(argv=None):
     for key, s in summary.items():
         if not isinstance(s, dict):
             continue
-        print(f"{key:34s} {s['n']:4d} {100 * s['success_rate']:7.1f}% {s['n_visible']:5d} "
+        print(f"{key:44s} {s['n']:4d} {100 * s['success_rate']:7.1f}% {s['n_visible']:5d} "
               f"{100 * s['success_rate_visible']:7.1f}% {s['unflagged_failures']:9d} "
               f"{s['flagged_but_correct']:7d} {s['median_rot_deg_accepted']:9.3f} "
               f"{s['median_trans_mm_accepted']:7.2f} {s['p90_rot_deg_accepted']:9.3f} "
@@ -188,11 +191,13 @@ def main(argv=None):
     for key, s in summary.items():
         if isinstance(s, dict):
             st = s["median_stage_s"]
-            print(f"  {key:34s} " + "  ".join(f"{k} {v:.3f}" for k, v in st.items()))
+            print(f"  {key:44s} " + "  ".join(f"{k} {v:.3f}" for k, v in st.items()))
     if not args.no_baseline:
         print("\nSpeed and success vs the plain FPFH + RANSAC + ICP baseline (same captures):")
         for mode in args.modes.split(","):
-            a, b = summary[f"{mode} / {args.method}"], summary[f"{mode} / fpfh-ransac"]
+            main_label = (args.method if args.detector == "geometric"
+                          else f"{args.method} + {args.detector} detector")
+            a, b = summary[f"{mode} / {main_label}"], summary[f"{mode} / fpfh-ransac"]
             print(f"  {mode:12s} time ratio baseline/lrbo = "
                   f"{b['median_time_s'] / a['median_time_s']:.2f}x, success "
                   f"{100 * a['success_rate']:.1f}% vs {100 * b['success_rate']:.1f}%")
@@ -202,7 +207,10 @@ def main(argv=None):
             same = sum(1 for d in mm if d[0])
             print(f"  {mode}: {same}/{len(mm)} captures re-read from mm files gave the same "
                   f"verdict; max |X diff| = {np.nanmax([d[3] for d in mm]):.2e}")
-    fig_name = "single_shot.png" if args.method == "yaw-search" else f"single_shot_{args.method}.png"
+    fig_name = ("single_shot.png" if args.method == "yaw-search" else
+                f"single_shot_{args.method}.png")
+    if args.detector != "geometric":
+        fig_name = fig_name.replace(".png", f"_{args.detector}_detector.png")
     figure(results, ROOT / "figures" / fig_name)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

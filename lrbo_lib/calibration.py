@@ -33,8 +33,10 @@ __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calib
 #: search (default), the learned matcher, and the classical baselines of
 #: benchmarks/registration.py (FPFH + RANSAC + ICP, FGR + ICP, plain ICP).
 METHODS = ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
-#: Base detectors :func:`calibrate_capture` accepts.
-DETECTORS = ("geometric",)
+#: Base detectors :func:`calibrate_capture` accepts: the geometric circle detector
+#: (support planes + base-radius circles, :mod:`lrbo_lib.detection`) and the learned one
+#: (segmentation network + model box fit, :mod:`lrbo_lib.learned_detection`).
+DETECTORS = ("geometric", "learned")
 
 
 @dataclass
@@ -53,6 +55,9 @@ class CalibrationConfig:
     max_axis_tilt_deg: float = 5.0
     max_plane_offset_m: float = 0.02
     cross_check: bool = True
+    #: when a method without the axis constraint fails a gate, also refine the
+    #: axis-constrained answer and report the better fit (the result stays flagged)
+    fallback: bool = True
     final_trim_m: float = 0.01
     icp_final: tuple = ((0.006, 30), (0.003, 30))
     final_max_points: int = 8000
@@ -125,6 +130,24 @@ def _failed(capture, reason, timing, **quality):
     return CalibrationResult(capture.mode, nan, nan, q, timing)
 
 
+def _detect_learned(capture, roi_radius_m, roi_height_m):
+    """The learned detector's boxes as detection candidates (axis foot, plane normal, ROI)."""
+    from .detection import BaseCandidate, DetectionResult
+    from .learned_detection import detect_base_learned
+
+    t0 = time.perf_counter()
+    res = detect_base_learned(capture.points_cam, capture.robot)
+    if not res.ok:
+        return DetectionResult(False, res.reason, time_s=time.perf_counter() - t0)
+    cands = [BaseCandidate(d.centre_cam, d.normal_cam, np.zeros(0, np.int64), d.score, 0)
+             for d in res.detections if d.score >= 0.5 * res.best.score]
+    for c, roi in zip(cands, detect_rois(capture.points_cam, cands, roi_radius_m,
+                                         roi_height_m)):
+        c.roi_index = roi
+    return DetectionResult(True, "", cands, [d.plane for d in res.detections[:len(cands)]],
+                           time.perf_counter() - t0)
+
+
 def calibrate_capture(capture, config: CalibrationConfig | None = None) -> CalibrationResult:
     """Calibrate from one capture (see :class:`lrbo_lib.capture.Capture`).
 
@@ -144,10 +167,14 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     timing["model"] = time.perf_counter() - t0
     t = time.perf_counter()
     profile = _radius_profile(robot, capture.joints_rad)
-    det = detect_base_geometric(capture.points_cam, radius_profile_m=profile,
-                                roi_radius_m=float(radial.max()) + 0.03,
-                                roi_height_m=float(model[:, 2].max()) + 0.03,
-                                max_candidates=8)
+    if cfg.detector == "learned":
+        det = _detect_learned(capture, float(radial.max()) + 0.03,
+                              float(model[:, 2].max()) + 0.03)
+    else:
+        det = detect_base_geometric(capture.points_cam, radius_profile_m=profile,
+                                    roi_radius_m=float(radial.max()) + 0.03,
+                                    roi_height_m=float(model[:, 2].max()) + 0.03,
+                                    max_candidates=8)
     timing["detection"] = time.perf_counter() - t
     if not det.ok:
         return _failed(capture, det.reason, timing, n_roi_points=0)
@@ -165,7 +192,7 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
         timing["registration"] = time.perf_counter() - t
         return _failed(capture, f"too few points on the base (< {cfg.min_roi_points})", timing,
                        n_roi_points=int(max(len(c.roi_index) for c in det.candidates)))
-    if cfg.method == "yaw-search":
+    def axis_search():
         # each circle is either the base itself or the shoulder-lift housing, which
         # looks like a base-sized cylinder from many viewpoints (see registration.py)
         off = robot.link_transforms(robot.reference_q(capture.joints_rad))["upper_arm_link"]
@@ -175,63 +202,106 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
         hyps += [(P[w], c.centre_cam, c.normal_cam, off) for c, w in zip(housing, wide)]
         reg = register_yaw_search(hyps, model, normals)
         if reg.candidate < len(cands):
-            cand = cands[reg.candidate]
-        else:
-            c = housing[reg.candidate - len(cands)]
-            cand = type(c)(c.centre_cam, c.normal_cam, wide[reg.candidate - len(cands)],
-                           c.score, c.n_band_points)
+            return reg, cands[reg.candidate]
+        c = housing[reg.candidate - len(cands)]
+        return reg, type(c)(c.centre_cam, c.normal_cam, wide[reg.candidate - len(cands)],
+                            c.score, c.n_band_points)
+
+    if cfg.method == "yaw-search":
+        reg, cand = axis_search()
     else:
         from .registration import PAIR_METHODS
 
         pair_name = {"learned": "learned+icp", "fpfh-ransac": "fpfh-ransac+icp",
                      "fgr-fpfh": "fgr-fpfh+icp", "icp": "icp"}[cfg.method]
 
-        def register(pts):  # camera-frame ROI: the sensor is at the origin
+        def register(pts, c):  # camera-frame ROI: the sensor is at the origin
+            if cfg.method == "learned":
+                from .learned_registration import register_learned
+
+                # the detected support plane rules out upside-down fits
+                return register_learned(pts, model, normals, up_src=c.normal_cam)
             return PAIR_METHODS[pair_name](pts, model, normals, np.zeros(3))
-        if cfg.method == "learned":
-            cands = cands[: cfg.learned_candidates]
+        pool = cands[: cfg.learned_candidates] if cfg.method == "learned" else cands
         best = None
-        for c in cands:
-            r = register(P[c.roi_index])
+        for c in pool:
+            r = register(P[c.roi_index], c)
             if best is None or r.fitness * r.overlap > best[0].fitness * best[0].overlap:
                 best = (r, c)
         reg, cand = best
     timing["registration"] = time.perf_counter() - t
     # final refinement on the points that belong to the aligned model
     t = time.perf_counter()
-    roi_all = P[cand.roi_index]
     from scipy.spatial import cKDTree
 
     tree = cKDTree(model)
-    T_base_cam = invert_transform(reg.T_cam_base)
-    d, _ = tree.query(roi_all @ T_base_cam[:3, :3].T + T_base_cam[:3, 3],
-                      distance_upper_bound=cfg.final_trim_m)
-    keep = np.isfinite(d)
-    roi_idx = cand.roi_index[keep]
-    fine, _ = voxel_down(P[roi_idx], 0.002)
-    if len(fine) > cfg.final_max_points:  # deterministic stride subsample
-        fine = fine[:: int(np.ceil(len(fine) / cfg.final_max_points))]
-    T_cam_base = refine_icp(fine, model, normals, reg.T_cam_base, schedule=cfg.icp_final[:-1],
-                            tree=tree, max_points=len(fine))
-    n_plane = 0
-    if cfg.use_support_plane:
-        # the base stands on its mounting surface (base z = 0): a large, well-measured
-        # plane that pins the two tilt angles and the height far better than the base
-        plane_idx, _ = support_plane_points(P, det.planes, T_cam_base,
-                                            radius_m=cfg.support_radius_m)
-        if len(plane_idx) >= 200:
-            table = P[plane_idx]
-            if len(table) > cfg.support_max_points:
-                table = table[:: int(np.ceil(len(table) / cfg.support_max_points))]
-            tm, tn = support_plane_model(cfg.support_radius_m)
-            T_cam_base = refine_icp(np.vstack([fine, table]), np.vstack([model, tm]),
-                                    np.vstack([normals, tn]), T_cam_base,
-                                    schedule=cfg.icp_final[-1:],
-                                    max_points=len(fine) + len(table))
-            n_plane = len(table)
-    if not n_plane:
-        T_cam_base = refine_icp(fine, model, normals, T_cam_base, schedule=cfg.icp_final[-1:],
-                                tree=tree, max_points=len(fine))
+
+    def finalise(T_init, cand):
+        T_base_cam = invert_transform(T_init)
+        d, _ = tree.query(P[cand.roi_index] @ T_base_cam[:3, :3].T + T_base_cam[:3, 3],
+                          distance_upper_bound=cfg.final_trim_m)
+        roi_idx = cand.roi_index[np.isfinite(d)]
+        fine, _ = voxel_down(P[roi_idx], 0.002)
+        if len(fine) > cfg.final_max_points:  # deterministic stride subsample
+            fine = fine[:: int(np.ceil(len(fine) / cfg.final_max_points))]
+        T = refine_icp(fine, model, normals, T_init, schedule=cfg.icp_final[:-1],
+                       tree=tree, max_points=len(fine))
+        n_plane = 0
+        if cfg.use_support_plane:
+            # the base stands on its mounting surface (base z = 0): a large, well-measured
+            # plane that pins the two tilt angles and the height far better than the base
+            plane_idx, _ = support_plane_points(P, det.planes, T, radius_m=cfg.support_radius_m)
+            if len(plane_idx) >= 200:
+                table = P[plane_idx]
+                if len(table) > cfg.support_max_points:
+                    table = table[:: int(np.ceil(len(table) / cfg.support_max_points))]
+                tm, tn = support_plane_model(cfg.support_radius_m)
+                T = refine_icp(np.vstack([fine, table]), np.vstack([model, tm]),
+                               np.vstack([normals, tn]), T, schedule=cfg.icp_final[-1:],
+                               max_points=len(fine) + len(table))
+                n_plane = len(table)
+        if not n_plane:
+            T = refine_icp(fine, model, normals, T, schedule=cfg.icp_final[-1:],
+                           tree=tree, max_points=len(fine))
+        return T, roi_idx, fine, n_plane
+
+    T_cam_base, roi_idx, fine, n_plane = finalise(reg.T_cam_base, cand)
+    gate_reasons, gate_quality = [], {}
+    if cfg.method != "yaw-search":
+        # methods without the axis constraint can fit the model upside down or on
+        # other geometry: the registered base must stand on the detected support plane
+        n = np.asarray(cand.normal_cam, dtype=np.float64)
+        tilt = float(np.degrees(np.arccos(np.clip(T_cam_base[:3, 2] @ n, -1.0, 1.0))))
+        offset = float((T_cam_base[:3, 3] - np.asarray(cand.centre_cam)) @ n)
+        gate_quality["axis_tilt_deg"] = round(tilt, 2)
+        check = None
+        if tilt > cfg.max_axis_tilt_deg or abs(offset) > cfg.max_plane_offset_m:
+            gate_reasons.append(f"registered base does not stand on the detected support plane "
+                                f"(axis tilt {tilt:.1f} deg, height offset {1000 * offset:.0f} mm)")
+        elif cfg.cross_check:
+            # an independent answer: lrbo's axis-constrained search on the same detections
+            check = axis_search()
+            d_rot = float(rotation_error_deg(check[0].T_cam_base, T_cam_base))
+            d_t = float(np.linalg.norm(check[0].T_cam_base[:3, 3] - T_cam_base[:3, 3]))
+            gate_quality["cross_check_deg"] = round(d_rot, 3)
+            if d_rot > 2.0 or d_t > 0.01:
+                gate_reasons.append(f"the axis-constrained search on the same detections "
+                                    f"disagrees ({d_rot:.1f} deg, {1000 * d_t:.0f} mm): "
+                                    "ambiguous fit")
+        if gate_reasons and cfg.fallback:
+            # keep whichever answer fits the model better; it stays flagged
+            check = check or axis_search()
+            alt = finalise(check[0].T_cam_base, check[1])
+            q1 = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
+            q2 = alignment_quality(alt[2], model, normals, alt[0], inlier_m=0.005, tree=tree)
+            if q2["fitness"] * q2["overlap"] > q1["fitness"] * q1["overlap"]:
+                T_cam_base, roi_idx, fine, n_plane = alt
+                reg, cand = check
+                gate_quality["reported"] = "axis-constrained"
+            else:
+                gate_quality["reported"] = cfg.method
+            gate_reasons.append(f"reporting the better-fitting answer "
+                                f"({gate_quality['reported']})")
     qa = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
     timing["refine"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0
@@ -240,7 +310,7 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
                "n_roi_points": int(len(roi_idx)), "yaw_margin": round(reg.yaw_margin, 4),
                "n_support_plane_points": int(n_plane),
                "detection_score": round(cand.score, 3), "n_candidates": len(det.candidates),
-               "method": cfg.method, "detector": cfg.detector}
+               "method": cfg.method, "detector": cfg.detector, **gate_quality}
     reasons = []
     if len(roi_idx) < cfg.min_roi_points:
         reasons.append(f"too few base points ({len(roi_idx)} < {cfg.min_roi_points})")
@@ -259,26 +329,7 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
                        "expected camera-position error above 5 mm, move the camera closer")
     if cfg.method == "yaw-search" and reg.yaw_margin < cfg.min_yaw_margin:
         reasons.append(f"ambiguous yaw (margin {reg.yaw_margin:.3f} < {cfg.min_yaw_margin})")
-    if cfg.method != "yaw-search":
-        # methods without the axis constraint can fit the model upside down or on
-        # other geometry: the registered base must stand on the detected support plane
-        n = np.asarray(cand.normal_cam, dtype=np.float64)
-        tilt = float(np.degrees(np.arccos(np.clip(T_cam_base[:3, 2] @ n, -1.0, 1.0))))
-        offset = float((T_cam_base[:3, 3] - np.asarray(cand.centre_cam)) @ n)
-        quality["axis_tilt_deg"] = round(tilt, 2)
-        if tilt > cfg.max_axis_tilt_deg or abs(offset) > cfg.max_plane_offset_m:
-            reasons.append(f"registered base does not stand on the detected support plane "
-                           f"(axis tilt {tilt:.1f} deg, height offset {1000 * offset:.0f} mm)")
-        elif cfg.cross_check:
-            # an independent answer: the axis-constrained yaw search on the same ROI
-            check = register_yaw_search([(P[cand.roi_index], cand.centre_cam, cand.normal_cam)],
-                                        model, normals)
-            d_rot = float(rotation_error_deg(check.T_cam_base, T_cam_base))
-            d_t = float(np.linalg.norm(check.T_cam_base[:3, 3] - T_cam_base[:3, 3]))
-            quality["cross_check_deg"] = round(d_rot, 3)
-            if d_rot > 2.0 or d_t > 0.01:
-                reasons.append(f"the axis-constrained search on the same ROI disagrees "
-                               f"({d_rot:.1f} deg, {1000 * d_t:.0f} mm): ambiguous fit")
+    reasons += gate_reasons
     quality["ok"] = not reasons
     quality["reason"] = "; ".join(reasons)
     X = hand_eye_from_base_pose(capture.mode, T_cam_base, capture.T_base_flange())

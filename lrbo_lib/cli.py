@@ -465,6 +465,51 @@ def cmd_train(args) -> int:
     return EXIT_OK
 
 
+def cmd_train_detection(args) -> int:
+    from tqdm import tqdm
+
+    from .learned_detection import DEFAULT_DET_WEIGHTS, train_detection
+
+    def progress(it, total, desc):
+        return tqdm(it, total=total, desc=desc, file=sys.stderr)
+
+    figs = Path(args.figures)
+    figs.mkdir(parents=True, exist_ok=True)
+    log_path = figs / "detection_training_log.jsonl"
+    out = Path(args.out or DEFAULT_DET_WEIGHTS)
+    t0 = time.perf_counter()
+    hist = train_detection(args.data, out, epochs=args.epochs, seed=args.seed,
+                           max_scenes=args.max_scenes, log_path=log_path, progress=progress,
+                           time_budget_s=args.time_budget_min * 60.0
+                           if args.time_budget_min else None)
+    _detection_training_figure(hist, figs / "detection_training.png")
+    last = hist[-1]
+    print(f"trained {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on SIMULATED data: "
+          f"loss {last['loss']:.3f}, test-split base-point IoU {last['val_point_iou']:.3f} "
+          f"(precision {last['val_precision']:.3f}, recall {last['val_recall']:.3f})")
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB), {log_path} and "
+          f"{figs / 'detection_training.png'}")
+    return EXIT_OK
+
+
+def _detection_training_figure(hist, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    ep = [h["epoch"] for h in hist]
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    a, b = fig.subplots(1, 2)
+    a.plot(ep, [h["loss"] for h in hist], "o-")
+    a.set(xlabel="epoch", ylabel="weighted BCE", title="training loss (simulated data)")
+    for key, mk in (("val_point_iou", "o-"), ("val_precision", "s-"), ("val_recall", "^-")):
+        b.plot(ep, [h[key] for h in hist], mk, label=key.replace("val_", "base-point "))
+    b.set(xlabel="epoch", ylim=(0, 1), title="test split, 60 scenes (simulated)")
+    b.legend()
+    fig.savefig(path, dpi=110)
+
+
 def _training_figure(hist, path):
     import matplotlib
 
@@ -574,6 +619,18 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--figures", default="figures", metavar="DIR",
                    help="where the training log and curve go (default figures)")
     t.set_defaults(func=cmd_train)
+    td = tsub.add_parser("detection", help="the learned base detector (CPU)")
+    td.add_argument("--data", required=True, metavar="DIR", help="'lrbo dataset detection' output")
+    td.add_argument("--epochs", type=int, default=30)
+    td.add_argument("--seed", type=int, default=0)
+    td.add_argument("--max-scenes", type=int, default=0, help="use at most N training scenes")
+    td.add_argument("--time-budget-min", type=float, default=0,
+                    help="stop after the epoch that passes this many minutes (0: none)")
+    td.add_argument("--out", metavar="FILE", help="weights file (default "
+                    "data/models/detection_ur5e.pt)")
+    td.add_argument("--figures", default="figures", metavar="DIR",
+                    help="where the training log and curve go (default figures)")
+    td.set_defaults(func=cmd_train_detection)
 
     i = sub.add_parser("info", help="library versions and known robots")
     i.set_defaults(func=cmd_info)

@@ -317,12 +317,18 @@ def _kabsch(A, B, w=None):
 def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0, 0.0, 0.0),
                      weights=None, n_corr: int = 512, n_hyp: int = 2000, top_k: int = 3,
                      inlier_m=0.02,
-                     n_refine: int = 5, seed: int = 0, refine: bool = True):
+                     n_refine: int = 5, seed: int = 0, refine: bool = True,
+                     up_src=None, max_tilt_deg: float = 20.0):
     """Register a partial base scan to the model with the learned matcher (+ ICP).
 
     Returns a :class:`lrbo_lib.registration.RegistrationResult` (``T_cam_base`` maps
     model/base points into the source frame). ``sensor_origin``: camera centre in the
     source frame (the origin for a camera-frame ROI).
+
+    ``up_src``: optional unit normal of the support plane in the source frame (e.g. the
+    detector's ``normal_cam``). The base stands on that plane, so RANSAC hypotheses whose
+    base z axis is more than ``max_tilt_deg`` from it (an upside-down or toppled fit of
+    the nearly symmetric base) are dropped before ICP; if none survive, all are kept.
     """
     torch = _torch()
     from .detection import voxel_down
@@ -359,6 +365,13 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
     moved = np.einsum("hij,nj->hni", R, A) + t[:, None, :]
     score = ((np.linalg.norm(moved - B[None], axis=2) < inlier_m) * w[None]).sum(1)
     order = np.argsort(-score)
+    if up_src is not None:
+        up = np.asarray(up_src, np.float64)
+        up = up / np.linalg.norm(up)
+        # R maps source -> base; the base z axis in the source frame is R[2, :]
+        upright = R[:, 2, :] @ up > np.cos(np.radians(max_tilt_deg))
+        if upright.any():
+            order = order[upright[order]]
     fine, _ = voxel_down(np.asarray(points_src, np.float64), 0.003)
     tree = cKDTree(model_base)
     best = None

@@ -26,7 +26,8 @@ from .transforms import check_transform, rotation_error_deg
 
 __all__ = ["rmse_rotation", "rmse_translation", "rre_deg", "rte_m", "euler_zyx_deg",
            "re_deg", "overlap_ratio", "registration_metrics", "SUCCESS_LOOSE",
-           "SUCCESS_STRICT", "is_success", "evaluate_registration", "summarise_registration"]
+           "SUCCESS_STRICT", "is_success", "evaluate_registration", "summarise_registration",
+           "evaluate_detection", "summarise_detection", "VISIBLE_BASE_POINTS"]
 
 #: (max RRE degrees, max RTE metres)
 SUCCESS_LOOSE = (5.0, 0.05)
@@ -180,3 +181,61 @@ def summarise_registration(rows):
     table["strict success (1 deg, 5 mm)"] = g["success_strict"].mean()
     table["N"] = g.size()
     return table
+
+
+#: a detection scene "shows the base" when at least this many base/shoulder points were
+#: rendered (the recall and IoU statistics are stated on these scenes)
+VISIBLE_BASE_POINTS = 500
+
+
+def evaluate_detection(scenes, detectors=("learned", "geometric"), *, progress=None):
+    """Run base detectors on detection scenes; one row per (scene, detector), a DataFrame.
+
+    ``scenes``: a :class:`lrbo_lib.scenes.DetectionSplit` (or any sequence of
+    :class:`~lrbo_lib.scenes.DetectionScene`). Columns: scene, kind, mode, has_robot,
+    visible (>= VISIBLE_BASE_POINTS base points), detector, ok, score, iou (exact 3D IoU
+    with the label box; 0 when nothing was detected), time_s, reason.
+    """
+    import pandas as pd
+
+    from .boxes import box_iou_3d
+    from .learned_detection import detect_base_learned, detect_box_geometric
+
+    run = {"learned": lambda s: detect_base_learned(s.points_cam),
+           "geometric": lambda s: detect_box_geometric(s.points_cam, s.joints_rad)}
+    bad = [d for d in detectors if d not in run]
+    if bad:
+        raise ValueError(f"unknown detector(s) {bad}; choose from {list(run)}")
+    rows = []
+    it = progress(range(len(scenes)), total=len(scenes), desc="scenes") if progress else \
+        range(len(scenes))
+    for i in it:
+        s = scenes[i]
+        for name in detectors:
+            r = run[name](s)
+            best = r.best
+            iou = box_iou_3d(best.box, s.box) if (r.ok and s.box is not None) else 0.0
+            rows.append({"scene": s.index, "kind": s.kind, "mode": s.mode,
+                         "has_robot": s.has_robot,
+                         "visible": bool(s.has_robot and s.n_base_points >= VISIBLE_BASE_POINTS),
+                         "detector": name, "ok": bool(r.ok),
+                         "score": float(best.score) if best is not None else 0.0,
+                         "iou": float(iou), "time_s": float(r.time_s), "reason": r.reason})
+    return pd.DataFrame(rows)
+
+
+def summarise_detection(rows):
+    """The paper's detection table per detector: score and 3D IoU (mean, SD, N) on scenes
+    with a visible base, recall (IoU > 0.5), false detections on robot-free scenes, time."""
+    import pandas as pd
+
+    out = {}
+    for name, g in rows.groupby("detector", sort=False):
+        vis, empty = g[g["visible"]], g[~g["has_robot"]]
+        out[name] = {"score mean": vis["score"].mean(), "score SD": vis["score"].std(ddof=0),
+                     "IoU mean": vis["iou"].mean(), "IoU SD": vis["iou"].std(ddof=0),
+                     "N": len(vis), "recall@0.5": (vis["iou"] > 0.5).mean(),
+                     "N no robot": len(empty),
+                     "false detections": (empty["ok"].mean() if len(empty) else float("nan")),
+                     "median t (s)": g["time_s"].median()}
+    return pd.DataFrame(out).T

@@ -124,11 +124,11 @@ def _eye_in_hand_forward(robot, rng, T_flange_cam, max_tries=20000):
     raise RuntimeError("no eye-in-hand pose looking at the base found")
 
 
-def _render_scene(robot, rng, kind, mode):
+def _render_scene(robot, rng, kind, mode, tries=40):
     from .simulation import (LABELS, Scene, _near_mask, build_scene, random_flange_camera_mount,
                              render, sample_eye_to_hand)
 
-    for _ in range(20):
+    for _ in range(tries):
         if mode == "eye-in-hand":
             q, T_base_cam = _eye_in_hand_forward(robot, rng, random_flange_camera_mount(rng))
         else:
@@ -155,7 +155,7 @@ def _render_scene(robot, rng, kind, mode):
         if kind != "empty" and n_base < 50:
             continue
         return q, T_base_cam, scan, n_base, [n for n in scene.names if n]
-    raise RuntimeError("no usable viewpoint in 20 tries")
+    raise RuntimeError(f"no usable {kind} {mode} viewpoint in {tries} tries")
 
 
 def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "ur5e",
@@ -192,7 +192,11 @@ def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "u
         rng = np.random.default_rng([seed, 0, i])
         kind = str(rng.choice(list(kinds), p=p / p.sum()))
         mode = "eye-in-hand" if i % 2 == 0 and kind != "paper6" else "eye-to-hand"
-        q, T_base_cam, scan, n_base, names = _render_scene(model, rng, kind, mode)
+        try:
+            q, T_base_cam, scan, n_base, names = _render_scene(model, rng, kind, mode)
+        except RuntimeError:  # a rare unusable draw (e.g. a fixed pose hiding the base)
+            kind = "cell"
+            q, T_base_cam, scan, n_base, names = _render_scene(model, rng, kind, mode)
         T_cam_base = invert_transform(T_base_cam)
         has_robot = kind != "empty"
         labels_img = np.full(scan.depth_m.shape, -1, np.int8)

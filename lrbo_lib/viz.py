@@ -28,7 +28,8 @@ import pyvista as pv  # noqa: E402
 
 __all__ = ["jupyter_backend", "set_backend", "scene_plotter", "result_plotter",
            "registration_plotter", "registration_error_figure",
-           "add_layer_toggles", "depth_image_figure", "screenshot", "LAYERS"]
+           "add_layer_toggles", "depth_image_figure", "screenshot", "LAYERS",
+           "detection_plotter", "iou_figure", "detection_summary_figure"]
 
 #: Layer name -> (colour, default legend text). Actor names are these keys.
 LAYERS = {"scan": ("darkgray", "scan"), "roi": ("limegreen", "ROI (base)"),
@@ -274,6 +275,117 @@ def registration_error_figure(rows, *, title="registration errors (simulated tes
         if col != "or":
             ax.set_yscale("log")
     fig.suptitle(title + " - lower RRE/RTE and higher OR are better")
+    return fig
+
+
+def _box_lines(box):
+    from .boxes import _EDGES, box_corners
+
+    c = box_corners(box)
+    lines = np.hstack([np.full((len(_EDGES), 1), 2), _EDGES]).ravel()
+    return pv.PolyData(c, lines=lines)
+
+
+def detection_plotter(points_cam, detection=None, *, box_true=None, title=None,
+                      window_size=(900, 650), off_screen=None) -> pv.Plotter:
+    """The raw cloud (grey), the detected base ROI (green) and box, the true box (orange).
+
+    Parameters
+    ----------
+    points_cam : (N, 3) metres, camera frame
+    detection : :class:`lrbo_lib.learned_detection.BoxDetection`, optional; its best box
+        is drawn (green wire, actor ``"box"``) with its ROI points (``"roi"``) and score.
+    box_true : :class:`lrbo_lib.boxes.OrientedBox`, optional; the label (``"box_true"``).
+    """
+    if off_screen is None:
+        off_screen = (_backend or set_backend()) == "static"
+    P = np.asarray(points_cam, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"points_cam must have shape (N, 3), got {P.shape}")
+    pl = pv.Plotter(off_screen=off_screen, window_size=list(window_size),
+                    notebook=(not off_screen and _in_jupyter_kernel()) or None)
+    pl.set_background("white")
+    pl.add_points(P[:: max(1, len(P) // 150_000)], color=LAYERS["scan"][0], point_size=2,
+                  name="scan", label="scan")
+    roi = None
+    best = detection.best if detection is not None else None
+    if best is not None and detection.ok:
+        roi = best.roi_index
+        pl.add_points(P[roi], color=LAYERS["roi"][0], point_size=3, name="roi",
+                      label=f"detected base (score {best.score:.2f})")
+        pl.add_mesh(_box_lines(best.box), color="green", line_width=4, name="box")
+    if box_true is not None:
+        pl.add_mesh(_box_lines(box_true), color=LAYERS["model"][0], line_width=3,
+                    name="box_true", label="true box (simulated label)")
+    msg = title or ""
+    if detection is not None and not detection.ok:
+        msg = (msg + "  " if msg else "") + detection.reason
+    if msg:
+        pl.add_text(msg, position="upper_left", font_size=11, color="black", name="title")
+    pl.add_legend(bcolor="white", face="circle", size=(0.3, 0.15), name="legend")
+    _set_view(pl, P, roi, {"cam": np.eye(4)})
+    return pl
+
+
+def iou_figure(box_a, box_b, *, title="3D IoU of two oriented boxes"):
+    """Illustrate 3D IoU: both boxes in 3D, and IoU against yaw and offset errors."""
+    from matplotlib.figure import Figure
+
+    from .boxes import OrientedBox, _EDGES, box_corners, box_iou_3d
+    from .transforms import make_transform
+
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    ax = fig.add_subplot(1, 3, 1, projection="3d")
+    for box, col, lab in ((box_a, "tab:green", "A"), (box_b, "tab:orange", "B")):
+        c = box_corners(box)
+        for i, j in _EDGES:
+            ax.plot(*c[[i, j]].T, color=col)
+        ax.text(*box.centre, lab, color=col)
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)",
+           title=f"IoU(A, B) = {box_iou_3d(box_a, box_b):.3f}")
+    ax.set_box_aspect(np.ptp(np.vstack([box_corners(box_a), box_corners(box_b)]), axis=0))
+    yaw = np.linspace(0, 45, 46)
+    ious = []
+    for y in yaw:
+        c, s_ = np.cos(np.radians(y)), np.sin(np.radians(y))
+        R = box_a.T_cam_box[:3, :3] @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]])
+        ious.append(box_iou_3d(box_a, OrientedBox(make_transform(R, box_a.centre),
+                                                   box_a.size_m)))
+    b = fig.add_subplot(1, 3, 2)
+    b.plot(yaw, ious)
+    b.set(xlabel="yaw error about the box z axis (deg)", ylabel="3D IoU", ylim=(0, 1.02),
+          title="same box, turned")
+    off = np.linspace(0, 0.05, 51)
+    b2 = fig.add_subplot(1, 3, 3)
+    for k, name in enumerate("xyz"):
+        v = [box_iou_3d(box_a, OrientedBox(box_a.T_cam_box @ make_transform(
+            t=np.eye(3)[k] * o), box_a.size_m)) for o in off]
+        b2.plot(1000 * off, v, label=f"shift along box {name} ({1000 * box_a.size_m[k]:.0f} mm)")
+    b2.axhline(0.9, color="grey", ls=":", lw=1)
+    b2.set(xlabel="centre offset (mm)", ylabel="3D IoU", ylim=(0, 1.02), title="same box, shifted")
+    b2.legend(fontsize=8)
+    fig.suptitle(title)
+    return fig
+
+
+def detection_summary_figure(rows, *, title="base detection (simulated test scenes)"):
+    """IoU and score histograms per detector from :func:`lrbo_lib.metrics.evaluate_detection`."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 3.8), layout="constrained")
+    a, b = fig.subplots(1, 2)
+    bins = np.linspace(0, 1, 41)
+    for name, g in rows.groupby("detector", sort=False):
+        vis = g[g["visible"]]
+        a.hist(vis["iou"], bins=bins, alpha=0.55, label=f"{name} (N={len(vis)})")
+        b.hist(vis["score"], bins=bins, alpha=0.45, label=f"{name}: base visible")
+        b.hist(g[~g["has_robot"]]["score"], bins=bins, histtype="step", lw=2,
+               label=f"{name}: no robot")
+    a.set(xlabel="3D IoU with the true box", ylabel="scenes", title="3D IoU, base visible")
+    a.legend()
+    b.set(xlabel="score", ylabel="scenes", title="scores")
+    b.legend(fontsize=7)
+    fig.suptitle(title)
     return fig
 
 
