@@ -315,7 +315,7 @@ def _kabsch(A, B, w=None):
 
 
 def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0, 0.0, 0.0),
-                     weights=None, n_corr: int = 512, n_hyp: int = 2000, top_k: int = 3,
+                     weights=None, n_corr: int = 1024, n_hyp: int = 2000, top_k: int = 5,
                      inlier_m=0.02,
                      n_refine: int = 5, seed: int = 0, refine: bool = True,
                      up_src=None, max_tilt_deg: float = 20.0):
@@ -362,16 +362,24 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
     if len(tri) == 0:
         tri = cand[:n_hyp]
     R, t = _kabsch(A[tri], B[tri])
-    moved = np.einsum("hij,nj->hni", R, A) + t[:, None, :]
-    score = ((np.linalg.norm(moved - B[None], axis=2) < inlier_m) * w[None]).sum(1)
-    order = np.argsort(-score)
+    # score every hypothesis on a quarter of the correspondences, the best 256 on all
+    sub = np.argsort(-w)[: max(64, len(w) // 4)]
+    moved = np.einsum("hij,nj->hni", R, A[sub]) + t[:, None, :]
+    pre = ((np.sum((moved - B[sub][None]) ** 2, axis=2) < inlier_m ** 2) * w[sub][None]).sum(1)
     if up_src is not None:
         up = np.asarray(up_src, np.float64)
         up = up / np.linalg.norm(up)
         # R maps source -> base; the base z axis in the source frame is R[2, :]
         upright = R[:, 2, :] @ up > np.cos(np.radians(max_tilt_deg))
         if upright.any():
-            order = order[upright[order]]
+            pre = np.where(upright, pre, -1.0)
+    keep = np.argsort(-pre)[:256]
+    R, t = R[keep], t[keep]
+    moved = np.einsum("hij,nj->hni", R, A) + t[:, None, :]
+    score = ((np.sum((moved - B[None]) ** 2, axis=2) < inlier_m ** 2) * w[None]).sum(1)
+    order = np.argsort(-score)
+    if up_src is not None and upright.any():
+        order = order[upright[keep][order]]
     fine, _ = voxel_down(np.asarray(points_src, np.float64), 0.003)
     tree = cKDTree(model_base)
     best = None
@@ -387,7 +395,7 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
         T_base_src = make_transform(Rr, tr)
         T = invert_transform(T_base_src)
         if refine:
-            T = refine_icp(fine, model_base, normals_base, T, tree=tree)
+            T = refine_icp(fine, model_base, normals_base, T, tree=tree, max_points=1500)
         Tbs = invert_transform(T)
         src = fine @ Tbs[:3, :3].T + Tbs[:3, 3]
         sc = _coverage_score(src, model_base, normals_base,
@@ -398,6 +406,9 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
         if len(picked) == n_refine:
             break
     T = best[1]
+    if refine:  # the winner gets a last ICP stage on more points
+        T = refine_icp(fine, model_base, normals_base, T, schedule=((0.004, 15),), tree=tree,
+                       max_points=3000)
     q = alignment_quality(fine, model_base, normals_base, T, inlier_m=0.005, tree=tree)
     return RegistrationResult(T, q["fitness"], q["overlap"], q["inlier_rmse_m"],
                               q["n_inliers"], float("nan"),

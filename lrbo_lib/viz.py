@@ -283,7 +283,8 @@ def _box_lines(box):
 
     c = box_corners(box)
     lines = np.hstack([np.full((len(_EDGES), 1), 2), _EDGES]).ravel()
-    return pv.PolyData(c, lines=lines)
+    # tubes, not lines: the browser (vtk.js) draws lines one pixel wide
+    return pv.PolyData(c, lines=lines).tube(radius=0.005, n_sides=8)
 
 
 def detection_plotter(points_cam, detection=None, *, box_true=None, title=None,
@@ -313,10 +314,11 @@ def detection_plotter(points_cam, detection=None, *, box_true=None, title=None,
         roi = best.roi_index
         pl.add_points(P[roi], color=LAYERS["roi"][0], point_size=3, name="roi",
                       label=f"detected base (score {best.score:.2f})")
-        pl.add_mesh(_box_lines(best.box), color="green", line_width=4, name="box")
+        pl.add_mesh(_box_lines(best.box), color="green", lighting=False, name="box")
     if box_true is not None:
-        pl.add_mesh(_box_lines(box_true), color=LAYERS["model"][0], line_width=3,
-                    name="box_true", label="true box (simulated label)")
+        pl.add_mesh(_box_lines(box_true), color=LAYERS["model"][0], lighting=False,
+                    name="box_true",
+                    label="true box (simulated label)")
     msg = title or ""
     if detection is not None and not detection.ok:
         msg = (msg + "  " if msg else "") + detection.reason
