@@ -318,12 +318,16 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
                      weights=None, n_corr: int = 1024, n_hyp: int = 2000, top_k: int = 5,
                      inlier_m=0.02,
                      n_refine: int = 5, seed: int = 0, refine: bool = True,
-                     up_src=None, max_tilt_deg: float = 20.0):
+                     up_src=None, max_tilt_deg: float = 20.0, min_fitness: float = 0.8):
     """Register a partial base scan to the model with the learned matcher (+ ICP).
 
     Returns a :class:`lrbo_lib.registration.RegistrationResult` (``T_cam_base`` maps
     model/base points into the source frame). ``sensor_origin``: camera centre in the
     source frame (the origin for a camera-frame ROI).
+
+    ``result.ok`` is False (with ``result.reason``) when fewer than ``min_fitness`` of the
+    scan points lie within 5 mm of the aligned model (on the simulated test split correct
+    alignments score about 0.95-1.0, wrong ones 0.6 or less; noisier far scans score lower).
 
     ``up_src``: optional unit normal of the support plane in the source frame (e.g. the
     detector's ``normal_cam``). The base stands on that plane, so RANSAC hypotheses whose
@@ -410,7 +414,10 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
         T = refine_icp(fine, model_base, normals_base, T, schedule=((0.004, 15),), tree=tree,
                        max_points=3000)
     q = alignment_quality(fine, model_base, normals_base, T, inlier_m=0.005, tree=tree)
+    ok = bool(q["fitness"] >= min_fitness)
     return RegistrationResult(T, q["fitness"], q["overlap"], q["inlier_rmse_m"],
                               q["n_inliers"], float("nan"),
                               "learned+icp" if refine else "learned",
-                              time.perf_counter() - t0)
+                              time.perf_counter() - t0, ok=ok,
+                              reason="" if ok else f"low fitness {q['fitness']:.2f} < "
+                              f"{min_fitness} (share of scan points within 5 mm of the model)")

@@ -47,6 +47,8 @@ class RegistrationResult:
     overlap : fraction of camera-facing model points matched by a scan point
     inlier_rmse_m : RMS distance of the inliers, metres
     yaw_margin : 1 - (runner-up score / best score) over distinct yaw hypotheses
+    ok, reason : False with the reason when the method itself distrusts the answer
+        (the learned matcher: fitness below its ``min_fitness``)
     """
 
     T_cam_base: np.ndarray
@@ -59,6 +61,8 @@ class RegistrationResult:
     time_s: float = 0.0
     hypotheses: list = field(default_factory=list)
     candidate: int = 0
+    ok: bool = True
+    reason: str = ""
 
 
 def _o3d_cloud(points, normals=None):

@@ -68,3 +68,21 @@ def test_missing_or_wrong_weights(tmp_path):
     torch.save({"format": "something"}, tmp_path / "bad.pt")
     with pytest.raises(ValueError, match="not lrbo registration weights"):
         L.load_registration_model(str(tmp_path / "bad.pt"))
+
+
+def test_shipped_weights_align_a_pair_and_flag_garbage(tiny):
+    test = load_registration_dataset(tiny, "test")
+    p = test[0]
+    r = L.register_learned(p.source_points, test.reference_points, test.reference_normals,
+                           sensor_origin=p.sensor_origin)
+    from lrbo_lib import metrics
+
+    assert r.ok and r.reason == "" and r.fitness >= 0.8
+    assert metrics.rre_deg(r.T_cam_base, p.T_src_base) < 1.0
+    assert metrics.rte_m(r.T_cam_base, p.T_src_base) < 0.005
+    # a flat patch is not the robot base: the answer must be flagged, not trusted
+    rng = np.random.default_rng(0)
+    face = np.column_stack([rng.uniform(-0.1, 0.1, 3000), rng.uniform(-0.1, 0.1, 3000),
+                            np.full(3000, 0.6)])
+    bad = L.register_learned(face, test.reference_points, test.reference_normals)
+    assert not bad.ok and "low fitness" in bad.reason
