@@ -437,23 +437,28 @@ def cmd_dataset_detection(args) -> int:
 
 
 # ------------------------------------------------------------------- train
-def cmd_train(args) -> int:
+def _training_io(args, kind, default_weights):
+    """Progress bar, figures folder, log path, weights path and time budget (s) of a training."""
     from tqdm import tqdm
-
-    from .learned_registration import DEFAULT_WEIGHTS, train_registration
 
     def progress(it, total, desc):
         return tqdm(it, total=total, desc=desc, file=sys.stderr)
 
     figs = Path(args.figures)
     figs.mkdir(parents=True, exist_ok=True)
-    log_path = figs / "registration_training_log.jsonl"
-    out = Path(args.out or DEFAULT_WEIGHTS)
+    budget = args.time_budget_min * 60.0 if args.time_budget_min else None
+    return (progress, figs, figs / f"{kind}_training_log.jsonl",
+            Path(args.out or default_weights), budget)
+
+
+def cmd_train(args) -> int:
+    from .learned_registration import DEFAULT_WEIGHTS, train_registration
+
+    progress, figs, log_path, out, budget = _training_io(args, "registration", DEFAULT_WEIGHTS)
     t0 = time.perf_counter()
     res = train_registration(args.data, out, robot=args.robot, epochs=args.epochs,
                              seed=args.seed, max_pairs=args.max_pairs, log_path=log_path,
-                             progress=progress, time_budget_s=args.time_budget_min * 60.0
-                             if args.time_budget_min else None)
+                             progress=progress, time_budget_s=budget)
     hist = res["history"]
     _training_figure(hist, figs / "registration_training.png")
     last = hist[-1]
@@ -466,22 +471,13 @@ def cmd_train(args) -> int:
 
 
 def cmd_train_detection(args) -> int:
-    from tqdm import tqdm
-
     from .learned_detection import DEFAULT_DET_WEIGHTS, train_detection
 
-    def progress(it, total, desc):
-        return tqdm(it, total=total, desc=desc, file=sys.stderr)
-
-    figs = Path(args.figures)
-    figs.mkdir(parents=True, exist_ok=True)
-    log_path = figs / "detection_training_log.jsonl"
-    out = Path(args.out or DEFAULT_DET_WEIGHTS)
+    progress, figs, log_path, out, budget = _training_io(args, "detection", DEFAULT_DET_WEIGHTS)
     t0 = time.perf_counter()
     hist = train_detection(args.data, out, epochs=args.epochs, seed=args.seed,
                            max_scenes=args.max_scenes, log_path=log_path, progress=progress,
-                           time_budget_s=args.time_budget_min * 60.0
-                           if args.time_budget_min else None)
+                           time_budget_s=budget)
     _detection_training_figure(hist, figs / "detection_training.png")
     last = hist[-1]
     print(f"trained {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on SIMULATED data: "

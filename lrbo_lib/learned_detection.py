@@ -134,7 +134,6 @@ def _torch():
         import torch
     except ImportError as e:  # pragma: no cover - torch is in environment.txt
         raise ImportError("learned detection needs torch: pip install torch==2.13.0") from e
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     return torch
 
 
@@ -166,6 +165,7 @@ def DetectionNet(dim: int = 48):
     class _Net(nn.Module):
         def __init__(self):
             super().__init__()
+            self.dim = dim
             self.pt = mlp([4, 32, dim])
             self.e1 = _Edge(dim, 64, dim)
             self.e2 = _Edge(dim, 64, dim)
@@ -586,7 +586,7 @@ def train_detection(data_dir, out_path=DEFAULT_DET_WEIGHTS, *, epochs: int = 30,
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     state = net.state_dict()
-    state["_dim"] = torch.tensor(48)
+    state["_dim"] = torch.tensor(net.dim)
     torch.save(state, out)
     _load_net.cache_clear()
     return history
