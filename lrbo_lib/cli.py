@@ -425,7 +425,8 @@ def cmd_dataset_detection(args) -> int:
     t0 = time.perf_counter()
     if not args.kitti_only:
         man = generate_detection_dataset(args.out, args.scenes, robot=args.robot, seed=args.seed,
-                                         kinds=kinds, progress=progress)
+                                         kinds=kinds, progress=progress,
+                                         workers=args.workers)
         n_empty = sum(not r["has_robot"] for r in man["scenes"])
         print(f"{man['counts']['train']} train / {man['counts']['test']} test scenes "
               f"(SIMULATED; {n_empty} without a robot) in {time.perf_counter() - t0:.1f} s")
@@ -471,20 +472,35 @@ def cmd_train(args) -> int:
 
 
 def cmd_train_detection(args) -> int:
-    from .learned_detection import DEFAULT_DET_WEIGHTS, train_detection
+    from .learned_detection import DEFAULT_DET_WEIGHTS, train_detection, train_detection_score
 
     progress, figs, log_path, out, budget = _training_io(args, "detection", DEFAULT_DET_WEIGHTS)
     t0 = time.perf_counter()
-    hist = train_detection(args.data, out, epochs=args.epochs, seed=args.seed,
-                           max_scenes=args.max_scenes, log_path=log_path, progress=progress,
-                           time_budget_s=budget)
-    _detection_training_figure(hist, figs / "detection_training.png")
-    last = hist[-1]
-    print(f"trained {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on SIMULATED data: "
-          f"loss {last['loss']:.3f}, test-split base-point IoU {last['val_point_iou']:.3f} "
-          f"(precision {last['val_precision']:.3f}, recall {last['val_recall']:.3f})")
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB), {log_path} and "
-          f"{figs / 'detection_training.png'}")
+    if args.stage in ("all", "segmentation"):
+        hist = train_detection(args.data, out, epochs=args.epochs, seed=args.seed,
+                               max_scenes=args.max_scenes, log_path=log_path,
+                               progress=progress, time_budget_s=budget)
+        _detection_training_figure(hist, figs / "detection_training.png")
+        last = hist[-1]
+        print(f"segmentation: {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on "
+              f"SIMULATED data: loss {last['loss']:.3f}, test-split base-point IoU "
+              f"{last['val_point_iou']:.3f} (precision {last['val_precision']:.3f}, "
+              f"recall {last['val_recall']:.3f})")
+        print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB), {log_path} and "
+              f"{figs / 'detection_training.png'}")
+    if args.stage in ("all", "score"):
+        t1 = time.perf_counter()
+        score_log = figs / "detection_score_training.json"
+        res = train_detection_score(args.data, out, seed=args.seed, log_path=score_log,
+                                    progress=progress)
+        last = res["history"][-1]
+        print(f"scoring head: {res['proposals']} proposals ({res['positives']} on the base) "
+              f"from the train split in {time.perf_counter() - t1:.0f} s (SIMULATED); "
+              f"proposal accuracy {last['fit_accuracy']:.3f} fitted, "
+              f"{last['holdout_accuracy']:.3f} held out; right answer on "
+              f"{100 * res['holdout_scene_accuracy']:.1f}% of {res['holdout_scenes']} "
+              f"held-out scenes")
+        print(f"wrote {res['weights']} and {score_log}")
     return EXIT_OK
 
 
@@ -595,6 +611,8 @@ def build_parser() -> argparse.ArgumentParser:
     dd.add_argument("--kinds", default="cell,distractors,paper6,empty",
                     help="scene kinds to draw from (default all four)")
     dd.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    dd.add_argument("--workers", type=int, default=1, help="render in this many processes "
+                    "(default 1; the scenes do not depend on it)")
     dd.add_argument("--kitti", metavar="DIR", help="also export the labels in KITTI's layout here")
     dd.add_argument("--kitti-only", action="store_true",
                     help="only export an existing --out dataset to --kitti")
@@ -620,6 +638,9 @@ def build_parser() -> argparse.ArgumentParser:
     td.add_argument("--epochs", type=int, default=30)
     td.add_argument("--seed", type=int, default=0)
     td.add_argument("--max-scenes", type=int, default=0, help="use at most N training scenes")
+    td.add_argument("--stage", choices=("all", "segmentation", "score"), default="all",
+                    help="train the segmentation network, then the proposal scoring head "
+                         "(default all); 'score' retrains only the head on existing weights")
     td.add_argument("--time-budget-min", type=float, default=0,
                     help="stop after the epoch that passes this many minutes (0: none)")
     td.add_argument("--out", metavar="FILE", help="weights file (default "

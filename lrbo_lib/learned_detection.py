@@ -43,7 +43,8 @@ from .transforms import check_points, make_transform
 
 __all__ = ["DetectionBox", "BoxDetection", "detect_base_learned", "detect_box_geometric",
            "fit_base_box",
-           "train_detection", "DetectionNet", "DEFAULT_DET_WEIGHTS", "prepare_points"]
+           "train_detection", "train_detection_score", "DetectionNet", "ScoreHead",
+           "SCORE_FEATURES", "DEFAULT_DET_WEIGHTS", "prepare_points"]
 
 DEFAULT_DET_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "models" / "detection_ur5e.pt"
 VOXEL_M = 0.02
@@ -60,6 +61,9 @@ class DetectionBox:
     centre_cam : (3,) base-axis foot on the support plane; normal_cam : (3,) plane normal
     plane : (4,) [n, d] with n.p + d = 0 (camera on the positive side)
     roi_index : (M,) indices into the input cloud of the points inside the box (+1 cm)
+    quality : the box fit's and the network's measures that the score is computed from
+        (model coverage overall and per part, fraction of observed points the model
+        explains, fit RMSE, range, network probabilities; see :func:`fit_base_box`)
     """
 
     box: OrientedBox
@@ -71,6 +75,7 @@ class DetectionBox:
     plane: np.ndarray
     roi_index: np.ndarray
     fit_rmse_m: float
+    quality: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -202,15 +207,16 @@ def _template(robot_name: str):
 
     The housing is the part of the upper arm within 6.2 cm of the shoulder-lift axis: a
     cylinder about that axis, the same for every θ2. Returns fine (5 mm) points and
-    normals, coarse (1.5 cm) points, and the label box at θ1 = 0.
+    normals, coarse (1.5 cm) points, the label box at θ1 = 0 and the fine points' part
+    (0 base, 1 shoulder, 2 housing).
     """
     from .detection import voxel_down
     from .robots import get_robot, reference_cloud
 
     robot = get_robot(robot_name)
     q = np.array([0.0, -np.pi / 2, 0.0, 0.0, 0.0, 0.0])
-    P, N = [], []
-    for link in ("base", "shoulder_link", "upper_arm_link"):
+    P, N, part = [], [], []
+    for k, link in enumerate(("base", "shoulder_link", "upper_arm_link")):
         p, n = reference_cloud(robot, q, spacing_m=0.005, links=(link,))
         if link == "upper_arm_link":  # the housing: within 6.2 cm of the lift axis
             T = robot.link_transforms(robot.reference_q(q))[link]
@@ -220,9 +226,10 @@ def _template(robot_name: str):
             p, n = p[keep], n[keep]
         P.append(p)
         N.append(n)
-    P, N = np.vstack(P), np.vstack(N)
+        part.append(np.full(len(p), k, np.int8))
+    P, N, part = np.vstack(P), np.vstack(N), np.concatenate(part)
     coarse, _ = voxel_down(P, 0.015)
-    return P, N, coarse, base_box(robot, q)
+    return P, N, coarse, base_box(robot, q), part
 
 
 def _plane_near(P, centre, rng, r_in=0.09, r_out=0.45):
@@ -260,15 +267,25 @@ def _rot2(yaw):
     return np.array([[c, -s], [s, c]])
 
 
-def _coverage(tmpl, tnrm, Rz, t, cam, obs_tree, tol=0.012):
-    """Fraction of the camera-facing template surface with an observed point within tol."""
+def _coverage(tmpl, tnrm, Rz, t, cam, obs_tree, tol=0.012, part=None):
+    """Fraction of the camera-facing template surface with an observed point within tol.
+
+    With ``part`` (template part ids) also returns the fraction per part (NaN for a part
+    that does not face the camera).
+    """
     R3 = np.eye(3)
     R3[:2, :2] = Rz
     tm = tmpl @ R3.T + np.array([t[0], t[1], 0.0])
     facing = np.einsum("ij,ij->i", tnrm @ R3.T, cam - tm) > 0
+    facing[1::2] = False
     if not facing.any():
-        return 0.0
-    return float(np.isfinite(obs_tree.query(tm[facing][::2], distance_upper_bound=tol)[0]).mean())
+        return 0.0 if part is None else (0.0, np.full(3, np.nan))
+    hit = np.isfinite(obs_tree.query(tm[facing], distance_upper_bound=tol)[0])
+    if part is None:
+        return float(hit.mean())
+    pf = part[facing]
+    per = np.array([hit[pf == k].mean() if (pf == k).sum() >= 10 else np.nan for k in range(3)])
+    return float(hit.mean()), per
 
 
 def _kabsch2(A, B):
@@ -280,9 +297,109 @@ def _kabsch2(A, B):
     return R, cb - R @ ca
 
 
+def _yaw_angle(A, B, w):
+    """Per batch, the 2D rotation angle and translation with B ~ R A + t (weights w).
+
+    A, B : (Y, M, 2), w : (Y, M) 0/1; returns (Y,) angles, (Y, 2) translations.
+    """
+    sw = np.maximum(w.sum(1), 1e-9)[:, None]
+    ca = np.einsum("ym,ymi->yi", w, A) / sw
+    cb = np.einsum("ym,ymi->yi", w, B) / sw
+    a, b = A - ca[:, None], B - cb[:, None]
+    c = np.einsum("ym,ym->y", w, a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1])
+    s = np.einsum("ym,ym->y", w, a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
+    ang = np.arctan2(s, c)
+    R = np.stack([np.stack([np.cos(ang), -np.sin(ang)], -1),
+                  np.stack([np.sin(ang), np.cos(ang)], -1)], -2)
+    return ang, cb - np.einsum("yij,yj->yi", R, ca)
+
+
+def _to_template(obs, yaw, t):
+    """Observed plane-frame points (M, 3) into the template frame for each (yaw, t): (Y, M, 3)."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    dx, dy = obs[None, :, 0] - t[:, None, 0], obs[None, :, 1] - t[:, None, 1]
+    # R^T (o - t) with R = [[c, -s], [s, c]]
+    return np.stack([c * dx + s * dy, -s * dx + c * dy,
+                     np.broadcast_to(obs[None, :, 2], dx.shape)], -1)
+
+
+STEP_M = 0.05
+
+
+def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=4):
+    """(x, y, yaw) of the template on the observed plane-frame points ``obs``.
+
+    Stage 1: point-to-point ICP on the coarse template from ``n_yaw`` starting yaws, all
+    starts in one batch. Stage 2: point-to-plane ICP on the fine template from the best
+    ``n_fine`` distinct starts, batched. The winner maximises (observed points explained)
+    x (camera-facing model surface seen). Returns yaw, t (2,), rmse, coverage, frac.
+    """
+    oc = obs[:: max(1, len(obs) // 200)]
+    tree_c = cKDTree(coarse)
+    # starts: n_yaw yaws x the guess and four points 5 cm around it (a guess a few cm off
+    # the axis otherwise settles with the model half a radius away)
+    off = np.array([[0.0, 0.0], [STEP_M, 0.0], [-STEP_M, 0.0], [0.0, STEP_M], [0.0, -STEP_M]])
+    yaw = np.repeat(np.linspace(0, 2 * np.pi, n_yaw, endpoint=False), len(off))
+    t = np.tile(off, (n_yaw, 1))
+    n_yaw = len(yaw)
+    for tol in (0.05, 0.04, 0.03, 0.02, 0.02):
+        o = _to_template(oc, yaw, t)
+        dist, j = tree_c.query(o.reshape(-1, 3), distance_upper_bound=tol)
+        w = np.isfinite(dist).reshape(n_yaw, -1).astype(np.float64)
+        j = np.minimum(j, len(coarse) - 1).reshape(n_yaw, -1)
+        new_yaw, new_t = _yaw_angle(coarse[j, :2], np.broadcast_to(oc[None, :, :2], o[..., :2].shape), w)
+        keep = w.sum(1) >= 10
+        yaw, t = np.where(keep, new_yaw, yaw), np.where(keep[:, None], new_t, t)
+    dist = tree_c.query(_to_template(oc, yaw, t).reshape(-1, 3), distance_upper_bound=0.012)[0]
+    frac0 = np.isfinite(dist).reshape(n_yaw, -1).mean(1)
+    order = np.argsort(-frac0)
+    pick = []
+    for k in order:  # distinct starts only
+        if all(abs((yaw[k] - yaw[m] + np.pi) % (2 * np.pi) - np.pi) > np.radians(20)
+               or np.linalg.norm(t[k] - t[m]) > 0.02 for m in pick):
+            pick.append(k)
+        if len(pick) == n_fine:
+            break
+    yaw, t = yaw[pick].copy(), t[pick].copy()
+    tree = cKDTree(tmpl)
+    of = obs[:: max(1, len(obs) // 1500)]
+    Y = len(pick)
+    for tol in (0.02, 0.015, 0.01, 0.01, 0.008, 0.008)[:max(1, n_iter - 2)]:
+        o = _to_template(of, yaw, t)
+        dist, j = tree.query(o.reshape(-1, 3), distance_upper_bound=tol)
+        w = np.isfinite(dist).reshape(Y, -1).astype(np.float64)
+        j = np.minimum(j, len(tmpl) - 1).reshape(Y, -1)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        tx, ty = tmpl[j, 0], tmpl[j, 1]
+        mx, my = c * tx - s * ty + t[:, None, 0], s * tx + c * ty + t[:, None, 1]
+        nx = c * tnrm[j, 0] - s * tnrm[j, 1]
+        ny = s * tnrm[j, 0] + c * tnrm[j, 1]
+        nz = tnrm[j, 2]
+        r = nx * (mx - of[None, :, 0]) + ny * (my - of[None, :, 1]) + nz * (tmpl[j, 2] - of[None, :, 2])
+        J = np.stack([nx, ny, ny * (mx - t[:, None, 0]) - nx * (my - t[:, None, 1])], -1)
+        H = np.einsum("ym,ymi,ymj->yij", w, J, J) + 1e-9 * np.eye(3)
+        g = np.einsum("ym,ymi,ym->yi", w, J, r)
+        good = (w.sum(1) >= 10) & (np.linalg.cond(H) < 1e8)
+        dx = -np.linalg.solve(H, g[..., None])[..., 0]
+        dx[~good] = 0.0
+        t, yaw = t + dx[:, :2], yaw + dx[:, 2]
+    obs_tree = cKDTree(obs)
+    dist = tree.query(_to_template(obs, yaw, t).reshape(-1, 3), distance_upper_bound=0.01)[0]
+    dist = dist.reshape(Y, -1)
+    frac = np.isfinite(dist).mean(1)
+    cov = np.array([_coverage(tmpl, tnrm, _rot2(yaw[k]), t[k], cam, obs_tree) for k in range(Y)])
+    k = int(np.argmax(frac * cov))
+    inl = dist[k][np.isfinite(dist[k])]
+    rmse = float(np.sqrt(np.mean(inl ** 2))) if len(inl) else np.inf
+    return float(yaw[k]), t[k].copy(), rmse, float(cov[k]), float(frac[k])
+
+
 def fit_base_box(points_cam, centre_guess_cam, robot: str = "ur5e", *, plane=None,
-                 rng=None, n_yaw: int = 12, n_iter: int = 8):
+                 rng=None, n_yaw: int = 12, n_iter: int = 8, seed_points_cam=None):
     """Fit the base box near ``centre_guess_cam`` (a point on or near the base).
+
+    ``seed_points_cam`` (K, 3), optional: points believed to be on the base (a proposal);
+    once the support plane is known, the start is taken from the lowest of them.
 
     Returns a :class:`DetectionBox` (``prob`` NaN, ``roi_index`` empty) or None when no
     support plane is found under the guess. ``plane`` (4,) skips the plane search.
@@ -297,80 +414,37 @@ def fit_base_box(points_cam, centre_guess_cam, robot: str = "ur5e", *, plane=Non
         if plane is None:
             return None
     n, d = plane[:3], plane[3]
+    if seed_points_cam is not None:
+        # the base's lowest 9 cm lie on the base cylinder: their centroid, moved back from
+        # the camera by about the visible half-cylinder's centroid depth, is near the axis
+        S = np.asarray(seed_points_cam, dtype=np.float64)
+        h = S @ n + d
+        low = S[(h > 0.005) & (h < 0.09)]
+        if len(low) >= 5:
+            g = low.mean(0)
+            v = g - (g @ n) * n
+            g = g + 0.045 * v / max(np.linalg.norm(v), 1e-9)
     foot = g - (g @ n + d) * n
     R = _axis_frame(n)  # columns: plane x, y, up in the camera frame
     rel = (P - foot) @ R
     sel = (rel[:, 2] > 0.008) & (rel[:, 2] < 0.25) & (np.hypot(rel[:, 0], rel[:, 1]) < 0.26)
     obs = rel[sel]
     cam = -foot @ R  # camera centre in the plane frame
-    tmpl, tnrm, coarse, box0 = _template(robot)
+    tmpl, tnrm, coarse, box0, part = _template(robot)
     if len(obs) < 20:
         return None
-    # stage 1: coarse point-to-point ICP in (x, y, yaw) from n_yaw starting yaws
-    step_c = max(1, len(obs) // 300)
-    oc = obs[::step_c]
-    tree_c = cKDTree(coarse)
-    starts = []
-    for yaw0 in np.linspace(0, 2 * np.pi, n_yaw, endpoint=False):
-        Rz, t = _rot2(yaw0), np.zeros(2)
-        for tol in (0.05, 0.04, 0.03, 0.02, 0.02):
-            o = oc.copy()
-            o[:, :2] = (oc[:, :2] - t) @ Rz  # observed -> template frame
-            dist, j = tree_c.query(o, distance_upper_bound=tol)
-            ok = np.isfinite(dist)
-            if ok.sum() < 10:
-                break
-            Rz, t = _kabsch2(coarse[j[ok], :2], oc[ok, :2])
-        o = oc.copy()
-        o[:, :2] = (oc[:, :2] - t) @ Rz
-        frac = float(np.isfinite(tree_c.query(o, distance_upper_bound=0.012)[0]).mean())
-        starts.append((frac, Rz, t))
-    starts.sort(key=lambda x: -x[0])
-    # stage 2: point-to-plane ICP on the fine template, best three distinct starts
-    tree = cKDTree(tmpl)
-    obs_tree = cKDTree(obs)
-    step_f = max(1, len(obs) // 1500)
-    of = obs[::step_f]
-    best, tried = None, []
-    for frac0, Rz, t in starts:
-        yaw = np.arctan2(Rz[1, 0], Rz[0, 0])
-        if any(abs((yaw - y2 + np.pi) % (2 * np.pi) - np.pi) < np.radians(20)
-               and np.linalg.norm(t - t2) < 0.02 for y2, t2 in tried):
-            continue
-        tried.append((yaw, t))
-        for tol in (0.02, 0.015, 0.01, 0.01, 0.008, 0.008):
-            R3 = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
-                           [0, 0, 1.0]])
-            o = of.copy()
-            o[:, :2] = (of[:, :2] - t) @ R3[:2, :2]
-            dist, j = tree.query(o, distance_upper_bound=tol)
-            ok = np.isfinite(dist)
-            if ok.sum() < 10:
-                break
-            m = tmpl[j[ok]] @ R3.T + np.array([t[0], t[1], 0.0])  # model points, plane frame
-            nn = tnrm[j[ok]] @ R3.T
-            r = np.einsum("ij,ij->i", nn, m - of[ok])
-            J = np.stack([nn[:, 0], nn[:, 1], nn[:, 1] * (m[:, 0] - t[0])
-                          - nn[:, 0] * (m[:, 1] - t[1])], 1)
-            if np.linalg.matrix_rank(J.T @ J) < 3:
-                break
-            dx = -np.linalg.solve(J.T @ J + 1e-9 * np.eye(3), J.T @ r)
-            t = t + dx[:2]
-            yaw = yaw + dx[2]
-        Rz = _rot2(yaw)
-        o = obs.copy()
-        o[:, :2] = (obs[:, :2] - t) @ Rz
-        dist, _ = tree.query(o, distance_upper_bound=0.01)
-        frac = float(np.isfinite(dist).mean())
-        cov = _coverage(tmpl, tnrm, Rz, t, cam, obs_tree)
-        # observed points explained x expected (camera-facing) model surface seen
-        if best is None or frac * cov > best[0]:
-            inl = dist[np.isfinite(dist)]
-            best = (frac * cov, Rz.copy(), t.copy(),
-                    float(np.sqrt(np.mean(inl ** 2))) if len(inl) else np.inf, cov)
-        if len(tried) == 3:
-            break
-    _, Rz, t, rmse, coverage = best
+    yaw, t, rmse, coverage, frac = _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw, n_iter)
+    Rz = _rot2(yaw)
+    _, per_part = _coverage(tmpl, tnrm, Rz, t, cam, cKDTree(obs), part=part)
+    o = _to_template(obs, np.array([yaw]), t[None])[0]
+    inside = (np.abs(o[:, 0]) < 0.085) & (np.abs(o[:, 1]) < 0.085) & (o[:, 2] < 0.245)
+    near_t = np.isfinite(cKDTree(tmpl).query(o[inside], distance_upper_bound=0.01)[0])
+    quality = {"coverage": coverage, "coverage_base": per_part[0],
+               "coverage_shoulder": per_part[1], "coverage_housing": per_part[2],
+               "explained": frac, "box_explained": float(near_t.mean()) if len(near_t) else 0.0,
+               "box_points": int(inside.sum()), "rmse_m": rmse,
+               "range_m": float(np.linalg.norm(foot)),
+               "view_cos": float(abs(n @ foot) / max(np.linalg.norm(foot), 1e-9))}
     Rt3 = np.eye(3)
     Rt3[:2, :2] = Rz
     T_cam_plane = make_transform(R, foot)
@@ -378,7 +452,8 @@ def fit_base_box(points_cam, centre_guess_cam, robot: str = "ur5e", *, plane=Non
     box = OrientedBox(T_cam_plane @ T_plane_base @ box0.T_cam_box, box0.size_m)
     centre = foot + R[:, :2] @ t
     return DetectionBox(box, float("nan"), float("nan"), coverage, centre, n.copy(),
-                        np.asarray(plane, dtype=np.float64), np.zeros(0, np.int64), rmse)
+                        np.asarray(plane, dtype=np.float64), np.zeros(0, np.int64), rmse,
+                        quality)
 
 
 def _segment(net, V):
@@ -411,51 +486,87 @@ def _clusters(V, prob, thr=0.5, link_m=0.05, min_points=6):
     return out
 
 
-def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
-                        score_threshold: float = 0.5, max_proposals: int = 3,
-                        seed: int = 0) -> BoxDetection:
-    """Detect the robot base in a full camera-frame cloud (N, 3), metres.
+SCORE_FEATURES = ("p_top", "p_box", "pos_box", "log_cluster", "mass_share", "coverage",
+                  "coverage_base", "coverage_shoulder", "coverage_housing", "explained",
+                  "box_explained", "log_box_points", "rmse_cm", "range_m", "view_cos")
 
-    Returns a :class:`BoxDetection`; ``ok`` is False with reason "base not found"
-    when no proposal scores above ``score_threshold``.
-    """
-    t0 = time.perf_counter()
-    P = check_points(points_cam, "points_cam")
-    if len(P) < 200:
-        return BoxDetection(False, f"too few points in the cloud ({len(P)} < 200)",
-                                time_s=time.perf_counter() - t0)
-    net = _load_net(str(weights or DEFAULT_DET_WEIGHTS))
-    V, vidx = prepare_points(P)
+
+def _feature_vector(q):
+    """The scoring head's input (len(SCORE_FEATURES),) from a detection's quality dict."""
+    v = []
+    for k in SCORE_FEATURES:
+        x = float(q.get(k, np.nan))
+        v.append(-1.0 if not np.isfinite(x) else x)
+    return np.array(v, dtype=np.float32)
+
+
+def _proposals(P, net, robot, max_proposals, seed):
+    """Segment, group and box-fit; the fitted proposals with their quality filled in."""
+    from .boxes import points_in_box
+
+    V, _ = prepare_points(P)
     if len(V) < 32:
-        return BoxDetection(False, "cloud too sparse after the 2 cm voxel filter",
-                                time_s=time.perf_counter() - t0)
+        return None, V
     prob = _segment(net, V)
     rng = np.random.default_rng(seed)
     stride = max(1, int(np.ceil(len(P) / MAX_POINTS)))
     Ps = P[::stride]
+    clusters = _clusters(V, prob)
+    total = sum(m for m, _ in clusters) or 1.0
     dets = []
-    props = _clusters(V, prob)[:max_proposals]
-    for k, (mass, idx) in enumerate(props):
-        if k and mass < 0.25 * props[0][0]:
+    for k, (mass, idx) in enumerate(clusters[:max_proposals]):
+        if k and mass < 0.1 * clusters[0][0]:
             break  # the remaining proposals are small
-        if dets and max(d.score for d in dets) >= 0.8:
-            break  # a confident box is in hand
-        g = V[idx].mean(0)  # a point on or near the base
-        fit = fit_base_box(Ps, g, robot, rng=rng)
+        fit = fit_base_box(Ps, V[idx].mean(0), robot, rng=rng, seed_points_cam=V[idx])
         if fit is None:
             continue
-        p_mean = float(np.mean(np.sort(prob[idx])[-min(len(idx), 40):]))
-        fit.prob = p_mean
-        fit.score = float(p_mean * min(1.0, fit.coverage / 0.5))
+        inb = points_in_box(V, fit.box, margin_m=0.01)
+        q = fit.quality
+        q["p_top"] = float(np.mean(np.sort(prob[idx])[-min(len(idx), 40):]))
+        q["p_box"] = float(prob[inb].mean()) if inb.any() else 0.0
+        q["pos_box"] = float((prob[inb] > 0.5).mean()) if inb.any() else 0.0
+        q["log_cluster"] = float(np.log1p(len(idx)))
+        q["mass_share"] = float(mass / total)
+        q["log_box_points"] = float(np.log1p(q["box_points"]))
+        q["rmse_cm"] = float(min(q["rmse_m"], 0.02) * 100)
+        fit.prob = q["p_top"]
         dets.append(fit)
+    return dets, V
+
+
+def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
+                        score_threshold: float = 0.5, max_proposals: int = 4,
+                        seed: int = 0) -> BoxDetection:
+    """Detect the robot base in a full camera-frame cloud (N, 3), metres.
+
+    Returns a :class:`BoxDetection`; ``ok`` is False with reason "base not found"
+    when no proposal scores above ``score_threshold``. The score is the learned scoring
+    head's probability that the box is the robot base (IoU > 0.5), from the proposal's
+    quality measures; without scoring weights it falls back to
+    p_top x min(1, coverage / 0.5).
+    """
+    from .boxes import points_in_box
+
+    t0 = time.perf_counter()
+    P = check_points(points_cam, "points_cam")
+    if len(P) < 200:
+        return BoxDetection(False, f"too few points in the cloud ({len(P)} < 200)",
+                            time_s=time.perf_counter() - t0)
+    w = Path(weights) if weights else DEFAULT_DET_WEIGHTS
+    net = _load_net(str(w))
+    dets, V = _proposals(P, net, robot, max_proposals, seed)
+    if dets is None:
+        return BoxDetection(False, "cloud too sparse after the 2 cm voxel filter",
+                            time_s=time.perf_counter() - t0)
+    head = _load_head(str(_head_path(w)))
+    for d in dets:
+        d.score = (head(_feature_vector(d.quality)) if head is not None else
+                   float(d.quality["p_top"] * min(1.0, d.coverage / 0.5)))
     dets.sort(key=lambda d: -d.score)
-    # de-duplicate proposals that fit the same base
-    uniq = []
+    uniq = []  # de-duplicate proposals that fit the same base
     for d in dets:
         if all(np.linalg.norm(d.centre_cam - u.centre_cam) > 0.05 for u in uniq):
             uniq.append(d)
-    from .boxes import points_in_box
-
     for d in uniq[:1]:
         d.roi_index = np.flatnonzero(points_in_box(P, d.box, margin_m=0.01))
     ok = bool(uniq) and uniq[0].score >= score_threshold
@@ -463,6 +574,40 @@ def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
                             f"base not found: best score {uniq[0].score:.2f} < "
                             f"{score_threshold}")
     return BoxDetection(ok, reason, uniq, time.perf_counter() - t0)
+
+
+def _head_path(weights):
+    """The scoring head's weights file beside the segmentation weights."""
+    w = Path(weights)
+    return w.with_name(w.stem + "_score.pt")
+
+
+@lru_cache(maxsize=2)
+def _load_head(path: str):
+    """The scoring head as a callable feature vector -> probability, or None if absent."""
+    torch = _torch()
+    p = Path(path)
+    if not p.is_file():
+        return None
+    state = torch.load(p, map_location="cpu", weights_only=True)
+    mu, sd = state.pop("_mu").numpy(), state.pop("_sd").numpy()
+    head = ScoreHead(len(mu))
+    head.load_state_dict(state)
+    head.eval()
+
+    def score(x):
+        with torch.no_grad():
+            z = torch.from_numpy(((x - mu) / sd).astype(np.float32)[None])
+            return float(torch.sigmoid(head(z))[0, 0])
+
+    return score
+
+
+def ScoreHead(n_in: int = len(SCORE_FEATURES)):
+    """The proposal scoring head: a small MLP on the quality measures (a ``torch.nn.Module``)."""
+    nn = _torch().nn
+    return nn.Sequential(nn.Linear(n_in, 32), nn.ReLU(), nn.Linear(32, 32), nn.ReLU(),
+                         nn.Linear(32, 1))
 
 
 def detect_box_geometric(points_cam, joints_rad, robot: str = "ur5e", *,
@@ -590,3 +735,86 @@ def train_detection(data_dir, out_path=DEFAULT_DET_WEIGHTS, *, epochs: int = 30,
     torch.save(state, out)
     _load_net.cache_clear()
     return history
+
+
+def train_detection_score(data_dir, weights=DEFAULT_DET_WEIGHTS, *, seed: int = 0,
+                          max_proposals: int = 6, steps: int = 600, holdout: float = 0.2,
+                          log_path=None, progress=None) -> dict:
+    """Train the proposal scoring head on the train split, with the segmentation weights.
+
+    Every train scene goes through segmentation, grouping and the box fit (up to
+    ``max_proposals`` proposals); a proposal is positive when its box has 3D IoU > 0.5 with
+    the label box (robot-free scenes give negatives only). A seeded ``holdout`` share of
+    the train scenes is kept out of the fit and reported. Writes the head beside
+    ``weights`` (``<stem>_score.pt``) and returns a summary dict.
+    """
+    torch = _torch()
+    from .boxes import box_iou_3d
+    from .scenes import load_detection_dataset
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    net = _load_net(str(weights))
+    train = load_detection_dataset(data_dir, "train")
+    it = progress(range(len(train)), total=len(train), desc="proposals") if progress else \
+        range(len(train))
+    X, Y, G = [], [], []
+    for i in it:
+        s = train[i]
+        dets, _ = _proposals(s.points_cam, net, train.doc["robot"], max_proposals, seed)
+        for d in dets or []:
+            X.append(_feature_vector(d.quality))
+            Y.append(float(s.box is not None and box_iou_3d(d.box, s.box) > 0.5))
+            G.append(i)
+    if not X or len(set(Y)) < 2:
+        raise ValueError(f"{data_dir}: need both base and non-base proposals to train the "
+                         f"scoring head (got {len(X)} proposals)")
+    X, Y, G = np.array(X), np.array(Y, np.float32), np.array(G)
+    held_scenes = rng.permutation(len(train))[: int(holdout * len(train))]
+    held = np.isin(G, held_scenes)
+    mu, sd = X[~held].mean(0), X[~held].std(0) + 1e-6
+    Xt = torch.from_numpy(((X - mu) / sd).astype(np.float32))
+    Yt = torch.from_numpy(Y)
+    head = ScoreHead(X.shape[1])
+    opt = torch.optim.Adam(head.parameters(), lr=5e-3, weight_decay=1e-4)
+    fit_i = torch.from_numpy(np.flatnonzero(~held))
+    hist = []
+    for step in range(steps):
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(
+            head(Xt[fit_i])[:, 0], Yt[fit_i])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step % 50 == 49 or step == steps - 1:
+            with torch.no_grad():
+                p = torch.sigmoid(head(Xt)[:, 0]).numpy()
+            rec = {"step": step + 1, "loss": float(loss.item()),
+                   "fit_accuracy": float(((p > 0.5) == (Y > 0.5))[~held].mean()),
+                   "holdout_accuracy": float(((p > 0.5) == (Y > 0.5))[held].mean())
+                   if held.any() else float("nan")}
+            hist.append(rec)
+    with torch.no_grad():
+        p = torch.sigmoid(head(Xt)[:, 0]).numpy()
+    # scene-level check on the holdout: the best proposal per scene
+    scene_ok = []  # right answer per holdout scene: the base found, or nothing on an empty one
+    for g in held_scenes:
+        m = G == g
+        best = int(np.argmax(p[m])) if m.any() else -1
+        found = best >= 0 and p[m][best] >= 0.5
+        if train.records[int(g)]["has_robot"]:
+            scene_ok.append(found and Y[m][best] > 0.5)
+        else:
+            scene_ok.append(not found)
+    out = _head_path(weights)
+    state = head.state_dict()
+    state["_mu"] = torch.from_numpy(mu.astype(np.float32))
+    state["_sd"] = torch.from_numpy(sd.astype(np.float32))
+    torch.save(state, out)
+    _load_head.cache_clear()
+    summary = {"proposals": int(len(X)), "positives": int(Y.sum()), "holdout_scenes":
+               int(len(np.unique(G[held]))), "history": hist,
+               "holdout_scene_accuracy": float(np.mean(scene_ok)) if scene_ok else float("nan"),
+               "features": list(SCORE_FEATURES), "weights": str(out)}
+    if log_path:
+        Path(log_path).write_text(json.dumps(summary, indent=1))
+    return summary

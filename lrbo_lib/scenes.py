@@ -158,12 +158,44 @@ def _render_scene(robot, rng, kind, mode, tries=40):
     raise RuntimeError(f"no usable {kind} {mode} viewpoint in {tries} tries")
 
 
+def _make_scene(job):
+    """Render and write scene ``i``; return its manifest record (a pool worker's task)."""
+    from .robots import get_robot
+
+    robot_name, seed, i, train, kinds, p, out = job
+    model = get_robot(robot_name)
+    out = Path(out)
+    rng = np.random.default_rng([seed, 0, i])
+    kind = str(rng.choice(list(kinds), p=np.asarray(p)))
+    mode = "eye-in-hand" if i % 2 == 0 and kind != "paper6" else "eye-to-hand"
+    try:
+        q, T_base_cam, scan, n_base, names = _render_scene(model, rng, kind, mode)
+    except RuntimeError:  # a rare unusable draw (e.g. a fixed pose hiding the base)
+        kind = "cell"
+        q, T_base_cam, scan, n_base, names = _render_scene(model, rng, kind, mode)
+    T_cam_base = invert_transform(T_base_cam)
+    has_robot = kind != "empty"
+    labels_img = np.full(scan.depth_m.shape, -1, np.int8)
+    labels_img[scan.pixels[:, 0], scan.pixels[:, 1]] = scan.labels
+    depth = np.round(scan.depth_m / DEPTH_UNIT_M)
+    np.savez_compressed(out / "scenes" / f"{i:06d}.npz",
+                        depth=np.clip(depth, 0, 65535).astype(np.uint16), labels=labels_img)
+    box = base_box(model, q, T_cam_base) if has_robot else None
+    return {"index": i, "split": "train" if train else "test", "kind": kind,
+            "mode": mode, "has_robot": has_robot, "joints_rad": q.tolist(),
+            "T_cam_base": T_cam_base.tolist(), "up_cam": T_cam_base[:3, 2].tolist(),
+            "box": box.to_dict() if box else None, "n_points": int(len(scan.labels)),
+            "n_base_points": n_base, "objects": names}
+
+
 def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "ur5e",
                                train_fraction: float = 0.6, seed: int = 0,
-                               kinds=SCENE_KINDS, progress=None) -> dict:
+                               kinds=SCENE_KINDS, progress=None, workers: int = 1) -> dict:
     """Write a detection scene dataset (see the module docstring); return its manifest.
 
     ``progress``: optional callable like ``tqdm``; the library never prints.
+    ``workers`` > 1 renders scenes in that many processes; every scene has its own seed,
+    so the files do not depend on ``workers``.
     """
     from .robots import get_robot
     from .simulation import CameraModel, NoiseModel
@@ -172,6 +204,8 @@ def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "u
         raise ValueError(f"n_scenes must be >= 2, got {n_scenes}")
     if not 0.0 < train_fraction < 1.0:
         raise ValueError(f"train_fraction must be in (0, 1), got {train_fraction}")
+    if int(workers) < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     bad = [k for k in kinds if k not in SCENE_KINDS]
     if bad or not kinds:
         raise ValueError(f"kinds must be a non-empty subset of {SCENE_KINDS}, got {kinds!r}")
@@ -185,31 +219,22 @@ def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "u
     n_train = max(1, min(n_scenes - 1, int(round(train_fraction * n_scenes))))
     is_train = np.zeros(n_scenes, bool)
     is_train[split_rng.permutation(n_scenes)[:n_train]] = True
-    records = []
-    it = range(n_scenes)
+    jobs = [(model.name, int(seed), i, bool(is_train[i]), tuple(kinds), tuple(p / p.sum()),
+             str(out)) for i in range(n_scenes)]
+    if workers > 1:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(workers)
+        it = pool.imap(_make_scene, jobs, chunksize=4)  # ordered: identical to workers=1
+    else:
+        pool, it = None, map(_make_scene, jobs)
     it = progress(it, total=n_scenes, desc="detection scenes") if progress else it
-    for i in it:
-        rng = np.random.default_rng([seed, 0, i])
-        kind = str(rng.choice(list(kinds), p=p / p.sum()))
-        mode = "eye-in-hand" if i % 2 == 0 and kind != "paper6" else "eye-to-hand"
-        try:
-            q, T_base_cam, scan, n_base, names = _render_scene(model, rng, kind, mode)
-        except RuntimeError:  # a rare unusable draw (e.g. a fixed pose hiding the base)
-            kind = "cell"
-            q, T_base_cam, scan, n_base, names = _render_scene(model, rng, kind, mode)
-        T_cam_base = invert_transform(T_base_cam)
-        has_robot = kind != "empty"
-        labels_img = np.full(scan.depth_m.shape, -1, np.int8)
-        labels_img[scan.pixels[:, 0], scan.pixels[:, 1]] = scan.labels
-        depth = np.round(scan.depth_m / DEPTH_UNIT_M)
-        np.savez_compressed(out / "scenes" / f"{i:06d}.npz",
-                            depth=np.clip(depth, 0, 65535).astype(np.uint16), labels=labels_img)
-        box = base_box(model, q, T_cam_base) if has_robot else None
-        records.append({"index": i, "split": "train" if is_train[i] else "test", "kind": kind,
-                        "mode": mode, "has_robot": has_robot, "joints_rad": q.tolist(),
-                        "T_cam_base": T_cam_base.tolist(), "up_cam": T_cam_base[:3, 2].tolist(),
-                        "box": box.to_dict() if box else None, "n_points": int(len(scan.labels)),
-                        "n_base_points": n_base, "objects": names})
+    try:
+        records = list(it)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
     cam = CameraModel()
     manifest = {"kind": "detection", "simulated": True, "seed": int(seed), "robot": model.name,
                 "n_scenes": n_scenes, "train_fraction": train_fraction, "kinds": list(kinds),
