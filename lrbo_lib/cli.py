@@ -642,7 +642,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="train the segmentation network, then the proposal scoring head "
                          "(default all); 'score' retrains only the head on existing weights")
     td.add_argument("--time-budget-min", type=float, default=0,
-                    help="stop after the epoch that passes this many minutes (0: none)")
+                    help="segmentation: after the first epoch, shorten the learning-rate "
+                         "schedule to the epochs that fit this many minutes (0: none)")
     td.add_argument("--out", metavar="FILE", help="weights file (default "
                     "data/models/detection_ur5e.pt)")
     td.add_argument("--figures", default="figures", metavar="DIR",

@@ -1,9 +1,10 @@
 """Learned robot-base detection (PV-RCNN++'s role), small enough to train and run on a CPU.
 
-Design ("PPF-EdgeConv segmentation + model box fit")
-----------------------------------------------------
+Design ("PPF-EdgeConv segmentation + model box fit + learned proposal score")
+------------------------------------------------------------------------------
 1. **Sparse input.** The full cloud (e.g. 640×480) is stride-subsampled to at most 30 000
-   points and voxel-filtered at 2 cm: a few thousand points.
+   points and voxel-filtered (2.5 cm for the shipped weights; the voxel size is stored in
+   the weights file): two to four thousand points.
 2. **Rotation-invariant point graph.** Each point gets its 16 nearest neighbours, a PCA
    normal (oriented toward the camera) and its eigenvalue shape ratios. Every edge
    carries point-pair features (distance, the two normal-to-edge angles, the normal-normal
@@ -11,18 +12,24 @@ Design ("PPF-EdgeConv segmentation + model box fit")
    attitude looks the same to the network.
 3. **Segmentation network.** Three factorised EdgeConv layers (max over neighbours of
    ReLU(A·own feature + B·neighbour feature + C·pair features), then a node MLP; the
-   third on a dilated neighbourhood) give a receptive field of about 15 cm, the size of the base, and a
-   per-point base/not-base logit. Training labels are the simulator's per-point labels
-   (base + shoulder); upper-arm points are ignored in the loss.
-4. **Proposals.** Points with probability > 0.5 are grouped (5 cm connectivity); the
-   groups with the largest probability mass are proposals.
+   third on a dilated neighbourhood) give a receptive field of about 20 cm and a
+   per-point logit. Targets: base + shoulder and the upper arm's housing (the parts the
+   box fit matches) are 1; everything else, the rest of the arm included, is 0.
+4. **Proposals.** Points with probability > 0.5 are grouped (5 cm connectivity); a large
+   group is split at its probability-mass peaks; the largest groups are proposals.
 5. **Box fit** (:func:`fit_base_box`, shared with the geometric detector's candidates).
-   The support plane is found by RANSAC around the proposal; in that plane's frame a
-   3-DOF (x, y, yaw) ICP of the base + shoulder + upper-arm-housing template, started
-   from 12 yaws, places the model; the box is the label box of
-   :mod:`lrbo_lib.boxes` at that pose. The model coverage of the camera-facing template
-   (how much of the expected base surface was seen) and the network's mean probability
-   give the score; a score below the threshold is "base not found", never a made-up box.
+   The support plane is found by RANSAC around the proposal; the start is the centroid
+   of the proposal's lowest 9 cm pushed back from the camera; in that plane's frame a
+   3-DOF (x, y, yaw) ICP of the base + shoulder + upper-arm-housing template, from 12
+   yaws × 5 start positions (batched), places the model; the box is the label box of
+   :mod:`lrbo_lib.boxes` at that pose.
+6. **Proposal score** (the second stage, like PV-RCNN++'s box confidence). A small MLP
+   on the proposal's quality measures (:data:`SCORE_FEATURES`: network probabilities in
+   the group and in the box, model coverage overall and per part, the share of observed
+   points the model explains, fit RMSE, range, view angle) gives the probability that
+   the box is the robot base (3D IoU > 0.5). It is trained by :func:`train_detection_score`
+   on the proposals of the train split. A score below the threshold is "base not found",
+   never a made-up box.
 
 All inputs and outputs are metres, camera frame.
 """
@@ -47,9 +54,10 @@ __all__ = ["DetectionBox", "BoxDetection", "detect_base_learned", "detect_box_ge
            "SCORE_FEATURES", "DEFAULT_DET_WEIGHTS", "prepare_points"]
 
 DEFAULT_DET_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "models" / "detection_ur5e.pt"
-VOXEL_M = 0.02
+VOXEL_M = 0.025
 MAX_POINTS = 30000
 K_NBR = 16
+MAX_FIT_POINTS = 3000
 
 
 @dataclass
@@ -142,7 +150,7 @@ def _torch():
     return torch
 
 
-def DetectionNet(dim: int = 48):
+def DetectionNet(dim: int = 48, hidden: int = 64):
     """Build the segmentation network (a ``torch.nn.Module``); see the module docstring."""
     torch = _torch()
     nn = torch.nn
@@ -170,11 +178,11 @@ def DetectionNet(dim: int = 48):
     class _Net(nn.Module):
         def __init__(self):
             super().__init__()
-            self.dim = dim
+            self.dim, self.hidden = dim, hidden
             self.pt = mlp([4, 32, dim])
-            self.e1 = _Edge(dim, 64, dim)
-            self.e2 = _Edge(dim, 64, dim)
-            self.e3 = _Edge(dim, 64, dim)
+            self.e1 = _Edge(dim, hidden, dim)
+            self.e2 = _Edge(dim, hidden, dim)
+            self.e3 = _Edge(dim, hidden, dim)
             self.head = nn.Sequential(nn.Linear(3 * dim, 64), nn.ReLU(), nn.Linear(64, 1))
 
         def forward(self, shape, near, far, ppf_near, ppf_far):
@@ -189,15 +197,20 @@ def DetectionNet(dim: int = 48):
 
 @lru_cache(maxsize=2)
 def _load_net(path: str):
+    """The segmentation network and the voxel size it was trained at (m)."""
     torch = _torch()
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no detection weights; train them with "
                                 "'lrbo train detection --data DIR'")
     state = torch.load(p, map_location="cpu", weights_only=True)
-    net = DetectionNet(int(state.pop("_dim").item()) if "_dim" in state else 48)
+    dim = int(state.pop("_dim").item()) if "_dim" in state else 48
+    hidden = int(state.pop("_hidden").item()) if "_hidden" in state else 64
+    voxel = float(state.pop("_voxel_m").item()) if "_voxel_m" in state else 0.02  # first weights
+    net = DetectionNet(dim, hidden)
     net.load_state_dict(state)
     net.eval()
+    net.voxel_m = voxel
     return net
 
 
@@ -288,15 +301,6 @@ def _coverage(tmpl, tnrm, Rz, t, cam, obs_tree, tol=0.012, part=None):
     return float(hit.mean()), per
 
 
-def _kabsch2(A, B):
-    """2D rotation R and translation t with B ~ R A + t."""
-    ca, cb = A.mean(0), B.mean(0)
-    U, _, Vt = np.linalg.svd((A - ca).T @ (B - cb))
-    D = np.diag([1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    return R, cb - R @ ca
-
-
 def _yaw_angle(A, B, w):
     """Per batch, the 2D rotation angle and translation with B ~ R A + t (weights w).
 
@@ -326,7 +330,47 @@ def _to_template(obs, yaw, t):
 STEP_M = 0.05
 
 
-def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=4):
+class _NearestGrid:
+    """Nearest-template-point lookup on a voxel grid (a fast stand-in for a k-d tree in the
+    coarse ICP stage). ``query`` returns (distance, index) like ``cKDTree.query``: the
+    exact distance to the template point nearest the cell centre (an overestimate of the
+    true nearest distance by at most ``res_m`` x sqrt(3)), inf and len(points) beyond
+    ``margin_m`` or ``distance_upper_bound``."""
+
+    def __init__(self, points, res_m=0.005, margin_m=0.06):
+        self.points = np.asarray(points, dtype=np.float64)
+        self.lo = self.points.min(0) - margin_m
+        self.shape = np.ceil((self.points.max(0) + margin_m - self.lo) / res_m).astype(int) + 1
+        self.res = res_m
+        ijk = np.stack(np.meshgrid(*[np.arange(n) for n in self.shape], indexing="ij"), -1)
+        centres = self.lo + (ijk.reshape(-1, 3) + 0.5) * res_m
+        _, j = cKDTree(self.points).query(centres, distance_upper_bound=margin_m)
+        self.index = j.astype(np.int32).reshape(tuple(self.shape))
+
+    def query(self, q, distance_upper_bound=np.inf):
+        ijk = np.floor((q - self.lo) / self.res).astype(np.int64)
+        inside = np.all((ijk >= 0) & (ijk < self.shape), axis=1)
+        j = np.full(len(q), len(self.points), np.int64)
+        j[inside] = self.index[ijk[inside, 0], ijk[inside, 1], ijk[inside, 2]]
+        dist = np.full(len(q), np.inf)
+        hit = j < len(self.points)
+        dist[hit] = np.linalg.norm(q[hit] - self.points[j[hit]], axis=1)
+        far = dist > distance_upper_bound
+        dist[far], j[far] = np.inf, len(self.points)
+        return dist, j
+
+
+@lru_cache(maxsize=4)
+def _coarse_grid(robot_name: str):
+    return _NearestGrid(_template(robot_name)[2])
+
+
+@lru_cache(maxsize=4)
+def _fine_tree(robot_name: str):
+    return cKDTree(_template(robot_name)[0])
+
+
+def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=3, robot="ur5e"):
     """(x, y, yaw) of the template on the observed plane-frame points ``obs``.
 
     Stage 1: point-to-point ICP on the coarse template from ``n_yaw`` starting yaws, all
@@ -335,7 +379,7 @@ def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=4):
     x (camera-facing model surface seen). Returns yaw, t (2,), rmse, coverage, frac.
     """
     oc = obs[:: max(1, len(obs) // 200)]
-    tree_c = cKDTree(coarse)
+    tree_c = _coarse_grid(robot)
     # starts: n_yaw yaws x the guess and four points 5 cm around it (a guess a few cm off
     # the axis otherwise settles with the model half a radius away)
     off = np.array([[0.0, 0.0], [STEP_M, 0.0], [-STEP_M, 0.0], [0.0, STEP_M], [0.0, -STEP_M]])
@@ -361,8 +405,8 @@ def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=4):
         if len(pick) == n_fine:
             break
     yaw, t = yaw[pick].copy(), t[pick].copy()
-    tree = cKDTree(tmpl)
-    of = obs[:: max(1, len(obs) // 1500)]
+    tree = _fine_tree(robot)
+    of = obs[:: max(1, len(obs) // 700)]
     Y = len(pick)
     for tol in (0.02, 0.015, 0.01, 0.01, 0.008, 0.008)[:max(1, n_iter - 2)]:
         o = _to_template(of, yaw, t)
@@ -377,21 +421,25 @@ def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=4):
         nz = tnrm[j, 2]
         r = nx * (mx - of[None, :, 0]) + ny * (my - of[None, :, 1]) + nz * (tmpl[j, 2] - of[None, :, 2])
         J = np.stack([nx, ny, ny * (mx - t[:, None, 0]) - nx * (my - t[:, None, 1])], -1)
-        H = np.einsum("ym,ymi,ymj->yij", w, J, J) + 1e-9 * np.eye(3)
-        g = np.einsum("ym,ymi,ym->yi", w, J, r)
+        Jw = J * w[..., None]
+        H = Jw.transpose(0, 2, 1) @ J + 1e-9 * np.eye(3)
+        g = np.einsum("ymi,ym->yi", Jw, r)
         good = (w.sum(1) >= 10) & (np.linalg.cond(H) < 1e8)
         dx = -np.linalg.solve(H, g[..., None])[..., 0]
         dx[~good] = 0.0
         t, yaw = t + dx[:, :2], yaw + dx[:, 2]
     obs_tree = cKDTree(obs)
-    dist = tree.query(_to_template(obs, yaw, t).reshape(-1, 3), distance_upper_bound=0.01)[0]
+    ob = obs[:: max(1, len(obs) // 1500)]
+    dist = tree.query(_to_template(ob, yaw, t).reshape(-1, 3), distance_upper_bound=0.01)[0]
     dist = dist.reshape(Y, -1)
     frac = np.isfinite(dist).mean(1)
     cov = np.array([_coverage(tmpl, tnrm, _rot2(yaw[k]), t[k], cam, obs_tree) for k in range(Y)])
     k = int(np.argmax(frac * cov))
     inl = dist[k][np.isfinite(dist[k])]
     rmse = float(np.sqrt(np.mean(inl ** 2))) if len(inl) else np.inf
-    return float(yaw[k]), t[k].copy(), rmse, float(cov[k]), float(frac[k])
+    per_part = _coverage(tmpl, tnrm, _rot2(yaw[k]), t[k], cam, obs_tree,
+                         part=_template(robot)[4])[1]
+    return float(yaw[k]), t[k].copy(), rmse, float(cov[k]), float(frac[k]), per_part
 
 
 def fit_base_box(points_cam, centre_guess_cam, robot: str = "ur5e", *, plane=None,
@@ -429,16 +477,17 @@ def fit_base_box(points_cam, centre_guess_cam, robot: str = "ur5e", *, plane=Non
     rel = (P - foot) @ R
     sel = (rel[:, 2] > 0.008) & (rel[:, 2] < 0.25) & (np.hypot(rel[:, 0], rel[:, 1]) < 0.26)
     obs = rel[sel]
+    obs = obs[:: max(1, len(obs) // MAX_FIT_POINTS)]  # close views: plenty of points
     cam = -foot @ R  # camera centre in the plane frame
-    tmpl, tnrm, coarse, box0, part = _template(robot)
+    tmpl, tnrm, coarse, box0, _ = _template(robot)
     if len(obs) < 20:
         return None
-    yaw, t, rmse, coverage, frac = _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw, n_iter)
+    yaw, t, rmse, coverage, frac, per_part = _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw,
+                                                         n_iter, robot=robot)
     Rz = _rot2(yaw)
-    _, per_part = _coverage(tmpl, tnrm, Rz, t, cam, cKDTree(obs), part=part)
     o = _to_template(obs, np.array([yaw]), t[None])[0]
     inside = (np.abs(o[:, 0]) < 0.085) & (np.abs(o[:, 1]) < 0.085) & (o[:, 2] < 0.245)
-    near_t = np.isfinite(cKDTree(tmpl).query(o[inside], distance_upper_bound=0.01)[0])
+    near_t = np.isfinite(_fine_tree(robot).query(o[inside], distance_upper_bound=0.01)[0])
     quality = {"coverage": coverage, "coverage_base": per_part[0],
                "coverage_shoulder": per_part[1], "coverage_housing": per_part[2],
                "explained": frac, "box_explained": float(near_t.mean()) if len(near_t) else 0.0,
@@ -500,11 +549,15 @@ def _feature_vector(q):
     return np.array(v, dtype=np.float32)
 
 
-def _proposals(P, net, robot, max_proposals, seed):
-    """Segment, group and box-fit; the fitted proposals with their quality filled in."""
+def _proposals(P, net, robot, max_proposals, seed, head=None, stop_score=None):
+    """Segment, group and box-fit; the fitted proposals with their quality filled in.
+
+    With ``head`` every proposal is scored as it is fitted, and the search stops at the
+    first score >= ``stop_score``.
+    """
     from .boxes import points_in_box
 
-    V, _ = prepare_points(P)
+    V, _ = prepare_points(P, voxel_m=net.voxel_m)
     if len(V) < 32:
         return None, V
     prob = _segment(net, V)
@@ -513,11 +566,19 @@ def _proposals(P, net, robot, max_proposals, seed):
     Ps = P[::stride]
     clusters = _clusters(V, prob)
     total = sum(m for m, _ in clusters) or 1.0
-    dets = []
-    for k, (mass, idx) in enumerate(clusters[:max_proposals]):
+    seeds = []
+    for k, (mass, idx) in enumerate(clusters):
         if k and mass < 0.1 * clusters[0][0]:
-            break  # the remaining proposals are small
-        fit = fit_base_box(Ps, V[idx].mean(0), robot, rng=rng, seed_points_cam=V[idx])
+            break  # the remaining groups are small
+        for sub in _peaks(V, prob, idx):
+            seeds.append((mass, idx, sub))
+    dets = []
+    for mass, idx, sub in seeds[:max_proposals]:
+        g = V[sub].mean(0)
+        plane = _plane_near(V, g, rng)  # the voxel cloud is enough for the support plane
+        if plane is None:
+            continue
+        fit = fit_base_box(Ps, g, robot, plane=plane, seed_points_cam=V[sub])
         if fit is None:
             continue
         inb = points_in_box(V, fit.box, margin_m=0.01)
@@ -531,19 +592,49 @@ def _proposals(P, net, robot, max_proposals, seed):
         q["rmse_cm"] = float(min(q["rmse_m"], 0.02) * 100)
         fit.prob = q["p_top"]
         dets.append(fit)
+        if head is not None:
+            fit.score = head(_feature_vector(q))
+            if stop_score is not None and fit.score >= stop_score:
+                break
     return dets, V
+
+
+def _peaks(V, prob, idx, radius=0.1, keep=0.13, max_peaks=2, split_m=0.4):
+    """Seed sets inside one group: the points near its probability-mass peaks.
+
+    A group larger than a base with its housing (``split_m`` across) can join the base to
+    a neighbouring object or the arm; the base is where the probability mass within
+    ``radius`` peaks. Returns up to ``max_peaks`` index arrays (points within ``keep`` of
+    each peak, peaks at least 2 x ``keep`` apart), or the whole group.
+    """
+    X = V[idx]
+    if len(idx) < 8 or np.ptp(X, axis=0).max() < split_m:
+        return [idx]
+    D = np.linalg.norm(X[:, None] - X[None], axis=2)
+    dens = (D < radius) @ prob[idx]
+    out, taken = [], np.zeros(len(idx), bool)
+    for c in np.argsort(-dens):
+        if taken[c]:
+            continue
+        near = D[c] < keep
+        out.append(idx[near])
+        taken |= D[c] < 2 * keep
+        if len(out) == max_peaks:
+            break
+    return out
 
 
 def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
                         score_threshold: float = 0.5, max_proposals: int = 4,
-                        seed: int = 0) -> BoxDetection:
+                        stop_score: float = 0.97, seed: int = 0) -> BoxDetection:
     """Detect the robot base in a full camera-frame cloud (N, 3), metres.
 
     Returns a :class:`BoxDetection`; ``ok`` is False with reason "base not found"
     when no proposal scores above ``score_threshold``. The score is the learned scoring
     head's probability that the box is the robot base (IoU > 0.5), from the proposal's
     quality measures; without scoring weights it falls back to
-    p_top x min(1, coverage / 0.5).
+    p_top x min(1, coverage / 0.5). Proposals are fitted largest first, at most
+    ``max_proposals``; the search stops at a score >= ``stop_score``.
     """
     from .boxes import points_in_box
 
@@ -554,14 +645,14 @@ def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
                             time_s=time.perf_counter() - t0)
     w = Path(weights) if weights else DEFAULT_DET_WEIGHTS
     net = _load_net(str(w))
-    dets, V = _proposals(P, net, robot, max_proposals, seed)
-    if dets is None:
-        return BoxDetection(False, "cloud too sparse after the 2 cm voxel filter",
-                            time_s=time.perf_counter() - t0)
     head = _load_head(str(_head_path(w)))
-    for d in dets:
-        d.score = (head(_feature_vector(d.quality)) if head is not None else
-                   float(d.quality["p_top"] * min(1.0, d.coverage / 0.5)))
+    dets, V = _proposals(P, net, robot, max_proposals, seed, head=head, stop_score=stop_score)
+    if dets is None:
+        return BoxDetection(False, "cloud too sparse after the voxel filter",
+                            time_s=time.perf_counter() - t0)
+    if head is None:
+        for d in dets:
+            d.score = float(d.quality["p_top"] * min(1.0, d.coverage / 0.5))
     dets.sort(key=lambda d: -d.score)
     uniq = []  # de-duplicate proposals that fit the same base
     for d in dets:
@@ -650,22 +741,49 @@ def detect_box_geometric(points_cam, joints_rad, robot: str = "ur5e", *,
 
 
 # ------------------------------------------------------------------------ training
-def _scene_sample(scene):
-    V, vidx = prepare_points(scene.points_cam)
+def _housing_mask(scene, robot_name, points, r=0.062):
+    """Which ``points`` (camera frame) lie within ``r`` of the shoulder-lift axis: with the
+    default 6.2 cm, the upper arm's housing that the box fit's template carries."""
+    from .robots import get_robot
+
+    rob = get_robot(robot_name)
+    T = scene.T_cam_base @ rob.link_transforms(rob.reference_q(scene.joints_rad))["upper_arm_link"]
+    d = points - T[:3, 3]
+    d -= np.outer(d @ T[:3, 1], T[:3, 1])
+    return np.linalg.norm(d, axis=1) < r
+
+
+def _scene_sample(scene, voxel_m=VOXEL_M, robot_name="ur5e"):
+    """Network inputs and targets of one scene.
+
+    Target 1: base and shoulder, plus the upper arm's housing (what the box fit matches);
+    0: everything else, the rest of the arm included; the 2 cm band around the housing
+    edge is left out of the loss.
+    """
+    V, vidx = prepare_points(scene.points_cam, voxel_m=voxel_m)
     lab = scene.labels[vidx]
     shape, near, far, pn, pf, _ = _inputs(V)
     y = (lab == 1).astype(np.float32)
-    w = np.where(lab == 2, 0.0, 1.0).astype(np.float32)  # upper arm: ignored
+    w = np.ones(len(V), np.float32)
+    arm = np.flatnonzero(lab == 2)
+    if len(arm) and scene.T_cam_base is not None:
+        hous = _housing_mask(scene, robot_name, V[arm])
+        y[arm[hous]] = 1.0
+        edge = ~hous & _housing_mask(scene, robot_name, V[arm], 0.082)
+        w[arm[edge]] = 0.0
     return shape, near, far, pn, pf, y, w
 
 
 def train_detection(data_dir, out_path=DEFAULT_DET_WEIGHTS, *, epochs: int = 30,
                     lr: float = 2e-3, seed: int = 0, max_scenes: int = 0, log_path=None,
-                    progress=None, time_budget_s: float | None = None) -> list:
+                    progress=None, time_budget_s: float | None = None,
+                    voxel_m: float = VOXEL_M, dim: int = 32, hidden: int = 48) -> list:
     """Train the segmentation network on the dataset's train split; write the weights.
 
     Returns the per-epoch history (loss, validation point IoU/precision/recall on up to
-    60 test scenes); ``log_path`` gets it as JSON lines.
+    60 test scenes, for monitoring only); ``log_path`` gets it as JSON lines. With
+    ``time_budget_s`` the cosine learning-rate schedule is shortened after the first epoch
+    to the number of epochs that fit the budget, so the run still ends annealed.
     """
     torch = _torch()
     from .scenes import load_detection_dataset
@@ -676,13 +794,14 @@ def train_detection(data_dir, out_path=DEFAULT_DET_WEIGHTS, *, epochs: int = 30,
     test = load_detection_dataset(data_dir, "test")
     idx = np.arange(len(train)) if not max_scenes else rng.permutation(len(train))[:max_scenes]
     it = progress(idx, total=len(idx), desc="features") if progress else idx
-    samples = [_scene_sample(train[int(i)]) for i in it]
+    robot = train.doc["robot"]
+    samples = [_scene_sample(train[int(i)], voxel_m, robot) for i in it]
     vi = np.linspace(0, len(test) - 1, min(len(test), 60)).astype(int)
-    val = [_scene_sample(test[int(i)]) for i in vi]
+    val = [_scene_sample(test[int(i)], voxel_m, robot) for i in vi]
     pos = sum(float(s[5].sum()) for s in samples)
     neg = sum(float(((1 - s[5]) * s[6]).sum()) for s in samples)
     pos_weight = torch.tensor(min(20.0, neg / max(pos, 1.0)))
-    net = DetectionNet()
+    net = DetectionNet(dim, hidden)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, epochs))
     history = []
@@ -692,6 +811,7 @@ def train_detection(data_dir, out_path=DEFAULT_DET_WEIGHTS, *, epochs: int = 30,
     def T(a):
         return torch.from_numpy(a)
 
+    planned = epochs
     ep_it = progress(range(epochs), total=epochs, desc="epochs") if progress else range(epochs)
     for ep in ep_it:
         net.train()
@@ -724,7 +844,12 @@ def train_detection(data_dir, out_path=DEFAULT_DET_WEIGHTS, *, epochs: int = 30,
         if log:
             log.write(json.dumps(rec) + "\n")
             log.flush()
-        if time_budget_s and time.perf_counter() - t0 > time_budget_s:
+        if time_budget_s and ep == 0:  # fit the cosine schedule to the epochs the budget allows
+            fit = max(2, int(time_budget_s // max(time.perf_counter() - t0, 1e-3)))
+            if fit < planned:
+                planned = fit
+                sched.T_max = fit
+        if ep + 1 >= planned or (time_budget_s and time.perf_counter() - t0 > time_budget_s):
             break
     if log:
         log.close()
@@ -732,6 +857,8 @@ def train_detection(data_dir, out_path=DEFAULT_DET_WEIGHTS, *, epochs: int = 30,
     out.parent.mkdir(parents=True, exist_ok=True)
     state = net.state_dict()
     state["_dim"] = torch.tensor(net.dim)
+    state["_hidden"] = torch.tensor(net.hidden)
+    state["_voxel_m"] = torch.tensor(float(voxel_m))
     torch.save(state, out)
     _load_net.cache_clear()
     return history

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from lrbo_lib.boxes import box_iou_3d
-from lrbo_lib.learned_detection import (DEFAULT_DET_WEIGHTS, MAX_POINTS, detect_base_learned,
-                                        fit_base_box, train_detection)
+from lrbo_lib.learned_detection import (DEFAULT_DET_WEIGHTS, MAX_POINTS, SCORE_FEATURES,
+                                        _head_path, _scene_sample, detect_base_learned,
+                                        fit_base_box, train_detection, train_detection_score)
 from lrbo_lib.scenes import generate_detection_dataset, load_detection_dataset
 
 needs_weights = pytest.mark.skipif(not DEFAULT_DET_WEIGHTS.is_file(),
@@ -35,6 +36,43 @@ def test_box_fit_recovers_the_label_box(scenes):
     assert ious and np.median(ious) > 0.9
 
 
+def test_box_fit_from_offset_guesses(scenes):
+    """A proposal's centre is often 5-10 cm off the axis (toward the arm or the camera):
+    the fit must still land on the base, not half a radius away or flipped onto the
+    upper-arm housing."""
+    _, data = scenes
+    s = max((s for s in data if s.box is not None), key=lambda s: s.n_base_points)
+    P = s.points_cam[:: max(1, int(np.ceil(len(s.points_cam) / MAX_POINTS)))]
+    base = s.points_cam[s.labels == 1]
+    arm = s.points_cam[s.labels == 2]
+    ious = []
+    for off in ([0.06, 0, 0], [-0.06, 0, 0], [0, 0.06, 0], [0, -0.06, 0]):
+        fit = fit_base_box(P, base.mean(0) + off, seed_points_cam=base + off)
+        ious.append(box_iou_3d(fit.box, s.box) if fit is not None else 0.0)
+    # a seed set that mixes the base with the upper arm (a merged proposal)
+    mixed = np.vstack([base[::4], arm[np.linalg.norm(arm - base.mean(0), axis=1) < 0.3][::4]])
+    fit = fit_base_box(P, mixed.mean(0), seed_points_cam=mixed)
+    ious.append(box_iou_3d(fit.box, s.box) if fit is not None else 0.0)
+    assert min(ious) > 0.7 and np.median(ious) > 0.9, ious
+
+
+def test_training_targets_include_the_housing_not_the_arm(scenes):
+    _, data = scenes
+    s = max((s for s in data if s.box is not None), key=lambda s: s.n_base_points)
+    from lrbo_lib.learned_detection import prepare_points
+
+    V, vidx = prepare_points(s.points_cam, voxel_m=0.025)
+    lab = s.labels[vidx]
+    *_, y, w = _scene_sample(s, 0.025)
+    assert len(y) == len(V)
+    assert np.all(y[lab == 1] == 1)  # base + shoulder
+    assert np.all(y[(lab != 1) & (lab != 2)] == 0)  # table, clutter, the rest of the arm
+    on_arm = lab == 2
+    if on_arm.sum() > 20:  # part of the upper arm is housing (1), the rest 0, edge ignored
+        assert 0 < y[on_arm].sum() < on_arm.sum()
+        assert np.all(y[on_arm & (w == 0)] == 0)
+
+
 @pytest.fixture(scope="module")
 def empty_scenes(tmp_path_factory):
     d = tmp_path_factory.mktemp("det_empty")
@@ -55,8 +93,8 @@ def test_detects_the_base_and_refuses_robot_free_scenes(scenes, empty_scenes):
         if r.ok:  # the ROI holds the base points
             base = np.flatnonzero(s.labels == 1)
             assert np.isin(base, r.best.roi_index).mean() > 0.8
-    # the shipped model finds about three bases in four (benchmarks/detection.py)
-    assert len(found) >= 4 and np.mean(found) >= 0.6
+    # the shipped model finds the bases (benchmarks/detection.py: recall well above 90%)
+    assert len(found) >= 4 and np.mean(found) >= 0.75
     for s in empty_scenes:
         r = detect_base_learned(s.points_cam)
         assert not r.ok and r.reason.startswith("base not found")
@@ -81,3 +119,14 @@ def test_training_smoke(scenes, tmp_path):
     assert len(hist) == 1 and np.isfinite(hist[0]["loss"])
     assert {"val_point_iou", "val_precision", "val_recall"} <= set(hist[0])
     assert (tmp_path / "log.jsonl").read_text().count("\n") == 1
+    # the scoring head on the shipped segmentation weights (needs base and other proposals)
+    if DEFAULT_DET_WEIGHTS.is_file():
+        w = tmp_path / "seg.pt"
+        w.write_bytes(DEFAULT_DET_WEIGHTS.read_bytes())
+        mixed = tmp_path / "mixed"  # robot and robot-free scenes: base and other proposals
+        generate_detection_dataset(mixed, 6, seed=5, kinds=("cell", "empty"))
+        res = train_detection_score(mixed, w, steps=50, log_path=tmp_path / "score.json")
+        assert _head_path(w).is_file() and res["features"] == list(SCORE_FEATURES)
+        assert res["positives"] >= 1 and res["proposals"] > res["positives"]
+        r = detect_base_learned(load_detection_dataset(mixed, None)[0].points_cam, weights=w)
+        assert r.best is None or 0.0 <= r.best.score <= 1.0

@@ -80,3 +80,18 @@ def test_errors_name_the_problem(tmp_path):
         generate_detection_dataset(tmp_path / "x", 4, kinds=("garage",))
     with pytest.raises(ValueError, match="n_scenes"):
         generate_detection_dataset(tmp_path / "x", 1)
+    with pytest.raises(ValueError, match="workers"):
+        generate_detection_dataset(tmp_path / "x", 4, workers=0)
+
+
+def test_worker_processes_write_the_same_dataset(det_dir, tmp_path):
+    """Every scene has its own seed: two worker processes give identical scenes."""
+    generate_detection_dataset(tmp_path, 6, seed=3, kinds=("distractors", "empty"), workers=2)
+    a = json.loads((det_dir / "manifest.json").read_text())
+    b = json.loads((tmp_path / "manifest.json").read_text())
+    assert a["scenes"] == b["scenes"]
+    for r in a["scenes"]:
+        name = f"scenes/{r['index']:06d}.npz"
+        with np.load(det_dir / name) as x, np.load(tmp_path / name) as y:
+            assert np.array_equal(x["depth"], y["depth"])
+            assert np.array_equal(x["labels"], y["labels"])
