@@ -83,8 +83,16 @@ def box_corners(box: OrientedBox) -> np.ndarray:
 def points_in_box(points, box: OrientedBox, margin_m: float = 0.0) -> np.ndarray:
     """Boolean mask of the (N, 3) points inside ``box`` (grown by ``margin_m``)."""
     P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    local = (P - box.T_cam_box[:3, 3]) @ box.T_cam_box[:3, :3]
-    return np.all(np.abs(local) <= 0.5 * box.size_m + margin_m, axis=1)
+    half = 0.5 * box.size_m + margin_m
+    R, c = box.T_cam_box[:3, :3], box.T_cam_box[:3, 3]
+    L = P @ R  # box-axis coordinates, offset by o = c @ R; one axis at a time is faster
+    o = c @ R
+    idx = np.flatnonzero(np.abs(L[:, 0] - o[0]) <= half[0])
+    L = L[idx]
+    keep = (np.abs(L[:, 1] - o[1]) <= half[1]) & (np.abs(L[:, 2] - o[2]) <= half[2])
+    mask = np.zeros(len(P), bool)
+    mask[idx[keep]] = True
+    return mask
 
 
 def _clip_vertices(a: OrientedBox, b: OrientedBox) -> list:

@@ -112,11 +112,11 @@ def prepare_points(points_cam, max_points: int = MAX_POINTS, voxel_m: float = VO
 def _graph(V, k=K_NBR):
     """kNN (N, k), normals (N, 3) toward the camera, shape ratios (N, 3)."""
     k = min(k, len(V))
-    nbr = cKDTree(V).query(V, k=2 * k)[1] if len(V) >= 2 * k else \
-        cKDTree(V).query(V, k=len(V))[1]
+    nbr = cKDTree(V).query(V, k=min(2 * k, len(V)), workers=2)[1]
     near = nbr[:, :k]
-    Q = V[near] - V[near].mean(1, keepdims=True)
-    C = np.einsum("nki,nkj->nij", Q, Q) / k
+    Q = V[near]
+    Q -= Q.mean(1, keepdims=True)
+    C = Q.transpose(0, 2, 1) @ Q / k
     w, U = np.linalg.eigh(C)
     n = U[:, :, 0]
     n = np.where((np.einsum("ni,ni->n", n, -V) < 0)[:, None], -n, n)
@@ -128,18 +128,20 @@ def _graph(V, k=K_NBR):
 
 
 def _ppf(V, n, nbr):
+    """Point-pair features (N, k, 4) float32: distance / 5 cm, n_i.d, n_j.d, n_i.n_j."""
     d = V[nbr] - V[:, None, :]
     dist = np.linalg.norm(d, axis=2, keepdims=True)
     dh = d / np.maximum(dist, 1e-9)
     return np.concatenate([dist / 0.05, np.einsum("ni,nki->nk", n, dh)[..., None],
                            np.einsum("nki,nki->nk", n[nbr], dh)[..., None],
-                           np.einsum("ni,nki->nk", n, n[nbr])[..., None]], axis=2)
+                           np.einsum("ni,nki->nk", n, n[nbr])[..., None]],
+                          axis=2).astype(np.float32)
 
 
 def _inputs(V):
     near, far, n, shape = _graph(V)
     return (shape.astype(np.float32), near.astype(np.int64), far.astype(np.int64),
-            _ppf(V, n, near).astype(np.float32), _ppf(V, n, far).astype(np.float32), n)
+            _ppf(V, n, near), _ppf(V, n, far), n)
 
 
 def _torch():
@@ -220,8 +222,8 @@ def _template(robot_name: str):
 
     The housing is the part of the upper arm within 6.2 cm of the shoulder-lift axis: a
     cylinder about that axis, the same for every θ2. Returns fine (5 mm) points and
-    normals, coarse (1.5 cm) points, the label box at θ1 = 0 and the fine points' part
-    (0 base, 1 shoulder, 2 housing).
+    normals, coarse (1.5 cm) points, the label box at θ1 = 0, the fine points' part
+    (0 base, 1 shoulder, 2 housing) and the indices of a 1 cm subset of the fine points.
     """
     from .detection import voxel_down
     from .robots import get_robot, reference_cloud
@@ -242,7 +244,8 @@ def _template(robot_name: str):
         part.append(np.full(len(p), k, np.int8))
     P, N, part = np.vstack(P), np.vstack(N), np.concatenate(part)
     coarse, _ = voxel_down(P, 0.015)
-    return P, N, coarse, base_box(robot, q), part
+    _, cov_idx = voxel_down(P, 0.01)  # the points the coverage measures are taken on
+    return P, N, coarse, base_box(robot, q), part, np.sort(cov_idx)
 
 
 def _plane_near(P, centre, rng, r_in=0.09, r_out=0.45):
@@ -290,7 +293,6 @@ def _coverage(tmpl, tnrm, Rz, t, cam, obs_tree, tol=0.012, part=None):
     R3[:2, :2] = Rz
     tm = tmpl @ R3.T + np.array([t[0], t[1], 0.0])
     facing = np.einsum("ij,ij->i", tnrm @ R3.T, cam - tm) > 0
-    facing[1::2] = False
     if not facing.any():
         return 0.0 if part is None else (0.0, np.full(3, np.nan))
     hit = np.isfinite(obs_tree.query(tm[facing], distance_upper_bound=tol)[0])
@@ -345,18 +347,19 @@ class _NearestGrid:
         ijk = np.stack(np.meshgrid(*[np.arange(n) for n in self.shape], indexing="ij"), -1)
         centres = self.lo + (ijk.reshape(-1, 3) + 0.5) * res_m
         _, j = cKDTree(self.points).query(centres, distance_upper_bound=margin_m)
-        self.index = j.astype(np.int32).reshape(tuple(self.shape))
+        self.flat = j.astype(np.int64)  # len(points) where no template point is near
+        self.padded = np.vstack([self.points, np.full((1, 3), np.inf)])
 
     def query(self, q, distance_upper_bound=np.inf):
-        ijk = np.floor((q - self.lo) / self.res).astype(np.int64)
-        inside = np.all((ijk >= 0) & (ijk < self.shape), axis=1)
-        j = np.full(len(q), len(self.points), np.int64)
-        j[inside] = self.index[ijk[inside, 0], ijk[inside, 1], ijk[inside, 2]]
-        dist = np.full(len(q), np.inf)
-        hit = j < len(self.points)
-        dist[hit] = np.linalg.norm(q[hit] - self.points[j[hit]], axis=1)
-        far = dist > distance_upper_bound
-        dist[far], j[far] = np.inf, len(self.points)
+        ijk = ((q - self.lo) * (1.0 / self.res)).astype(np.int64)  # q >= lo inside the grid
+        inside = np.all((ijk >= 0) & (ijk < self.shape), axis=1) & np.all(q >= self.lo, axis=1)
+        flat = (ijk[:, 0] * self.shape[1] + ijk[:, 1]) * self.shape[2] + ijk[:, 2]
+        j = np.where(inside, self.flat[np.where(inside, flat, 0)], len(self.points))
+        pts = self.padded[j]
+        dist = np.sqrt(((q - pts) ** 2).sum(1))
+        far = ~(dist <= distance_upper_bound)
+        dist[far] = np.inf
+        j[far] = len(self.points)
         return dist, j
 
 
@@ -378,11 +381,14 @@ def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=3, robo
     ``n_fine`` distinct starts, batched. The winner maximises (observed points explained)
     x (camera-facing model surface seen). Returns yaw, t (2,), rmse, coverage, frac.
     """
-    oc = obs[:: max(1, len(obs) // 200)]
+    oc = obs[:: max(1, len(obs) // 120)]
     tree_c = _coarse_grid(robot)
-    # starts: n_yaw yaws x the guess and four points 5 cm around it (a guess a few cm off
-    # the axis otherwise settles with the model half a radius away)
-    off = np.array([[0.0, 0.0], [STEP_M, 0.0], [-STEP_M, 0.0], [0.0, STEP_M], [0.0, -STEP_M]])
+    # starts: n_yaw yaws x the guess, four points 5 cm and four 9 cm (diagonally) around it
+    # (a guess several cm off the axis otherwise settles with the model half a radius away,
+    # or on the housing)
+    a, b = STEP_M, 0.9 * STEP_M * 2 / np.sqrt(2)
+    off = np.array([[0.0, 0.0], [a, 0.0], [-a, 0.0], [0.0, a], [0.0, -a],
+                    [b, b], [b, -b], [-b, b], [-b, -b]])
     yaw = np.repeat(np.linspace(0, 2 * np.pi, n_yaw, endpoint=False), len(off))
     t = np.tile(off, (n_yaw, 1))
     n_yaw = len(yaw)
@@ -429,16 +435,17 @@ def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=3, robo
         dx[~good] = 0.0
         t, yaw = t + dx[:, :2], yaw + dx[:, 2]
     obs_tree = cKDTree(obs)
-    ob = obs[:: max(1, len(obs) // 1500)]
+    ob = obs[:: max(1, len(obs) // 800)]
     dist = tree.query(_to_template(ob, yaw, t).reshape(-1, 3), distance_upper_bound=0.01)[0]
     dist = dist.reshape(Y, -1)
     frac = np.isfinite(dist).mean(1)
-    cov = np.array([_coverage(tmpl, tnrm, _rot2(yaw[k]), t[k], cam, obs_tree) for k in range(Y)])
+    ci = _template(robot)[5]
+    ct, cn, cp = tmpl[ci], tnrm[ci], _template(robot)[4][ci]
+    cov = np.array([_coverage(ct, cn, _rot2(yaw[k]), t[k], cam, obs_tree) for k in range(Y)])
     k = int(np.argmax(frac * cov))
     inl = dist[k][np.isfinite(dist[k])]
     rmse = float(np.sqrt(np.mean(inl ** 2))) if len(inl) else np.inf
-    per_part = _coverage(tmpl, tnrm, _rot2(yaw[k]), t[k], cam, obs_tree,
-                         part=_template(robot)[4])[1]
+    per_part = _coverage(ct, cn, _rot2(yaw[k]), t[k], cam, obs_tree, part=cp)[1]
     return float(yaw[k]), t[k].copy(), rmse, float(cov[k]), float(frac[k]), per_part
 
 
@@ -479,7 +486,7 @@ def fit_base_box(points_cam, centre_guess_cam, robot: str = "ur5e", *, plane=Non
     obs = rel[sel]
     obs = obs[:: max(1, len(obs) // MAX_FIT_POINTS)]  # close views: plenty of points
     cam = -foot @ R  # camera centre in the plane frame
-    tmpl, tnrm, coarse, box0, _ = _template(robot)
+    tmpl, tnrm, coarse, box0, _, _ = _template(robot)
     if len(obs) < 20:
         return None
     yaw, t, rmse, coverage, frac, per_part = _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw,
@@ -624,6 +631,28 @@ def _peaks(V, prob, idx, radius=0.1, keep=0.13, max_peaks=2, split_m=0.4):
     return out
 
 
+@lru_cache(maxsize=1)
+def _blas_controller():
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # pragma: no cover - threadpoolctl is in environment.txt
+        return None
+    import scipy.linalg  # noqa: F401  (loads SciPy's own OpenBLAS, so that it is limited too)
+    import scipy.sparse.csgraph  # noqa: F401
+
+    return ThreadpoolController()
+
+
+def _single_thread_blas():
+    """A context with NumPy's BLAS on one thread. Its idle worker threads otherwise spin
+    after every small matrix product and take the cores from torch's threads (measured
+    here: the network's median time doubled)."""
+    import contextlib
+
+    c = _blas_controller()
+    return contextlib.nullcontext() if c is None else c.limit(limits=1, user_api="blas")
+
+
 def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
                         score_threshold: float = 0.5, max_proposals: int = 4,
                         stop_score: float = 0.97, seed: int = 0) -> BoxDetection:
@@ -636,8 +665,6 @@ def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
     p_top x min(1, coverage / 0.5). Proposals are fitted largest first, at most
     ``max_proposals``; the search stops at a score >= ``stop_score``.
     """
-    from .boxes import points_in_box
-
     t0 = time.perf_counter()
     P = check_points(points_cam, "points_cam")
     if len(P) < 200:
@@ -646,10 +673,18 @@ def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
     w = Path(weights) if weights else DEFAULT_DET_WEIGHTS
     net = _load_net(str(w))
     head = _load_head(str(_head_path(w)))
+    with _single_thread_blas():
+        res = _detect(P, net, head, robot, score_threshold, max_proposals, stop_score, seed)
+    res.time_s = time.perf_counter() - t0
+    return res
+
+
+def _detect(P, net, head, robot, score_threshold, max_proposals, stop_score, seed):
+    from .boxes import points_in_box
+
     dets, V = _proposals(P, net, robot, max_proposals, seed, head=head, stop_score=stop_score)
     if dets is None:
-        return BoxDetection(False, "cloud too sparse after the voxel filter",
-                            time_s=time.perf_counter() - t0)
+        return BoxDetection(False, "cloud too sparse after the voxel filter")
     if head is None:
         for d in dets:
             d.score = float(d.quality["p_top"] * min(1.0, d.coverage / 0.5))
@@ -664,7 +699,7 @@ def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
     reason = "" if ok else ("base not found: no base-like points" if not uniq else
                             f"base not found: best score {uniq[0].score:.2f} < "
                             f"{score_threshold}")
-    return BoxDetection(ok, reason, uniq, time.perf_counter() - t0)
+    return BoxDetection(ok, reason, uniq)
 
 
 def _head_path(weights):
