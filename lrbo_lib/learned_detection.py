@@ -58,6 +58,23 @@ VOXEL_M = 0.025
 MAX_POINTS = 30000
 K_NBR = 16
 MAX_FIT_POINTS = 3000
+#: a proposal whose fitted model has less of its camera-facing surface observed than this
+#: gets score 0 (chosen on the train split: it drops 1 of 628 base proposals there)
+MIN_COVERAGE = 0.15
+#: ... and so does one whose shoulder (above the base) was hardly seen: a base housing
+#: without an arm looks like the base from below (0 of 627 train-split base proposals lower)
+MIN_SHOULDER_COVERAGE = 0.1
+
+
+def _gated(q):
+    """Why a proposal's quality rules it out before scoring ('' when it does not)."""
+    if q["coverage"] < MIN_COVERAGE:
+        return (f"only {100 * q['coverage']:.0f}% of the camera-facing base model seen "
+                f"(< {100 * MIN_COVERAGE:.0f}%)")
+    sh = q.get("coverage_shoulder", 1.0)
+    if not sh >= MIN_SHOULDER_COVERAGE:  # NaN: no shoulder surface faces the camera
+        return "no shoulder seen above the base (a base housing without an arm?)"
+    return ""
 
 
 @dataclass
@@ -600,7 +617,8 @@ def _proposals(P, net, robot, max_proposals, seed, head=None, stop_score=None):
         fit.prob = q["p_top"]
         dets.append(fit)
         if head is not None:
-            fit.score = head(_feature_vector(q))
+            q["rejected"] = _gated(q)
+            fit.score = 0.0 if q["rejected"] else head(_feature_vector(q))
             if stop_score is not None and fit.score >= stop_score:
                 break
     return dets, V
@@ -688,6 +706,10 @@ def _detect(P, net, head, robot, score_threshold, max_proposals, stop_score, see
     if head is None:
         for d in dets:
             d.score = float(d.quality["p_top"] * min(1.0, d.coverage / 0.5))
+    for d in dets:  # too little of the model seen: no box is trusted, whatever the score
+        d.quality["rejected"] = _gated(d.quality)
+        if d.quality["rejected"]:
+            d.score = 0.0
     dets.sort(key=lambda d: -d.score)
     uniq = []  # de-duplicate proposals that fit the same base
     for d in dets:
@@ -696,9 +718,14 @@ def _detect(P, net, head, robot, score_threshold, max_proposals, stop_score, see
     for d in uniq[:1]:
         d.roi_index = np.flatnonzero(points_in_box(P, d.box, margin_m=0.01))
     ok = bool(uniq) and uniq[0].score >= score_threshold
-    reason = "" if ok else ("base not found: no base-like points" if not uniq else
-                            f"base not found: best score {uniq[0].score:.2f} < "
-                            f"{score_threshold}")
+    if ok:
+        reason = ""
+    elif not uniq:
+        reason = "base not found: no base-like points"
+    elif uniq[0].quality["rejected"]:
+        reason = f"base not found: {uniq[0].quality['rejected']}"
+    else:
+        reason = f"base not found: best score {uniq[0].score:.2f} < {score_threshold}"
     return BoxDetection(ok, reason, uniq)
 
 
@@ -925,6 +952,8 @@ def train_detection_score(data_dir, weights=DEFAULT_DET_WEIGHTS, *, seed: int = 
         s = train[i]
         dets, _ = _proposals(s.points_cam, net, train.doc["robot"], max_proposals, seed)
         for d in dets or []:
+            if _gated(d.quality):
+                continue  # scored 0 by the gates, never by the head
             X.append(_feature_vector(d.quality))
             Y.append(float(s.box is not None and box_iou_3d(d.box, s.box) > 0.5))
             G.append(i)
@@ -938,7 +967,7 @@ def train_detection_score(data_dir, weights=DEFAULT_DET_WEIGHTS, *, seed: int = 
     Xt = torch.from_numpy(((X - mu) / sd).astype(np.float32))
     Yt = torch.from_numpy(Y)
     head = ScoreHead(X.shape[1])
-    opt = torch.optim.Adam(head.parameters(), lr=5e-3, weight_decay=1e-4)
+    opt = torch.optim.Adam(head.parameters(), lr=5e-3, weight_decay=1e-3)
     fit_i = torch.from_numpy(np.flatnonzero(~held))
     hist = []
     for step in range(steps):
