@@ -7,7 +7,9 @@ answer with an oriented box or "base not found".
 
 Reports the paper's detection table (predicted score and 3D IoU: mean, SD, N) on scenes
 with a visible base, recall (IoU > 0.5), false detections on robot-free scenes, the
-distractor-heavy subset, and the median time per full 640x480 cloud. Writes
+distractor-heavy subset, and the median time per full 640x480 cloud. Each detector runs
+in its own pass over the scenes (a detector timed right after the other one inherits its
+busy NumPy/torch worker threads: measured here, +60% on the learned detector). Writes
 benchmarks/results/detection.{txt,json} and figures/detection.png.
 
 Usage::
@@ -30,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from lrbo_lib import metrics  # noqa: E402
-from lrbo_lib.learned_detection import detect_base_learned  # noqa: E402
+from lrbo_lib.learned_detection import detect_base_learned, detect_box_geometric  # noqa: E402
 from lrbo_lib.scenes import load_detection_dataset  # noqa: E402
 
 
@@ -49,6 +51,7 @@ def main(argv=None):
         data.records = data.records[: args.limit]
     detectors = tuple(args.detectors.split(","))
     detect_base_learned(data[0].points_cam)  # warm the weights and template caches
+    detect_box_geometric(data[0].points_cam, data[0].joints_rad)
 
     def progress(it, total, desc):
         return tqdm(it, total=total, desc=desc, unit="scene", file=sys.stderr)

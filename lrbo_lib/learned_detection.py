@@ -82,13 +82,14 @@ class DetectionBox:
     """One detected base: the box, its score, and what the box fit found.
 
     box : :class:`lrbo_lib.boxes.OrientedBox`, camera frame
-    score : 0..1 (network probability x model coverage)
+    score : 0..1, the scoring head's probability that this is the robot base
     centre_cam : (3,) base-axis foot on the support plane; normal_cam : (3,) plane normal
     plane : (4,) [n, d] with n.p + d = 0 (camera on the positive side)
     roi_index : (M,) indices into the input cloud of the points inside the box (+1 cm)
     quality : the box fit's and the network's measures that the score is computed from
         (model coverage overall and per part, fraction of observed points the model
-        explains, fit RMSE, range, network probabilities; see :func:`fit_base_box`)
+        explains, fit RMSE, range, network probabilities; see :data:`SCORE_FEATURES`),
+        and ``"rejected"``: why the gates refused the proposal ('' when they did not)
     """
 
     box: OrientedBox

@@ -207,11 +207,11 @@ def evaluate_detection(scenes, detectors=("learned", "geometric"), *, progress=N
     if bad:
         raise ValueError(f"unknown detector(s) {bad}; choose from {list(run)}")
     rows = []
-    it = progress(range(len(scenes)), total=len(scenes), desc="scenes") if progress else \
-        range(len(scenes))
-    for i in it:
-        s = scenes[i]
-        for name in detectors:
+    for name in detectors:  # one pass per detector: neither runs in the other's wake
+        it = progress(range(len(scenes)), total=len(scenes), desc=f"{name} detector") \
+            if progress else range(len(scenes))
+        for i in it:
+            s = scenes[i]
             r = run[name](s)
             best = r.best
             iou = box_iou_3d(best.box, s.box) if (r.ok and s.box is not None) else 0.0

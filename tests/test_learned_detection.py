@@ -83,22 +83,33 @@ def empty_scenes(tmp_path_factory):
 @needs_weights
 def test_detects_the_base_and_refuses_robot_free_scenes(scenes, empty_scenes):
     _, data = scenes
-    found = []
+    ious = []
     for s in data:
         if not (s.has_robot and s.n_base_points >= 1000):
             continue
         r = detect_base_learned(s.points_cam)
         assert r.best is not None and 0.0 < r.best.score <= 1.0
-        found.append(r.ok and box_iou_3d(r.best.box, s.box) > 0.9)
+        ious.append(box_iou_3d(r.best.box, s.box) if r.ok else 0.0)
         if r.ok:  # the ROI holds the base points
             base = np.flatnonzero(s.labels == 1)
             assert np.isin(base, r.best.roi_index).mean() > 0.8
-    # the shipped model finds the bases (benchmarks/detection.py: recall well above 90%)
-    assert len(found) >= 4 and np.mean(found) >= 0.75
+            assert set(SCORE_FEATURES) <= set(r.best.quality)
+    # the shipped model finds every base (benchmarks/detection.py: recall 99.8%, IoU 0.967)
+    assert len(ious) >= 4 and min(ious) > 0.5 and np.median(ious) > 0.9, ious
     for s in empty_scenes:
         r = detect_base_learned(s.points_cam)
         assert not r.ok and r.reason.startswith("base not found")
         assert all(d.score < 0.5 for d in r.detections)
+
+
+def test_gates_name_why_a_proposal_is_refused():
+    from lrbo_lib.learned_detection import _gated
+
+    good = {"coverage": 0.6, "coverage_shoulder": 0.7}
+    assert _gated(good) == ""
+    assert "base model seen" in _gated({**good, "coverage": 0.05})
+    assert "shoulder" in _gated({**good, "coverage_shoulder": 0.02})
+    assert "shoulder" in _gated({**good, "coverage_shoulder": float("nan")})
 
 
 def test_bad_input_and_missing_weights(tmp_path):
