@@ -36,7 +36,7 @@ ROT_OK_DEG, TRANS_OK_MM = 1.0, 5.0
 VISIBLE_FRACTION = 0.5
 
 
-def run_method(captures, method, desc, detector="geometric"):
+def run_method(captures, method, desc, detector="learned"):
     from tqdm import tqdm
 
     rows = []
@@ -141,7 +141,7 @@ def main(argv=None):
     ap.add_argument("--seed0", type=int, default=1000)
     ap.add_argument("--modes", default="eye-in-hand,eye-to-hand")
     ap.add_argument("--method", default="yaw-search")
-    ap.add_argument("--detector", default="geometric", help="geometric or learned")
+    ap.add_argument("--detector", default="learned", help="learned (the default of lrbo calibrate) or geometric")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--mm-check", type=int, default=5, help="captures re-read from mm files")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "single_shot.json"))

@@ -23,6 +23,7 @@ from .detection import (detect_base_geometric, detect_rois, radius_profile,
 from .registration import (alignment_quality, refine_icp, support_plane_model,
                            support_plane_points,
                            register_yaw_search)
+from .learned_detection import detection_weights
 from .robots import get_robot, reference_cloud
 from .transforms import invert_transform, mean_transform, rotation_error_deg, transform_errors
 
@@ -33,10 +34,11 @@ __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calib
 #: search (default), the learned matcher, and the classical baselines of
 #: benchmarks/registration.py (FPFH + RANSAC + ICP, FGR + ICP, plain ICP).
 METHODS = ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
-#: Base detectors :func:`calibrate_capture` accepts: the geometric circle detector
-#: (support planes + base-radius circles, :mod:`lrbo_lib.detection`) and the learned one
-#: (segmentation network + model box fit, :mod:`lrbo_lib.learned_detection`).
-DETECTORS = ("geometric", "learned")
+#: Base detectors :func:`calibrate_capture` accepts: the learned one (segmentation network +
+#: model box fit + learned score, :mod:`lrbo_lib.learned_detection`; the default, the better
+#: of the two in benchmarks/detection.py and benchmarks/single_shot.py) and the geometric
+#: circle detector (support planes + base-radius circles, :mod:`lrbo_lib.detection`).
+DETECTORS = ("learned", "geometric")
 
 
 @dataclass
@@ -44,7 +46,9 @@ class CalibrationConfig:
     """Tunable thresholds (metres unless the name says otherwise)."""
 
     method: str = "yaw-search"
-    detector: str = "geometric"
+    #: "learned" falls back to "geometric" (said in the quality report) for a robot without
+    #: trained detection weights
+    detector: str = "learned"
     min_roi_points: int = 300
     min_fitness: float = 0.2
     min_overlap: float = 0.25
@@ -167,7 +171,12 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     timing["model"] = time.perf_counter() - t0
     t = time.perf_counter()
     profile = _radius_profile(robot, capture.joints_rad)
-    if cfg.detector == "learned":
+    detector, detector_note = cfg.detector, ""
+    if detector == "learned" and not detection_weights(robot.name).is_file():
+        detector = "geometric"
+        detector_note = (f"no learned detection weights for {robot.name} "
+                         f"({detection_weights(robot.name).name}); the geometric detector ran")
+    if detector == "learned":
         det = _detect_learned(capture, float(radial.max()) + 0.03,
                               float(model[:, 2].max()) + 0.03)
     else:
@@ -177,7 +186,8 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
                                     max_candidates=8)
     timing["detection"] = time.perf_counter() - t
     if not det.ok:
-        return _failed(capture, det.reason, timing, n_roi_points=0)
+        return _failed(capture, det.reason, timing, n_roi_points=0, detector=detector,
+                       **({"detector_note": detector_note} if detector_note else {}))
     t = time.perf_counter()
     P = capture.points_cam
     cands = [c for c in det.candidates if len(c.roi_index) >= cfg.min_roi_points]
@@ -310,7 +320,9 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
                "n_roi_points": int(len(roi_idx)), "yaw_margin": round(reg.yaw_margin, 4),
                "n_support_plane_points": int(n_plane),
                "detection_score": round(cand.score, 3), "n_candidates": len(det.candidates),
-               "method": cfg.method, "detector": cfg.detector, **gate_quality}
+               "method": cfg.method, "detector": detector, **gate_quality}
+    if detector_note:
+        quality["detector_note"] = detector_note
     reasons = []
     if len(roi_idx) < cfg.min_roi_points:
         reasons.append(f"too few base points ({len(roi_idx)} < {cfg.min_roi_points})")

@@ -311,7 +311,7 @@ def cmd_demo(args) -> int:
             for folder, _ in _progress(written, len(written), f"calibrating {mode}",
                                        len(written) > 1):
                 t0 = time.perf_counter()
-                (cap,), res = _run_calibration([folder], "yaw-search", "geometric")
+                (cap,), res = _run_calibration([folder], "yaw-search", "learned")
                 t_cal += time.perf_counter() - t0
                 err = res.error or {}
                 r_deg, t_mm = err.get("rotation_deg"), err.get("translation_mm")
@@ -500,8 +500,28 @@ def cmd_train_detection(args) -> int:
               f"{last['holdout_accuracy']:.3f} held out; right answer on "
               f"{100 * res['holdout_scene_accuracy']:.1f}% of {res['holdout_scenes']} "
               f"held-out scenes")
-        print(f"wrote {res['weights']} and {score_log}")
+        _score_training_figure(res["history"], figs / "detection_score_training.png")
+        print(f"wrote {res['weights']}, {score_log} and "
+              f"{figs / 'detection_score_training.png'}")
     return EXIT_OK
+
+
+def _score_training_figure(hist, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    st = [h["step"] for h in hist]
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    a, b = fig.subplots(1, 2)
+    a.semilogy(st, [h["loss"] for h in hist], "o-")
+    a.set(xlabel="step (full batch)", ylabel="BCE", title="scoring head loss (simulated data)")
+    b.plot(st, [h["fit_accuracy"] for h in hist], "o-", label="fitted proposals")
+    b.plot(st, [h["holdout_accuracy"] for h in hist], "s-", label="held-out train scenes")
+    b.set(xlabel="step", ylim=(0.8, 1.0), title="proposal accuracy (simulated)")
+    b.legend()
+    fig.savefig(path, dpi=110)
 
 
 def _detection_training_figure(hist, path):
@@ -574,8 +594,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     c.add_argument("--method", choices=METHODS, default="yaw-search",
                    help="registration method (default yaw-search)")
-    c.add_argument("--detector", choices=DETECTORS, default="geometric",
-                   help="base detector (default geometric)")
+    c.add_argument("--detector", choices=DETECTORS, default="learned",
+                   help="base detector (default learned; geometric for a robot without "
+                        "learned detection weights)")
     c.set_defaults(func=cmd_calibrate)
 
     d = sub.add_parser("demo", help="simulate and calibrate both modes (SIMULATED)")

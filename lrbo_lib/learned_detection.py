@@ -51,9 +51,15 @@ from .transforms import check_points, make_transform
 __all__ = ["DetectionBox", "BoxDetection", "detect_base_learned", "detect_box_geometric",
            "fit_base_box",
            "train_detection", "train_detection_score", "DetectionNet", "ScoreHead",
-           "SCORE_FEATURES", "DEFAULT_DET_WEIGHTS", "prepare_points"]
+           "SCORE_FEATURES", "DEFAULT_DET_WEIGHTS", "detection_weights", "prepare_points"]
 
-DEFAULT_DET_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "models" / "detection_ur5e.pt"
+def detection_weights(robot_name: str) -> Path:
+    """Where the shipped segmentation weights of ``robot_name`` live (the scoring head sits
+    beside them as ``<stem>_score.pt``); only the UR5e has them."""
+    return Path(__file__).resolve().parents[1] / "data" / "models" / f"detection_{robot_name}.pt"
+
+
+DEFAULT_DET_WEIGHTS = detection_weights("ur5e")
 VOXEL_M = 0.025
 MAX_POINTS = 30000
 K_NBR = 16
@@ -689,7 +695,7 @@ def detect_base_learned(points_cam, robot: str = "ur5e", *, weights=None,
     if len(P) < 200:
         return BoxDetection(False, f"too few points in the cloud ({len(P)} < 200)",
                             time_s=time.perf_counter() - t0)
-    w = Path(weights) if weights else DEFAULT_DET_WEIGHTS
+    w = Path(weights) if weights else detection_weights(robot)
     net = _load_net(str(w))
     head = _load_head(str(_head_path(w)))
     with _single_thread_blas():

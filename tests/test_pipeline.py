@@ -189,24 +189,31 @@ def test_no_robot_in_view_is_not_trusted(seed):
     _assert_untrusted(result)
 
 
-def test_plane_patch_only_is_not_trusted():
+@pytest.mark.parametrize("detector, message", [("learned", "base not found"),
+                                               ("geometric", "base not visible")])
+def test_plane_patch_only_is_not_trusted(detector, message):
     rng = np.random.default_rng(20)
     n = 20000
     P = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n),
                          0.8 + 0.001 * rng.normal(size=n)])
-    result = calibrate_capture(Capture(P, "ur5e", "eye-to-hand", Q_ANY))
+    result = calibrate_capture(Capture(P, "ur5e", "eye-to-hand", Q_ANY),
+                               CalibrationConfig(detector=detector))
     _assert_untrusted(result)
-    assert "base not visible" in result.quality["reason"]
+    assert message in result.quality["reason"]
+    assert result.quality["detector"] == detector
     assert np.all(np.isnan(result.X))
 
 
-def test_tiny_cloud_is_not_trusted():
+@pytest.mark.parametrize("detector, message", [("learned", "too few points in the cloud"),
+                                               ("geometric", "no support plane")])
+def test_tiny_cloud_is_not_trusted(detector, message):
     rng = np.random.default_rng(21)
     P = rng.uniform(-0.2, 0.2, (50, 3)) + [0, 0, 0.8]
     result = calibrate_capture(Capture(P, "ur5e", "eye-in-hand", Q_ANY,
-                                       ur_pose_from_transform(robots.get_robot("ur5e").fk(Q_ANY))))
+                                       ur_pose_from_transform(robots.get_robot("ur5e").fk(Q_ANY))),
+                               CalibrationConfig(detector=detector))
     _assert_untrusted(result)
-    assert "no support plane" in result.quality["reason"]
+    assert message in result.quality["reason"]
 
 
 @pytest.mark.parametrize("points, match", [
@@ -231,3 +238,15 @@ def test_joints_in_degrees_raise():
 def test_methods_listed():
     assert calibration.METHODS == ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
     assert CalibrationConfig().method in calibration.METHODS
+
+
+def test_robot_without_learned_weights_falls_back_to_geometric(sims, monkeypatch, tmp_path):
+    """The default detector is the learned one; without weights for the capture's robot the
+    geometric detector runs, and the quality report says so (never silently)."""
+    cap = sims[CASES[0]].capture
+    assert CalibrationConfig().detector == "learned"
+    monkeypatch.setattr(calibration, "detection_weights", lambda name: tmp_path / "none.pt")
+    result = calibrate_capture(cap)
+    assert result.quality["detector"] == "geometric"
+    assert "no learned detection weights" in result.quality["detector_note"]
+    assert result.ok
