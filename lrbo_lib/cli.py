@@ -506,58 +506,50 @@ def cmd_train_detection(args) -> int:
     return EXIT_OK
 
 
-def _score_training_figure(hist, path):
+def _two_panel_figure(path, x, xlabel, loss, loss_label, loss_title, curves, right_title,
+                      ylim=(0, 1), logy=False):
+    """A training figure: the loss on the left, validation curves (ys, marker, label) right."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    st = [h["step"] for h in hist]
     fig = Figure(figsize=(10, 3.8), layout="constrained")
     a, b = fig.subplots(1, 2)
-    a.semilogy(st, [h["loss"] for h in hist], "o-")
-    a.set(xlabel="step (full batch)", ylabel="BCE", title="scoring head loss (simulated data)")
-    b.plot(st, [h["fit_accuracy"] for h in hist], "o-", label="fitted proposals")
-    b.plot(st, [h["holdout_accuracy"] for h in hist], "s-", label="held-out train scenes")
-    b.set(xlabel="step", ylim=(0.8, 1.0), title="proposal accuracy (simulated)")
+    (a.semilogy if logy else a.plot)(x, loss, "o-")
+    a.set(xlabel=xlabel, ylabel=loss_label, title=loss_title)
+    for ys, marker, label in curves:
+        b.plot(x, ys, marker, label=label)
+    b.set(xlabel=xlabel, ylim=ylim, title=right_title)
     b.legend()
     fig.savefig(path, dpi=110)
+
+
+def _score_training_figure(hist, path):
+    col = lambda k: [h[k] for h in hist]  # noqa: E731
+    _two_panel_figure(path, col("step"), "step (full batch)", col("loss"), "BCE",
+                      "scoring head loss (simulated data)",
+                      [(col("fit_accuracy"), "o-", "fitted proposals"),
+                       (col("holdout_accuracy"), "s-", "held-out train scenes")],
+                      "proposal accuracy (simulated)", ylim=(0.8, 1.0), logy=True)
 
 
 def _detection_training_figure(hist, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    ep = [h["epoch"] for h in hist]
-    fig = Figure(figsize=(10, 3.8), layout="constrained")
-    a, b = fig.subplots(1, 2)
-    a.plot(ep, [h["loss"] for h in hist], "o-")
-    a.set(xlabel="epoch", ylabel="weighted BCE", title="training loss (simulated data)")
-    for key, mk in (("val_point_iou", "o-"), ("val_precision", "s-"), ("val_recall", "^-")):
-        b.plot(ep, [h[key] for h in hist], mk, label=key.replace("val_", "base-point "))
-    b.set(xlabel="epoch", ylim=(0, 1), title="test split, 60 scenes (simulated)")
-    b.legend()
-    fig.savefig(path, dpi=110)
+    col = lambda k: [h[k] for h in hist]  # noqa: E731
+    _two_panel_figure(path, col("epoch"), "epoch", col("loss"), "weighted BCE",
+                      "training loss (simulated data)",
+                      [(col(k), mk, k.replace("val_", "base-point ")) for k, mk in
+                       (("val_point_iou", "o-"), ("val_precision", "s-"), ("val_recall", "^-"))],
+                      "test split, 60 scenes (simulated)")
 
 
 def _training_figure(hist, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    ep = [h["epoch"] for h in hist]
-    fig = Figure(figsize=(10, 3.8), layout="constrained")
-    a, b = fig.subplots(1, 2)
-    a.plot(ep, [h["loss"] for h in hist], "o-")
-    a.set(xlabel="epoch", ylabel="training loss (CE + BCE)", title="loss (simulated data)")
-    b.plot(ep, [h["val_recall_2cm"] for h in hist], "o-", label="correspondence recall @ 2 cm")
-    b.plot(ep, [h["val_overlap_acc"] for h in hist], "s-", label="overlap accuracy")
-    b.set(xlabel="epoch", ylim=(0, 1), title="test split (simulated)")
-    b.legend()
-    fig.savefig(path, dpi=110)
+    col = lambda k: [h[k] for h in hist]  # noqa: E731
+    _two_panel_figure(path, col("epoch"), "epoch", col("loss"), "training loss (CE + BCE)",
+                      "loss (simulated data)",
+                      [(col("val_recall_2cm"), "o-", "correspondence recall @ 2 cm"),
+                       (col("val_overlap_acc"), "s-", "overlap accuracy")],
+                      "test split (simulated)")
 
 
 # ------------------------------------------------------------------ parser
