@@ -240,6 +240,14 @@ def _load_net(path: str):
     return net
 
 
+def _lift_axis_distance(points, T_link):
+    """Distance of ``points`` from the shoulder-lift axis (the y axis of the upper-arm
+    link's frame ``T_link``, in the points' frame)."""
+    d = points - T_link[:3, 3]
+    d -= np.outer(d @ T_link[:3, 1], T_link[:3, 1])
+    return np.linalg.norm(d, axis=1)
+
+
 @lru_cache(maxsize=4)
 def _template(robot_name: str):
     """Base + shoulder + upper-arm housing in the θ1-yawed base frame (θ1 = 0).
@@ -258,10 +266,7 @@ def _template(robot_name: str):
     for k, link in enumerate(("base", "shoulder_link", "upper_arm_link")):
         p, n = reference_cloud(robot, q, spacing_m=0.005, links=(link,))
         if link == "upper_arm_link":  # the housing: within 6.2 cm of the lift axis
-            T = robot.link_transforms(robot.reference_q(q))[link]
-            d = p - T[:3, 3]
-            d -= np.outer(d @ T[:3, 1], T[:3, 1])
-            keep = np.linalg.norm(d, axis=1) < 0.062
+            keep = _lift_axis_distance(p, robot.link_transforms(robot.reference_q(q))[link]) < 0.062
             p, n = p[keep], n[keep]
         P.append(p)
         N.append(n)
@@ -397,7 +402,7 @@ def _fine_tree(robot_name: str):
     return cKDTree(_template(robot_name)[0])
 
 
-def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=3, robot="ur5e"):
+def _fit_yaw_xy(obs, cam, robot, n_yaw=12, n_iter=8, n_fine=3):
     """(x, y, yaw) of the template on the observed plane-frame points ``obs``.
 
     Stage 1: point-to-point ICP on the coarse template from ``n_yaw`` starting yaws, all
@@ -405,6 +410,7 @@ def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=3, robo
     ``n_fine`` distinct starts, batched. The winner maximises (observed points explained)
     x (camera-facing model surface seen). Returns yaw, t (2,), rmse, coverage, frac.
     """
+    tmpl, tnrm, coarse, _, part, cov_idx = _template(robot)
     oc = obs[:: max(1, len(obs) // 120)]
     tree_c = _coarse_grid(robot)
     # starts: n_yaw yaws x the guess, four points 5 cm and four 9 cm (diagonally) around it
@@ -463,8 +469,7 @@ def _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw=12, n_iter=8, n_fine=3, robo
     dist = tree.query(_to_template(ob, yaw, t).reshape(-1, 3), distance_upper_bound=0.01)[0]
     dist = dist.reshape(Y, -1)
     frac = np.isfinite(dist).mean(1)
-    ci = _template(robot)[5]
-    ct, cn, cp = tmpl[ci], tnrm[ci], _template(robot)[4][ci]
+    ct, cn, cp = tmpl[cov_idx], tnrm[cov_idx], part[cov_idx]
     cov = np.array([_coverage(ct, cn, _rot2(yaw[k]), t[k], cam, obs_tree) for k in range(Y)])
     k = int(np.argmax(frac * cov))
     inl = dist[k][np.isfinite(dist[k])]
@@ -510,11 +515,10 @@ def fit_base_box(points_cam, centre_guess_cam, robot: str = "ur5e", *, plane=Non
     obs = rel[sel]
     obs = obs[:: max(1, len(obs) // MAX_FIT_POINTS)]  # close views: plenty of points
     cam = -foot @ R  # camera centre in the plane frame
-    tmpl, tnrm, coarse, box0, _, _ = _template(robot)
+    box0 = _template(robot)[3]
     if len(obs) < 20:
         return None
-    yaw, t, rmse, coverage, frac, per_part = _fit_yaw_xy(obs, cam, tmpl, tnrm, coarse, n_yaw,
-                                                         n_iter, robot=robot)
+    yaw, t, rmse, coverage, frac, per_part = _fit_yaw_xy(obs, cam, robot, n_yaw, n_iter)
     Rz = _rot2(yaw)
     o = _to_template(obs, np.array([yaw]), t[None])[0]
     inside = (np.abs(o[:, 0]) < 0.085) & (np.abs(o[:, 1]) < 0.085) & (o[:, 2] < 0.245)
@@ -581,10 +585,11 @@ def _feature_vector(q):
 
 
 def _proposals(P, net, robot, max_proposals, seed, head=None, stop_score=None):
-    """Segment, group and box-fit; the fitted proposals with their quality filled in.
+    """Segment, group, box-fit and score; the fitted proposals with their quality filled in.
 
-    With ``head`` every proposal is scored as it is fitted, and the search stops at the
-    first score >= ``stop_score``.
+    A proposal the gates refuse scores 0; otherwise ``head`` scores it (without a head:
+    p_top x min(1, coverage / 0.5)). With a head the search stops at the first score
+    >= ``stop_score``.
     """
     from .boxes import points_in_box
 
@@ -622,12 +627,12 @@ def _proposals(P, net, robot, max_proposals, seed, head=None, stop_score=None):
         q["log_box_points"] = float(np.log1p(q["box_points"]))
         q["rmse_cm"] = float(min(q["rmse_m"], 0.02) * 100)
         fit.prob = q["p_top"]
+        q["rejected"] = _gated(q)  # too little of the model seen: no box is trusted
+        fit.score = (0.0 if q["rejected"] else head(_feature_vector(q)) if head is not None
+                     else float(q["p_top"] * min(1.0, fit.coverage / 0.5)))
         dets.append(fit)
-        if head is not None:
-            q["rejected"] = _gated(q)
-            fit.score = 0.0 if q["rejected"] else head(_feature_vector(q))
-            if stop_score is not None and fit.score >= stop_score:
-                break
+        if head is not None and stop_score is not None and fit.score >= stop_score:
+            break
     return dets, V
 
 
@@ -710,13 +715,6 @@ def _detect(P, net, head, robot, score_threshold, max_proposals, stop_score, see
     dets, V = _proposals(P, net, robot, max_proposals, seed, head=head, stop_score=stop_score)
     if dets is None:
         return BoxDetection(False, "cloud too sparse after the voxel filter")
-    if head is None:
-        for d in dets:
-            d.score = float(d.quality["p_top"] * min(1.0, d.coverage / 0.5))
-    for d in dets:  # too little of the model seen: no box is trusted, whatever the score
-        d.quality["rejected"] = _gated(d.quality)
-        if d.quality["rejected"]:
-            d.score = 0.0
     dets.sort(key=lambda d: -d.score)
     uniq = []  # de-duplicate proposals that fit the same base
     for d in dets:
@@ -817,9 +815,7 @@ def _housing_mask(scene, robot_name, points, r=0.062):
 
     rob = get_robot(robot_name)
     T = scene.T_cam_base @ rob.link_transforms(rob.reference_q(scene.joints_rad))["upper_arm_link"]
-    d = points - T[:3, 3]
-    d -= np.outer(d @ T[:3, 1], T[:3, 1])
-    return np.linalg.norm(d, axis=1) < r
+    return _lift_axis_distance(points, T) < r
 
 
 def _scene_sample(scene, voxel_m=VOXEL_M, robot_name="ur5e"):
@@ -959,7 +955,7 @@ def train_detection_score(data_dir, weights=DEFAULT_DET_WEIGHTS, *, seed: int = 
         s = train[i]
         dets, _ = _proposals(s.points_cam, net, train.doc["robot"], max_proposals, seed)
         for d in dets or []:
-            if _gated(d.quality):
+            if d.quality["rejected"]:
                 continue  # scored 0 by the gates, never by the head
             X.append(_feature_vector(d.quality))
             Y.append(float(s.box is not None and box_iou_3d(d.box, s.box) > 0.5))
