@@ -36,7 +36,7 @@ __all__ = ["OrientedBox", "box_corners", "box_iou_3d", "points_in_box", "base_bo
 # corner signs, and the 12 edges as corner-index pairs
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)],
                   dtype=np.float64)
-_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
+BOX_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
                    if np.sum(_SIGNS[i] != _SIGNS[j]) == 1])
 
 
@@ -103,7 +103,7 @@ def _clip_vertices(a: OrientedBox, b: OrientedBox) -> list:
     h = 0.5 * b.size_m
     eps = 1e-9 * max(1.0, float(h.max()))
     out = [la[np.all(np.abs(la) <= h + eps, axis=1)]]
-    p, q = la[_EDGES[:, 0]], la[_EDGES[:, 1]]
+    p, q = la[BOX_EDGES[:, 0]], la[BOX_EDGES[:, 1]]
     d = q - p
     for axis in range(3):
         for s in (-1.0, 1.0):

@@ -6,71 +6,34 @@ kinematics), ``B = T_cam_base`` (from registration) and the unknown ``X``:
 * eye-in-hand: ``X = T_flange_cam = inv(T_base_flange) @ inv(T_cam_base)``
 * eye-to-hand: ``X = T_base_cam = inv(T_cam_base)``
 
-Every result carries a quality report. ``quality["ok"]`` is False, with a reason,
-whenever the answer should not be trusted (base not visible, too few points, low
-overlap or fitness, ambiguous yaw, high residual).
+:func:`calibrate_capture` runs named steps: reference model -> detection -> candidate
+ranking -> registration -> final refinement -> gates -> hand-eye. Every result carries a
+quality report and the configuration it ran with. ``quality["ok"]`` is False, with a
+reason, whenever the answer should not be trusted (see :mod:`lrbo_lib.quality`).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from .detection import (detect_base_geometric, detect_rois, radius_profile,
-                        shape_signature_score, voxel_down)
-from .registration import (alignment_quality, refine_icp, support_plane_model,
-                           support_plane_points,
-                           register_yaw_search)
-from .learned_detection import detection_weights
+from . import quality as gates
+from .config import DETECTORS, METHODS, CalibrationConfig
+from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
+from .pointcloud import stride_subsample, voxel_down
+from .registration import (alignment_quality, refine_icp, register, register_yaw_search,
+                           support_plane_model, support_plane_points)
 from .robots import get_robot, reference_cloud
-from .transforms import invert_transform, mean_transform, rotation_error_deg, transform_errors
+from .transforms import invert_transform, mean_transform, transform_errors, transform_points
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
            "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
 
-#: Registration methods :func:`calibrate_capture` accepts: lrbo's axis-constrained yaw
-#: search (default), the learned matcher, and the classical baselines of
-#: benchmarks/registration.py (FPFH + RANSAC + ICP, FGR + ICP, plain ICP).
-METHODS = ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
-#: Base detectors :func:`calibrate_capture` accepts: the learned one (segmentation network +
-#: model box fit + learned score, :mod:`lrbo_lib.learned_detection`; the default, the better
-#: of the two in benchmarks/detection.py and benchmarks/single_shot.py) and the geometric
-#: circle detector (support planes + base-radius circles, :mod:`lrbo_lib.detection`).
-DETECTORS = ("learned", "geometric")
-
-
-@dataclass
-class CalibrationConfig:
-    """Tunable thresholds (metres unless the name says otherwise)."""
-
-    method: str = "yaw-search"
-    #: "learned" falls back to "geometric" (said in the quality report) for a robot without
-    #: trained detection weights
-    detector: str = "learned"
-    min_roi_points: int = 300
-    min_fitness: float = 0.2
-    min_overlap: float = 0.25
-    max_inlier_rmse_m: float = 0.0032
-    min_yaw_margin: float = 0.04
-    max_candidates: int = 8
-    learned_candidates: int = 3
-    max_axis_tilt_deg: float = 5.0
-    max_plane_offset_m: float = 0.02
-    cross_check: bool = True
-    #: when a method without the axis constraint fails a gate, also refine the
-    #: axis-constrained answer and report the better fit (the result stays flagged)
-    fallback: bool = True
-    final_trim_m: float = 0.01
-    icp_final: tuple = ((0.006, 30), (0.003, 30))
-    final_max_points: int = 8000
-    use_support_plane: bool = True
-    support_radius_m: tuple = (0.10, 0.35)
-    support_max_points: int = 4000
-    max_base_distance_m: float = 1.15
-    max_spread_deg: float = 0.5
-    max_spread_mm: float = 5.0
+_PAIR_NAME = {"learned": "learned+icp", "fpfh-ransac": "fpfh-ransac+icp",
+              "fgr-fpfh": "fgr-fpfh+icp", "icp": "icp"}
 
 
 @dataclass
@@ -82,6 +45,7 @@ class CalibrationResult:
     quality : dict with ok, reason, fitness, overlap, inlier_rmse_mm, n_roi_points, ...
     timing_s : per-stage wall-clock seconds
     error : rotation_deg / translation_mm of X against ground truth, if known
+    config : the configuration it ran with (``CalibrationConfig.to_dict()``)
     """
 
     mode: str
@@ -92,6 +56,7 @@ class CalibrationResult:
     error: dict | None = None
     roi_index: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+    config: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -104,7 +69,7 @@ class CalibrationResult:
     def to_dict(self) -> dict:
         d = {"mode": self.mode, self.x_name: self.X.tolist(),
              "T_cam_base": self.T_cam_base.tolist(), "quality": self.quality,
-             "timing_s": self.timing_s}
+             "timing_s": self.timing_s, "config": self.config}
         if self.error is not None:
             d["error_vs_ground_truth"] = dict(self.error,
                                               simulated=bool(self.extra.get("simulated", False)))
@@ -123,33 +88,179 @@ def hand_eye_from_base_pose(mode: str, T_cam_base, T_base_flange=None) -> np.nda
     raise ValueError(f"mode must be 'eye-in-hand' or 'eye-to-hand', got {mode!r}")
 
 
-def _radius_profile(robot, q):
-    pts, _ = reference_cloud(robot, q, links=robot.reference_links[:2])
-    return radius_profile(pts)
+@dataclass
+class _Reference:
+    """The posed reference model of one capture and what the steps derive from it."""
+
+    robot: object
+    model: np.ndarray
+    normals: np.ndarray
+    tree: cKDTree
+    roi_radius_m: float
+    roi_height_m: float
+    housing_offset: np.ndarray  # base-frame horizontal offset of the shoulder-lift housing
 
 
-def _failed(capture, reason, timing, **quality):
-    q = {"ok": False, "reason": reason, **quality}
+@dataclass
+class _Fit:
+    T_cam_base: np.ndarray
+    roi_index: np.ndarray
+    fine: np.ndarray
+    n_plane: int
+    icp_reason: str = ""
+
+
+def _failed(capture, cfg, reason, timing, **quality):
     nan = np.full((4, 4), np.nan)
-    return CalibrationResult(capture.mode, nan, nan, q, timing)
+    return CalibrationResult(capture.mode, nan, nan, {"ok": False, "reason": reason, **quality},
+                             timing, config=cfg.to_dict(),
+                             extra={"simulated": bool(capture.meta.get("simulated", False))})
 
 
-def _detect_learned(capture, roi_radius_m, roi_height_m):
-    """The learned detector's boxes as detection candidates (axis foot, plane normal, ROI)."""
-    from .detection import BaseCandidate, DetectionResult
-    from .learned_detection import detect_base_learned
+def _reference_model(capture, cfg) -> _Reference:
+    robot = get_robot(capture.robot)
+    model, normals = reference_cloud(robot, capture.joints_rad)
+    rr, hh = roi_size(model, cfg.detection.roi_margin_m)
+    off = robot.link_transforms(robot.reference_q(capture.joints_rad))["upper_arm_link"]
+    return _Reference(robot, model, normals, cKDTree(model), rr, hh,
+                      np.array([off[0, 3], off[1, 3], 0.0]))
 
-    t0 = time.perf_counter()
-    res = detect_base_learned(capture.points_cam, capture.robot)
-    if not res.ok:
-        return DetectionResult(False, res.reason, time_s=time.perf_counter() - t0)
-    cands = [BaseCandidate(d.centre_cam, d.normal_cam, np.zeros(0, np.int64), d.score, 0)
-             for d in res.detections if d.score >= 0.5 * res.best.score]
-    for c, roi in zip(cands, detect_rois(capture.points_cam, cands, roi_radius_m,
-                                         roi_height_m)):
-        c.roi_index = roi
-    return DetectionResult(True, "", cands, [d.plane for d in res.detections[:len(cands)]],
-                           time.perf_counter() - t0)
+
+def _rank_candidates(P, det, ref, cfg):
+    """Candidates with enough ROI points, best shape signature first (at most
+    ``max_candidates``; ROIs bounded to ``max_roi_points``), and the two best circles as
+    shoulder-housing hypotheses."""
+    reg = cfg.registration
+    cands = []
+    for c in det.candidates:
+        if len(c.roi_index) >= cfg.gates.min_roi_points:
+            roi = c.roi_index[stride_subsample(len(c.roi_index), reg.max_roi_points)]
+            cands.append(BaseCandidate(c.centre_cam, c.normal_cam, roi, c.score, c.plane,
+                                       c.box, c.quality))
+    sig = [shape_signature_score(P, c, c.roi_index, ref.model, roi_radius_m=ref.roi_radius_m,
+                                 roi_height_m=ref.roi_height_m) for c in cands]
+    housing = sorted(cands, key=lambda c: -c.score)[:2]
+    return [cands[i] for i in np.argsort(sig)[::-1][: reg.max_candidates]], housing
+
+
+def _axis_search(P, cands, housing, ref, cfg):
+    """lrbo's axis-constrained yaw search. Each circle is either the base itself or the
+    shoulder-lift housing, which looks like a base-sized cylinder from many viewpoints."""
+    wide = detect_rois(P, housing, ref.roi_radius_m + np.linalg.norm(ref.housing_offset),
+                       ref.roi_height_m, cfg.detection.min_height_m)
+    hyps = [(P[c.roi_index], c.centre_cam, c.normal_cam) for c in cands]
+    hyps += [(P[w], c.centre_cam, c.normal_cam, ref.housing_offset)
+             for c, w in zip(housing, wide)]
+    res = register_yaw_search(hyps, ref.model, ref.normals)
+    if res.candidate < len(cands):
+        return res, cands[res.candidate]
+    k = res.candidate - len(cands)
+    c = housing[k]
+    return res, BaseCandidate(c.centre_cam, c.normal_cam, wide[k], c.score, c.plane, c.box,
+                              c.quality)
+
+
+def _register(P, cands, housing, ref, cfg):
+    """The configured method on the ranked candidates: (RegistrationResult, candidate)."""
+    method = cfg.registration.method
+    if method == "yaw-search":
+        return _axis_search(P, cands, housing, ref, cfg)
+    pool = cands[: cfg.registration.learned_candidates] if method == "learned" else cands
+    best = None
+    for c in pool:  # camera-frame ROIs: the sensor is at the origin
+        r = register(_PAIR_NAME[method], P[c.roi_index], ref.model, ref.normals,
+                     up_src=c.normal_cam, device=cfg.registration.device)
+        if best is None or r.fitness * r.overlap > best[0].fitness * best[0].overlap:
+            best = (r, c)
+    return best
+
+
+def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
+    """ICP on the ROI points near the aligned model, then with the mounting surface: a
+    large, well-measured plane (base z = 0) that pins the two tilts and the height."""
+    rc = cfg.registration
+    d, _ = ref.tree.query(transform_points(invert_transform(T_init), P[cand.roi_index]),
+                          distance_upper_bound=rc.final_trim_m)
+    roi_idx = cand.roi_index[np.isfinite(d)]
+    fine, _ = voxel_down(P[roi_idx], rc.final_voxel_m)
+    fine = fine[stride_subsample(len(fine), rc.final_max_points)]
+    icp = refine_icp(fine, ref.model, ref.normals, T_init, schedule=rc.icp_final[:-1],
+                     tree=ref.tree, max_points=len(fine))
+    T, reasons = icp.T_cam_base, [icp.reason]
+    plane_idx = np.zeros(0, np.int64)
+    if rc.use_support_plane:
+        plane_idx, _ = support_plane_points(P, planes, T, radius_m=rc.support_radius_m)
+    if len(plane_idx) >= rc.min_support_points:
+        table = P[plane_idx][stride_subsample(len(plane_idx), rc.support_max_points)]
+        tm, tn = support_plane_model(rc.support_radius_m)
+        icp = refine_icp(np.vstack([fine, table]), np.vstack([ref.model, tm]),
+                         np.vstack([ref.normals, tn]), T, schedule=rc.icp_final[-1:],
+                         max_points=len(fine) + len(table))
+        n_plane = len(table)
+    else:
+        icp = refine_icp(fine, ref.model, ref.normals, T, schedule=rc.icp_final[-1:],
+                         tree=ref.tree, max_points=len(fine))
+        n_plane = 0
+    reasons.append(icp.reason)
+    return _Fit(icp.T_cam_base, roi_idx, fine, n_plane, "; ".join(r for r in reasons if r))
+
+
+def _score(fit, ref, cfg):
+    q = alignment_quality(fit.fine, ref.model, ref.normals, fit.T_cam_base,
+                          inlier_m=cfg.registration.quality_inlier_m, tree=ref.tree)
+    return q["fitness"] * q["overlap"]
+
+
+def _constraint_gates(P, reg, cand, fit, det, cands, housing, ref, cfg):
+    """Methods without the axis constraint: the support-plane gate, the cross-check with
+    the axis-constrained search and, on failure, the better-fitting of the two answers
+    (still flagged). Returns (reg, cand, fit, reasons, quality entries)."""
+    g, q = cfg.gates, {}
+    reason, tilt, _ = gates.gate_support_plane(fit.T_cam_base, cand.centre_cam,
+                                               cand.normal_cam, g)
+    q["axis_tilt_deg"] = round(tilt, 2)
+    reasons, check = [reason], None
+    if not reason and g.cross_check:
+        check = _axis_search(P, cands, housing, ref, cfg)
+        r, d_rot, _ = gates.gate_cross_check(fit.T_cam_base, check[0].T_cam_base, g)
+        q["cross_check_deg"] = round(d_rot, 3)
+        reasons.append(r)
+    if any(reasons) and g.fallback:
+        check = check or _axis_search(P, cands, housing, ref, cfg)
+        alt = _finalise(P, check[0].T_cam_base, check[1], det.planes, ref, cfg)
+        if _score(alt, ref, cfg) > _score(fit, ref, cfg):
+            (reg, cand), fit = check, alt
+            q["reported"] = "axis-constrained"
+        else:
+            q["reported"] = cfg.registration.method
+        reasons.append(f"reporting the better-fitting answer ({q['reported']})")
+    return reg, cand, fit, [r for r in reasons if r], q
+
+
+def _quality_report(reg, cand, fit, det, ref, cfg, extra_reasons, extra_q):
+    g = cfg.gates
+    qa = alignment_quality(fit.fine, ref.model, ref.normals, fit.T_cam_base,
+                           inlier_m=cfg.registration.quality_inlier_m, tree=ref.tree)
+    dist = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
+    quality = {"fitness": round(reg.fitness, 4), "overlap": round(qa["overlap"], 4),
+               "inlier_rmse_mm": round(1000 * qa["inlier_rmse_m"], 3),
+               "n_roi_points": int(len(fit.roi_index)), "yaw_margin": round(reg.yaw_margin, 4),
+               "n_support_plane_points": int(fit.n_plane),
+               "detection_score": round(cand.score, 3), "n_candidates": len(det.candidates),
+               "method": cfg.registration.method, "detector": det.detector, **extra_q,
+               "registration_ok": bool(reg.ok), "base_distance_m": round(dist, 3)}
+    if reg.reason:
+        quality["registration_reason"] = reg.reason
+    if det.note:
+        quality["detector_note"] = det.note
+    reasons = [gates.gate_roi_points(len(fit.roi_index), g), gates.gate_fitness(reg.fitness, g),
+               gates.gate_overlap(qa["overlap"], g),
+               gates.gate_inlier_rmse(qa["inlier_rmse_m"], g),
+               gates.gate_base_distance(dist, g), fit.icp_reason]
+    if cfg.registration.method == "yaw-search":
+        reasons.append(gates.gate_yaw_margin(reg.yaw_margin, g))
+    quality["ok"], quality["reason"] = gates.verdict(reasons + extra_reasons)
+    return quality
 
 
 def calibrate_capture(capture, config: CalibrationConfig | None = None) -> CalibrationResult:
@@ -159,198 +270,40 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     transforms is returned instead, with the reason.
     """
     cfg = config or CalibrationConfig()
-    if cfg.method not in METHODS:
-        raise ValueError(f"unknown method {cfg.method!r}; choose from {', '.join(METHODS)}")
-    if cfg.detector not in DETECTORS:
-        raise ValueError(f"unknown detector {cfg.detector!r}; choose from {', '.join(DETECTORS)}")
-    timing = {}
-    t0 = time.perf_counter()
-    robot = get_robot(capture.robot)
-    model, normals = reference_cloud(robot, capture.joints_rad)
-    radial = np.linalg.norm(model[:, :2], axis=1)
+    timing, t0 = {}, time.perf_counter()
+    P = capture.points_cam
+    ref = _reference_model(capture, cfg)
     timing["model"] = time.perf_counter() - t0
     t = time.perf_counter()
-    profile = _radius_profile(robot, capture.joints_rad)
-    detector, detector_note = cfg.detector, ""
-    if detector == "learned" and not detection_weights(robot.name).is_file():
-        detector = "geometric"
-        detector_note = (f"no learned detection weights for {robot.name} "
-                         f"({detection_weights(robot.name).name}); the geometric detector ran")
-    if detector == "learned":
-        det = _detect_learned(capture, float(radial.max()) + 0.03,
-                              float(model[:, 2].max()) + 0.03)
-    else:
-        det = detect_base_geometric(capture.points_cam, radius_profile_m=profile,
-                                    roi_radius_m=float(radial.max()) + 0.03,
-                                    roi_height_m=float(model[:, 2].max()) + 0.03,
-                                    max_candidates=8)
+    det = detect_base(P, capture.robot, capture.joints_rad, cfg.detection, model_base=ref.model)
     timing["detection"] = time.perf_counter() - t
+    note = {"detector_note": det.note} if det.note else {}
     if not det.ok:
-        return _failed(capture, det.reason, timing, n_roi_points=0, detector=detector,
-                       **({"detector_note": detector_note} if detector_note else {}))
+        return _failed(capture, cfg, det.reason, timing, n_roi_points=0,
+                       detector=det.detector, **note)
     t = time.perf_counter()
-    P = capture.points_cam
-    cands = [c for c in det.candidates if len(c.roi_index) >= cfg.min_roi_points]
-    rr, hh = float(radial.max()) + 0.03, float(model[:, 2].max()) + 0.03
-    sig = [shape_signature_score(P, c, c.roi_index, model, roi_radius_m=rr, roi_height_m=hh)
-           for c in cands]
-    order = np.argsort(sig)[::-1]
-    by_circle = sorted(range(len(cands)), key=lambda i: -cands[i].score)
-    cands = [cands[i] for i in order[: cfg.max_candidates]]
-    housing = [det.candidates[i] for i in by_circle[:2]] if cands else []
+    cands, housing = _rank_candidates(P, det, ref, cfg)
     if not cands:
         timing["registration"] = time.perf_counter() - t
-        return _failed(capture, f"too few points on the base (< {cfg.min_roi_points})", timing,
-                       n_roi_points=int(max(len(c.roi_index) for c in det.candidates)))
-    def axis_search():
-        # each circle is either the base itself or the shoulder-lift housing, which
-        # looks like a base-sized cylinder from many viewpoints (see registration.py)
-        off = robot.link_transforms(robot.reference_q(capture.joints_rad))["upper_arm_link"]
-        off = np.array([off[0, 3], off[1, 3], 0.0])
-        wide = detect_rois(P, housing, rr + np.linalg.norm(off), hh)
-        hyps = [(P[c.roi_index], c.centre_cam, c.normal_cam) for c in cands]
-        hyps += [(P[w], c.centre_cam, c.normal_cam, off) for c, w in zip(housing, wide)]
-        reg = register_yaw_search(hyps, model, normals)
-        if reg.candidate < len(cands):
-            return reg, cands[reg.candidate]
-        c = housing[reg.candidate - len(cands)]
-        return reg, type(c)(c.centre_cam, c.normal_cam, wide[reg.candidate - len(cands)],
-                            c.score, c.n_band_points)
-
-    if cfg.method == "yaw-search":
-        reg, cand = axis_search()
-    else:
-        from .registration import PAIR_METHODS
-
-        pair_name = {"learned": "learned+icp", "fpfh-ransac": "fpfh-ransac+icp",
-                     "fgr-fpfh": "fgr-fpfh+icp", "icp": "icp"}[cfg.method]
-
-        def register(pts, c):  # camera-frame ROI: the sensor is at the origin
-            if cfg.method == "learned":
-                from .learned_registration import register_learned
-
-                # the detected support plane rules out upside-down fits
-                return register_learned(pts, model, normals, up_src=c.normal_cam)
-            return PAIR_METHODS[pair_name](pts, model, normals, np.zeros(3))
-        pool = cands[: cfg.learned_candidates] if cfg.method == "learned" else cands
-        best = None
-        for c in pool:
-            r = register(P[c.roi_index], c)
-            if best is None or r.fitness * r.overlap > best[0].fitness * best[0].overlap:
-                best = (r, c)
-        reg, cand = best
+        return _failed(capture, cfg, f"too few points on the base (< {cfg.gates.min_roi_points})",
+                       timing, n_roi_points=int(max(len(c.roi_index) for c in det.candidates)),
+                       detector=det.detector, **note)
+    reg, cand = _register(P, cands, housing, ref, cfg)
     timing["registration"] = time.perf_counter() - t
-    # final refinement on the points that belong to the aligned model
     t = time.perf_counter()
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(model)
-
-    def finalise(T_init, cand):
-        T_base_cam = invert_transform(T_init)
-        d, _ = tree.query(P[cand.roi_index] @ T_base_cam[:3, :3].T + T_base_cam[:3, 3],
-                          distance_upper_bound=cfg.final_trim_m)
-        roi_idx = cand.roi_index[np.isfinite(d)]
-        fine, _ = voxel_down(P[roi_idx], 0.002)
-        if len(fine) > cfg.final_max_points:  # deterministic stride subsample
-            fine = fine[:: int(np.ceil(len(fine) / cfg.final_max_points))]
-        T = refine_icp(fine, model, normals, T_init, schedule=cfg.icp_final[:-1],
-                       tree=tree, max_points=len(fine))
-        n_plane = 0
-        if cfg.use_support_plane:
-            # the base stands on its mounting surface (base z = 0): a large, well-measured
-            # plane that pins the two tilt angles and the height far better than the base
-            plane_idx, _ = support_plane_points(P, det.planes, T, radius_m=cfg.support_radius_m)
-            if len(plane_idx) >= 200:
-                table = P[plane_idx]
-                if len(table) > cfg.support_max_points:
-                    table = table[:: int(np.ceil(len(table) / cfg.support_max_points))]
-                tm, tn = support_plane_model(cfg.support_radius_m)
-                T = refine_icp(np.vstack([fine, table]), np.vstack([model, tm]),
-                               np.vstack([normals, tn]), T, schedule=cfg.icp_final[-1:],
-                               max_points=len(fine) + len(table))
-                n_plane = len(table)
-        if not n_plane:
-            T = refine_icp(fine, model, normals, T, schedule=cfg.icp_final[-1:],
-                           tree=tree, max_points=len(fine))
-        return T, roi_idx, fine, n_plane
-
-    T_cam_base, roi_idx, fine, n_plane = finalise(reg.T_cam_base, cand)
-    gate_reasons, gate_quality = [], {}
-    if cfg.method != "yaw-search":
-        # methods without the axis constraint can fit the model upside down or on
-        # other geometry: the registered base must stand on the detected support plane
-        n = np.asarray(cand.normal_cam, dtype=np.float64)
-        tilt = float(np.degrees(np.arccos(np.clip(T_cam_base[:3, 2] @ n, -1.0, 1.0))))
-        offset = float((T_cam_base[:3, 3] - np.asarray(cand.centre_cam)) @ n)
-        gate_quality["axis_tilt_deg"] = round(tilt, 2)
-        check = None
-        if tilt > cfg.max_axis_tilt_deg or abs(offset) > cfg.max_plane_offset_m:
-            gate_reasons.append(f"registered base does not stand on the detected support plane "
-                                f"(axis tilt {tilt:.1f} deg, height offset {1000 * offset:.0f} mm)")
-        elif cfg.cross_check:
-            # an independent answer: lrbo's axis-constrained search on the same detections
-            check = axis_search()
-            d_rot = float(rotation_error_deg(check[0].T_cam_base, T_cam_base))
-            d_t = float(np.linalg.norm(check[0].T_cam_base[:3, 3] - T_cam_base[:3, 3]))
-            gate_quality["cross_check_deg"] = round(d_rot, 3)
-            if d_rot > 2.0 or d_t > 0.01:
-                gate_reasons.append(f"the axis-constrained search on the same detections "
-                                    f"disagrees ({d_rot:.1f} deg, {1000 * d_t:.0f} mm): "
-                                    "ambiguous fit")
-        if gate_reasons and cfg.fallback:
-            # keep whichever answer fits the model better; it stays flagged
-            check = check or axis_search()
-            alt = finalise(check[0].T_cam_base, check[1])
-            q1 = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
-            q2 = alignment_quality(alt[2], model, normals, alt[0], inlier_m=0.005, tree=tree)
-            if q2["fitness"] * q2["overlap"] > q1["fitness"] * q1["overlap"]:
-                T_cam_base, roi_idx, fine, n_plane = alt
-                reg, cand = check
-                gate_quality["reported"] = "axis-constrained"
-            else:
-                gate_quality["reported"] = cfg.method
-            gate_reasons.append(f"reporting the better-fitting answer "
-                                f"({gate_quality['reported']})")
-    qa = alignment_quality(fine, model, normals, T_cam_base, inlier_m=0.005, tree=tree)
+    fit = _finalise(P, reg.T_cam_base, cand, det.planes, ref, cfg)
+    reasons, extra_q = [], {}
+    if cfg.registration.method != "yaw-search":
+        reg, cand, fit, reasons, extra_q = _constraint_gates(P, reg, cand, fit, det, cands,
+                                                             housing, ref, cfg)
+    quality = _quality_report(reg, cand, fit, det, ref, cfg, reasons, extra_q)
     timing["refine"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0
-    quality = {"fitness": round(reg.fitness, 4), "overlap": round(qa["overlap"], 4),
-               "inlier_rmse_mm": round(1000 * qa["inlier_rmse_m"], 3),
-               "n_roi_points": int(len(roi_idx)), "yaw_margin": round(reg.yaw_margin, 4),
-               "n_support_plane_points": int(n_plane),
-               "detection_score": round(cand.score, 3), "n_candidates": len(det.candidates),
-               "method": cfg.method, "detector": detector, **gate_quality}
-    if detector_note:
-        quality["detector_note"] = detector_note
-    reasons = []
-    if len(roi_idx) < cfg.min_roi_points:
-        reasons.append(f"too few base points ({len(roi_idx)} < {cfg.min_roi_points})")
-    if reg.fitness < cfg.min_fitness:
-        reasons.append(f"low fitness {reg.fitness:.2f} < {cfg.min_fitness}")
-    if qa["overlap"] < cfg.min_overlap:
-        reasons.append(f"low overlap {qa['overlap']:.2f} < {cfg.min_overlap}")
-    if qa["inlier_rmse_m"] > cfg.max_inlier_rmse_m:
-        reasons.append(f"high inlier RMSE {1000 * qa['inlier_rmse_m']:.2f} mm")
-    dist = float(np.linalg.norm(T_cam_base[:3, 3]))
-    quality["base_distance_m"] = round(dist, 3)
-    if dist > cfg.max_base_distance_m:
-        # depth noise grows with z^2; a rotation error of a few tenths of a degree then
-        # moves the camera position in the base frame by more than 5 mm (lever arm)
-        reasons.append(f"base {dist:.2f} m from the camera (> {cfg.max_base_distance_m} m): "
-                       "expected camera-position error above 5 mm, move the camera closer")
-    if cfg.method == "yaw-search" and reg.yaw_margin < cfg.min_yaw_margin:
-        reasons.append(f"ambiguous yaw (margin {reg.yaw_margin:.3f} < {cfg.min_yaw_margin})")
-    reasons += gate_reasons
-    quality["ok"] = not reasons
-    quality["reason"] = "; ".join(reasons)
-    X = hand_eye_from_base_pose(capture.mode, T_cam_base, capture.T_base_flange())
-    error = None
+    X = hand_eye_from_base_pose(capture.mode, fit.T_cam_base, capture.T_base_flange())
     gt = capture.ground_truth
-    if gt:
-        error = transform_errors(X, gt["T_flange_cam" if capture.mode == "eye-in-hand"
-                                     else "T_base_cam"])
-    return CalibrationResult(capture.mode, X, T_cam_base, quality, timing, error, roi_idx,
+    error = transform_errors(X, gt[next(iter(gt))]) if gt else None
+    return CalibrationResult(capture.mode, X, fit.T_cam_base, quality, timing, error,
+                             fit.roi_index, config=cfg.to_dict(),
                              extra={"simulated": bool(capture.meta.get("simulated", False))})
 
 
@@ -370,7 +323,7 @@ def calibrate(captures, config: CalibrationConfig | None = None,
     if len(modes) != 1:
         raise ValueError(f"captures mix modes {sorted(modes)}; calibrate each mode separately")
     if len(captures) == 1:
-        return calibrate_capture(captures[0], config)
+        return calibrate_capture(captures[0], cfg)
     it = captures
     if progress:
         from tqdm.auto import tqdm
@@ -381,32 +334,24 @@ def calibrate(captures, config: CalibrationConfig | None = None,
     per = [{"source": c.source, "ok": r.ok, "reason": r.quality["reason"], "error": r.error}
            for c, r in zip(captures, results)]
     timing = {"total": float(sum(r.timing_s.get("total", 0.0) for r in results))}
+    extra = {"per_capture": per, "per_capture_results": results,
+             "simulated": bool(captures[0].meta.get("simulated"))}
     if not good:
         q = {"ok": False, "reason": "no capture gave a trusted result", "n_used": 0,
              "n_captures": len(results)}
         nan = np.full((4, 4), np.nan)
-        return CalibrationResult(captures[0].mode, nan, nan, q, timing,
-                                 extra={"per_capture": per, "per_capture_results": results,
-                                    "simulated": bool(captures[0].meta.get("simulated"))})
+        return CalibrationResult(captures[0].mode, nan, nan, q, timing, extra=extra,
+                                 config=cfg.to_dict())
     X, w = mean_transform([r.X for r in good])
     spread = [transform_errors(r.X, X) for r in good]
     spread_r = float(np.median([s["rotation_deg"] for s in spread]))
     spread_t = float(np.median([s["translation_mm"] for s in spread]))
-    reasons = []
-    if spread_r > cfg.max_spread_deg or spread_t > cfg.max_spread_mm:
-        reasons.append(f"captures disagree (median spread {spread_r:.2f} deg / {spread_t:.1f} mm):"
-                       " same camera mounting?")
-    if np.sum(w > 0.5) < max(1, len(good) // 2 + (len(good) > 1)):
-        reasons.append("robust mean rejected most captures")
-    q = {"ok": not reasons, "reason": "; ".join(reasons), "n_used": len(good),
-         "n_captures": len(results),
+    ok, reason = gates.verdict([gates.gate_spread(spread_r, spread_t, cfg.gates),
+                                gates.gate_robust_mean(w, len(good))])
+    q = {"ok": ok, "reason": reason, "n_used": len(good), "n_captures": len(results),
          "weights": [round(float(v), 3) for v in w],
-         "spread_rotation_deg": round(float(np.median([s["rotation_deg"] for s in spread])), 4),
-         "spread_translation_mm": round(float(np.median([s["translation_mm"] for s in spread])), 3)}
-    error = None
+         "spread_rotation_deg": round(spread_r, 4), "spread_translation_mm": round(spread_t, 3)}
     gt = captures[0].ground_truth
-    if gt:
-        error = transform_errors(X, next(iter(gt.values())))
+    error = transform_errors(X, next(iter(gt.values()))) if gt else None
     return CalibrationResult(captures[0].mode, X, good[0].T_cam_base, q, timing, error,
-                             extra={"per_capture": per, "per_capture_results": results,
-                                    "simulated": bool(captures[0].meta.get("simulated"))})
+                             extra=extra, config=cfg.to_dict())

@@ -107,92 +107,45 @@ def _progress(iterable, total, desc, enabled):
                 disable=not enabled, leave=False)
 
 
-def _say(line, bar_active=False) -> None:
-    if bar_active:
-        from tqdm import tqdm
-
-        tqdm.write(line, file=sys.stdout)
-    else:
-        print(line)
-
-
 # ---------------------------------------------------------------- simulate
-def _simulate_folders(robot, mode, out, seed, count, units, noise_scale, *, quiet=False):
-    """Simulate ``count`` captures into out/capture_000...; returns [(folder, n_points)].
-
-    All captures share one camera rig (``rig_seed=seed``): the same camera mount
-    (eye-in-hand) or the same fixed camera (eye-to-hand), with a new robot pose each,
-    so they can be combined by ``lrbo calibrate``.
-    """
-    from .capture import save_capture
-    from .simulation import LABELS, NoiseModel, simulate_capture
-
-    if count < 1:
-        raise ValueError(f"--count must be at least 1, got {count}")
-    if not math.isfinite(noise_scale) or noise_scale < 0:
-        raise ValueError(f"--noise-scale must be a finite number >= 0, got {noise_scale}")
-    if units not in UNITS:
-        raise ValueError(f"--units must be 'm' or 'mm', got {units!r}")
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} exists and is not a folder")
-    noise = NoiseModel().scaled(noise_scale)
-    written = []
-    bar = count > 1
-    for i in _progress(range(count), count, f"simulating {mode}", bar):
-        sim = simulate_capture(robot, mode, seed=seed + i, noise=noise, rig_seed=seed)
-        cap = sim.capture
-        cap.meta = dict(cap.meta or {}, simulated=True, noise_scale=float(noise_scale),
-                        labels={"file": "labels.npy", "names": dict(LABELS)})
-        folder = save_capture(cap, out / f"capture_{i:03d}", units=units)
-        labels = np.asarray(sim.scan.labels, dtype=np.int8)
-        if len(labels) != len(cap.points_cam):
-            raise RuntimeError("simulator labels and points disagree in length")
-        np.save(folder / "labels.npy", labels)
-        written.append((folder, len(cap.points_cam)))
-        if not quiet:
-            _say(f"wrote {folder}  robot {cap.robot}  mode {mode}  {len(cap.points_cam)} points "
-                 f"(units {units}, seed {seed + i})  [SIMULATED]", bar)
-    return written
-
-
 def cmd_simulate(args) -> int:
-    written = _simulate_folders(args.robot, args.mode, args.out, args.seed, args.count,
-                                args.units, args.noise_scale)
+    from .evaluation.harness import simulate_capture_folders
+
+    bar = args.count > 1
+
+    def progress(it, total, desc):
+        return _progress(it, total, desc, bar)
+
+    written = simulate_capture_folders(args.robot, args.mode, args.out, args.seed, args.count,
+                                       args.units, args.noise_scale, progress=progress)
+    for i, (folder, n) in enumerate(written):
+        print(f"wrote {folder}  robot {args.robot}  mode {args.mode}  {n} points "
+              f"(units {args.units}, seed {args.seed + i})  [SIMULATED]")
     print(f"{len(written)} simulated capture(s) written to {args.out} "
           "(simulated cell; ground truth in capture.json is simulated)")
     return EXIT_OK
 
 
 # --------------------------------------------------------------- calibrate
-def _check_same_rig(captures, tol_deg=0.05, tol_mm=0.5) -> None:
-    """Several captures are combined as views of ONE camera mounting; when they carry
-    ground truth, it must agree (ValueError otherwise: they come from different rigs)."""
-    from .transforms import transform_errors
+def _config(args):
+    """The configuration of ``calibrate``: --config FILE (YAML/JSON, or an earlier result),
+    then --method / --detector / --device when given on the command line."""
+    from .config import CalibrationConfig
 
-    gts = [(c, next(iter(c.ground_truth.values()))) for c in captures if c.ground_truth]
-    if len(gts) < 2:
-        return
-    c0, X0 = gts[0]
-    for c, X in gts[1:]:
-        e = transform_errors(X, X0)
-        if e["rotation_deg"] > tol_deg or e["translation_mm"] > tol_mm:
-            name = next(iter(c.ground_truth))
-            raise ValueError(
-                f"captures {c0.source} and {c.source} have different ground-truth {name} "
-                f"({e['rotation_deg']:.2f} deg / {e['translation_mm']:.1f} mm apart): they do "
-                "not come from one camera mounting, so they cannot be combined; calibrate "
-                "them one at a time")
+    cfg = CalibrationConfig.from_yaml(args.config) if args.config else CalibrationConfig()
+    over = {k: v for k, v in (("method", args.method), ("detector", args.detector),
+                              ("device", args.device)) if v is not None}
+    return cfg.replace(**over) if over else cfg
 
 
-def _run_calibration(folders, method, detector):
-    from .calibration import CalibrationConfig, calibrate
+def _run_calibration(folders, config):
+    from .calibration import calibrate
     from .capture import load_captures
+    from .evaluation.harness import check_same_rig
 
     captures = load_captures(folders)
-    _check_same_rig(captures)
-    result = calibrate(captures, CalibrationConfig(method=method, detector=detector),
-                       progress=len(captures) > 1)
+    check_same_rig(captures)
+    result = calibrate(captures, config, progress=len(captures) > 1)
     return captures, result
 
 
@@ -266,8 +219,9 @@ def _print_summary(captures, result, method) -> None:
 def cmd_calibrate(args) -> int:
     if args.out and Path(args.out).is_dir():
         raise ValueError(f"--out {args.out} is a folder; give a file name such as result.json")
-    captures, result = _run_calibration(args.captures, args.method, args.detector)
-    _print_summary(captures, result, args.method)
+    cfg = _config(args)
+    captures, result = _run_calibration(args.captures, cfg)
+    _print_summary(captures, result, cfg.method)
     if args.out:
         out = Path(args.out)
         doc = _result_document(captures, result)
@@ -282,10 +236,6 @@ def cmd_calibrate(args) -> int:
 
 
 # -------------------------------------------------------------------- demo
-#: A trusted demo result further than this from the simulated truth counts as WRONG.
-DEMO_TOL_DEG, DEMO_TOL_MM = 1.0, 5.0
-
-
 def cmd_demo(args) -> int:
     """Simulate ``count`` captures per mode, save them, reload and calibrate each one.
 
@@ -294,58 +244,36 @@ def cmd_demo(args) -> int:
     Exit 0 when each mode gives at least one trusted result and no trusted result is
     further than DEMO_TOL_DEG / DEMO_TOL_MM from the simulated truth; 3 otherwise.
     """
+    from .evaluation.harness import DEMO_TOL_DEG, DEMO_TOL_MM, demo_rows
+
     if args.count < 1:
         raise ValueError(f"--count must be at least 1, got {args.count}")
     print(f"lrbo demo: SIMULATED UR5e cell, {args.count} capture(s) per mode, seeds "
           f"{args.seed}..{args.seed + args.count - 1}; each capture is calibrated on its own")
+
+    def progress(it, total, desc):
+        return _progress(it, total, desc, True)
+
     with tempfile.TemporaryDirectory(prefix="lrbo-demo-") as tmp:
         root = Path(args.out) if args.out else Path(tmp)
-        rows, notes = [], []
-        for mode in MODES:
-            t0 = time.perf_counter()
-            written = _simulate_folders("ur5e", mode, root / mode, args.seed, args.count,
-                                        "m", 1.0, quiet=True)
-            t_sim = time.perf_counter() - t0
-            n_ok = n_wrong = 0
-            rot, tr, t_cal = [], [], 0.0
-            for folder, _ in _progress(written, len(written), f"calibrating {mode}",
-                                       len(written) > 1):
-                t0 = time.perf_counter()
-                (cap,), res = _run_calibration([folder], "yaw-search", "learned")
-                t_cal += time.perf_counter() - t0
-                err = res.error or {}
-                r_deg, t_mm = err.get("rotation_deg"), err.get("translation_mm")
-                if res.ok:
-                    n_ok += 1
-                    rot.append(r_deg)
-                    tr.append(t_mm)
-                    if r_deg is None or r_deg > DEMO_TOL_DEG or t_mm > DEMO_TOL_MM:
-                        n_wrong += 1
-                        notes.append(f"WRONG ({mode}, {folder.name}): trusted but "
-                                     f"{_fmt(r_deg, 3)} deg / {_fmt(t_mm, 2)} mm off")
-                else:
-                    notes.append(f"UNTRUSTED ({mode}, {folder.name}): "
-                                 f"{res.quality.get('reason')}")
-            n = len(written)
-            rows.append((mode, n, n_ok, n_wrong, rot, tr, t_cal / n, t_sim / n))
+        rows, notes = demo_rows(root, args.seed, args.count, progress=progress)
 
-        def stat(v, nd):
-            return "n/a" if not v else f"{_fmt(np.median(v), nd)} / {_fmt(np.max(v), nd)}"
+    def stat(v, nd):
+        return "n/a" if not v else f"{_fmt(np.median(v), nd)} / {_fmt(np.max(v), nd)}"
 
-        head = (f"{'mode':<12} {'captures':>8} {'trusted':>8} {'wrong':>6} "
-                f"{'rot_err_deg med/max':>20} {'trans_err_mm med/max':>21} "
-                f"{'calib_s/capture':>16} {'sim_s/capture':>14}")
-        print("SIMULATED results (errors of trusted results against the simulated ground "
-              "truth):")
-        print(head)
-        print("-" * len(head))
-        for mode, n, n_ok, n_wrong, rot, tr, tc, ts in rows:
-            print(f"{mode:<12} {n:>8} {f'{n_ok}/{n}':>8} {n_wrong:>6} {stat(rot, 3):>20} "
-                  f"{stat(tr, 2):>21} {tc:>16.2f} {ts:>14.2f}")
-        for line in notes:
-            print(line)
-        if args.out:
-            print(f"simulated captures kept in {root}")
+    head = (f"{'mode':<12} {'captures':>8} {'trusted':>8} {'wrong':>6} "
+            f"{'rot_err_deg med/max':>20} {'trans_err_mm med/max':>21} "
+            f"{'calib_s/capture':>16} {'sim_s/capture':>14}")
+    print("SIMULATED results (errors of trusted results against the simulated ground truth):")
+    print(head)
+    print("-" * len(head))
+    for mode, n, n_ok, n_wrong, rot, tr, tc, ts in rows:
+        print(f"{mode:<12} {n:>8} {f'{n_ok}/{n}':>8} {n_wrong:>6} {stat(rot, 3):>20} "
+              f"{stat(tr, 2):>21} {tc:>16.2f} {ts:>14.2f}")
+    for line in notes:
+        print(line)
+    if args.out:
+        print(f"simulated captures kept in {args.out}")
     # like a combined calibration, a mode is ok when it yields a trusted result and no
     # trusted result is wrong; captures the quality checks reject are reported above
     ok = all(n_ok >= 1 and n_wrong == 0 for _, n, n_ok, n_wrong, *_ in rows)
@@ -388,7 +316,7 @@ def cmd_info(args) -> int:
 def cmd_dataset(args) -> int:
     from tqdm import tqdm
 
-    from .datasets import generate_registration_dataset
+    from .sim.pairs import generate_registration_dataset
 
     robots = [r.strip() for r in args.robots.split(",") if r.strip()]
     if not robots:
@@ -413,7 +341,7 @@ def cmd_dataset(args) -> int:
 def cmd_dataset_detection(args) -> int:
     from tqdm import tqdm
 
-    from .scenes import SCENE_KINDS, export_kitti, generate_detection_dataset
+    from .sim.scenes import SCENE_KINDS, export_kitti, generate_detection_dataset
 
     kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
     if any(k not in SCENE_KINDS for k in kinds) or not kinds:
@@ -453,7 +381,8 @@ def _training_io(args, kind, default_weights):
 
 
 def cmd_train(args) -> int:
-    from .learned_registration import DEFAULT_WEIGHTS, train_registration
+    from .train.figures import registration_training_figure
+    from .train.registration import DEFAULT_WEIGHTS, train_registration
 
     progress, figs, log_path, out, budget = _training_io(args, "registration", DEFAULT_WEIGHTS)
     t0 = time.perf_counter()
@@ -461,7 +390,7 @@ def cmd_train(args) -> int:
                              seed=args.seed, max_pairs=args.max_pairs, log_path=log_path,
                              progress=progress, time_budget_s=budget)
     hist = res["history"]
-    _training_figure(hist, figs / "registration_training.png")
+    registration_training_figure(hist, figs / "registration_training.png")
     last = hist[-1]
     print(f"trained {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on SIMULATED data: "
           f"loss {last['loss']:.3f}, test-split correspondence recall (2 cm) "
@@ -472,7 +401,8 @@ def cmd_train(args) -> int:
 
 
 def cmd_train_detection(args) -> int:
-    from .learned_detection import DEFAULT_DET_WEIGHTS, train_detection, train_detection_score
+    from .train.detection import DEFAULT_DET_WEIGHTS, train_detection, train_detection_score
+    from .train.figures import detection_training_figure, score_training_figure
 
     progress, figs, log_path, out, budget = _training_io(args, "detection", DEFAULT_DET_WEIGHTS)
     t0 = time.perf_counter()
@@ -480,7 +410,7 @@ def cmd_train_detection(args) -> int:
         hist = train_detection(args.data, out, epochs=args.epochs, seed=args.seed,
                                max_scenes=args.max_scenes, log_path=log_path,
                                progress=progress, time_budget_s=budget)
-        _detection_training_figure(hist, figs / "detection_training.png")
+        detection_training_figure(hist, figs / "detection_training.png")
         last = hist[-1]
         print(f"segmentation: {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on "
               f"SIMULATED data: loss {last['loss']:.3f}, test-split base-point IoU "
@@ -500,56 +430,10 @@ def cmd_train_detection(args) -> int:
               f"{last['holdout_accuracy']:.3f} held out; right answer on "
               f"{100 * res['holdout_scene_accuracy']:.1f}% of {res['holdout_scenes']} "
               f"held-out scenes")
-        _score_training_figure(res["history"], figs / "detection_score_training.png")
+        score_training_figure(res["history"], figs / "detection_score_training.png")
         print(f"wrote {res['weights']}, {score_log} and "
               f"{figs / 'detection_score_training.png'}")
     return EXIT_OK
-
-
-def _two_panel_figure(path, x, xlabel, loss, loss_label, loss_title, curves, right_title,
-                      ylim=(0, 1), logy=False):
-    """A training figure: the loss on the left, validation curves (ys, marker, label) right."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10, 3.8), layout="constrained")
-    a, b = fig.subplots(1, 2)
-    (a.semilogy if logy else a.plot)(x, loss, "o-")
-    a.set(xlabel=xlabel, ylabel=loss_label, title=loss_title)
-    for ys, marker, label in curves:
-        b.plot(x, ys, marker, label=label)
-    b.set(xlabel=xlabel, ylim=ylim, title=right_title)
-    b.legend()
-    fig.savefig(path, dpi=110)
-
-
-def _score_training_figure(hist, path):
-    col = lambda k: [h[k] for h in hist]  # noqa: E731
-    _two_panel_figure(path, col("step"), "step (full batch)", col("loss"), "BCE",
-                      "scoring head loss (simulated data)",
-                      [(col("fit_accuracy"), "o-", "fitted proposals"),
-                       (col("holdout_accuracy"), "s-", "held-out train scenes")],
-                      "proposal accuracy (simulated)", ylim=(0.8, 1.0), logy=True)
-
-
-def _detection_training_figure(hist, path):
-    col = lambda k: [h[k] for h in hist]  # noqa: E731
-    _two_panel_figure(path, col("epoch"), "epoch", col("loss"), "weighted BCE",
-                      "training loss (simulated data)",
-                      [(col(k), mk, k.replace("val_", "base-point ")) for k, mk in
-                       (("val_point_iou", "o-"), ("val_precision", "s-"), ("val_recall", "^-"))],
-                      "test split, 60 scenes (simulated)")
-
-
-def _training_figure(hist, path):
-    col = lambda k: [h[k] for h in hist]  # noqa: E731
-    _two_panel_figure(path, col("epoch"), "epoch", col("loss"), "training loss (CE + BCE)",
-                      "loss (simulated data)",
-                      [(col("val_recall_2cm"), "o-", "correspondence recall @ 2 cm"),
-                       (col("val_overlap_acc"), "s-", "overlap accuracy")],
-                      "test split (simulated)")
 
 
 # ------------------------------------------------------------------ parser
@@ -582,13 +466,19 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("captures", nargs="+", metavar="CAPTURE_DIR",
                    help="capture folder(s), all of the same mode")
     c.add_argument("--out", metavar="result.json", help="write the result as JSON")
-    from .calibration import DETECTORS, METHODS
+    from .config import DETECTORS, DEVICES, METHODS
 
-    c.add_argument("--method", choices=METHODS, default="yaw-search",
+    c.add_argument("--config", metavar="FILE.yaml",
+                   help="configuration (YAML/JSON with detection / registration / gates "
+                        "sections, or an earlier result.json); the options below override it")
+    c.add_argument("--method", choices=METHODS, default=None,
                    help="registration method (default yaw-search)")
-    c.add_argument("--detector", choices=DETECTORS, default="learned",
+    c.add_argument("--detector", choices=DETECTORS, default=None,
                    help="base detector (default learned; geometric for a robot without "
                         "learned detection weights)")
+    c.add_argument("--device", choices=DEVICES, default=None,
+                   help="where the networks run (default cpu: NumPy, no torch import; "
+                        "cuda/auto need torch)")
     c.set_defaults(func=cmd_calibrate)
 
     d = sub.add_parser("demo", help="simulate and calibrate both modes (SIMULATED)")

@@ -362,8 +362,9 @@ def _link_surface(robot_name: str, link: str, spacing_m: float, n_views: int):
     Orthographic rays from ``n_views`` directions hit only the outside of the link,
     so faces hidden inside the multi-part meshes are never sampled.
     """
-    from ._o3d import o3d as _load_o3d
-    o3d = _load_o3d()
+    from .pointcloud import o3d as open3d
+
+    o3d = open3d()
 
     robot = get_robot(robot_name)
     q0 = np.zeros(6)

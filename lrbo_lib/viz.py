@@ -279,10 +279,10 @@ def registration_error_figure(rows, *, title="registration errors (simulated tes
 
 
 def _box_lines(box):
-    from .boxes import _EDGES, box_corners
+    from .boxes import BOX_EDGES, box_corners
 
     c = box_corners(box)
-    lines = np.hstack([np.full((len(_EDGES), 1), 2), _EDGES]).ravel()
+    lines = np.hstack([np.full((len(BOX_EDGES), 1), 2), BOX_EDGES]).ravel()
     # tubes, not lines: the browser (vtk.js) draws lines one pixel wide
     return pv.PolyData(c, lines=lines).tube(radius=0.005, n_sides=8)
 
@@ -333,14 +333,14 @@ def iou_figure(box_a, box_b, *, title="3D IoU of two oriented boxes"):
     """Illustrate 3D IoU: both boxes in 3D, and IoU against yaw and offset errors."""
     from matplotlib.figure import Figure
 
-    from .boxes import OrientedBox, _EDGES, box_corners, box_iou_3d
+    from .boxes import OrientedBox, BOX_EDGES, box_corners, box_iou_3d
     from .transforms import make_transform
 
     fig = Figure(figsize=(11, 4), layout="constrained")
     ax = fig.add_subplot(1, 3, 1, projection="3d")
     for box, col, lab in ((box_a, "tab:green", "A"), (box_b, "tab:orange", "B")):
         c = box_corners(box)
-        for i, j in _EDGES:
+        for i, j in BOX_EDGES:
             ax.plot(*c[[i, j]].T, color=col)
         ax.text(*box.centre, lab, color=col)
     ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)",
@@ -424,7 +424,7 @@ def depth_image_figure(scan, *, title="simulated depth and label images"):
     from matplotlib.colors import ListedColormap
     from matplotlib.figure import Figure  # no pyplot: no global figure state
 
-    from .simulation import LABELS
+    from .sim.cell import LABELS
 
     depth = np.where(scan.depth_m > 0, scan.depth_m, np.nan)
     label_img = np.full(depth.shape, np.nan)

@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .boxes import OrientedBox, base_box, kitti_rectification, to_kitti_line
-from .transforms import invert_transform, make_transform
+from ..boxes import OrientedBox, base_box, kitti_rectification, to_kitti_line
+from ..transforms import invert_transform, make_transform
 
 __all__ = ["DEPTH_UNIT_M", "SCENE_KINDS", "PAPER6_Q_RAD", "DetectionScene",
            "generate_detection_dataset", "load_detection_dataset", "export_kitti"]
@@ -74,7 +74,7 @@ class DetectionScene:
 
 def _decoys(scene, rng, robot, n):
     """Base-like decoys at 0.3-0.8 m from the robot axis."""
-    from .simulation import _cylinder
+    from .cell import cylinder_mesh
 
     for _ in range(n):
         r = rng.uniform(0.3, 0.8)
@@ -91,41 +91,41 @@ def _decoys(scene, rng, robot, n):
         elif what == "drum":
             rad, h = rng.uniform(0.1, 0.22), rng.uniform(0.1, 0.3)
             if rng.random() < 0.5:
-                scene.add(*_cylinder(rad, h, make_transform(t=[*xy, h / 2])), 4,
+                scene.add(*cylinder_mesh(rad, h, make_transform(t=[*xy, h / 2])), 4,
                           black=rng.random() < 0.3, name="drum")
             else:  # lying on its side
                 yaw = rng.uniform(0, 2 * np.pi)
                 Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0],
                                [0, 0, 1]])
                 Rx = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])
-                scene.add(*_cylinder(rad, h, make_transform(Rz @ Rx, [*xy, rad])), 4,
+                scene.add(*cylinder_mesh(rad, h, make_transform(Rz @ Rx, [*xy, rad])), 4,
                           black=rng.random() < 0.3, name="drum")
         else:
             rad, h = rng.uniform(0.06, 0.09), rng.uniform(0.08, 0.3)
-            scene.add(*_cylinder(rad, h, make_transform(t=[*xy, h / 2])), 4,
+            scene.add(*cylinder_mesh(rad, h, make_transform(t=[*xy, h / 2])), 4,
                       black=rng.random() < 0.3, name="cylinder")
 
 
 def _eye_in_hand_forward(robot, rng, T_flange_cam, max_tries=20000):
     """Arm pose whose flange camera looks at the base region (forward rejection sampling)."""
-    from .simulation import _arm_clear, _random_arm_q
+    from .cell import arm_clear, random_arm_q
 
     target = np.array([0.0, 0.0, 0.12])
     for _ in range(max_tries):
-        q = _random_arm_q(rng)
+        q = random_arm_q(rng)
         T = robot.fk(q) @ T_flange_cam
         v = invert_transform(T)[:3, :3] @ target + invert_transform(T)[:3, 3]
         if not 0.35 < v[2] < 1.0:
             continue
         if abs(v[0] / v[2]) > 0.6 or abs(v[1] / v[2]) > 0.38:  # within ~62° x 41° of the axis
             continue
-        if _arm_clear(robot, q):
+        if arm_clear(robot, q):
             return q, T
     raise RuntimeError("no eye-in-hand pose looking at the base found")
 
 
 def _render_scene(robot, rng, kind, mode, tries=40):
-    from .simulation import (LABELS, Scene, _near_mask, build_scene, random_flange_camera_mount,
+    from .cell import (LABELS, Scene, near_mask, build_scene, random_flange_camera_mount,
                              render, sample_eye_to_hand)
 
     for _ in range(tries):
@@ -145,7 +145,7 @@ def _render_scene(robot, rng, kind, mode, tries=40):
             for i in keep:
                 scene.add(full.vertices[i], full.faces[i], full.labels[i], full.black[i],
                           full.names[i])
-        too_close = np.mean(_near_mask(scene, T_base_cam, None))
+        too_close = np.mean(near_mask(scene, T_base_cam, None))
         if too_close > 0.03:
             continue
         scan = render(scene, T_base_cam, None, None, rng)
@@ -160,7 +160,7 @@ def _render_scene(robot, rng, kind, mode, tries=40):
 
 def _make_scene(job):
     """Render and write scene ``i``; return its manifest record (a pool worker's task)."""
-    from .robots import get_robot
+    from ..robots import get_robot
 
     robot_name, seed, i, train, kinds, p, out = job
     model = get_robot(robot_name)
@@ -197,8 +197,8 @@ def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "u
     ``workers`` > 1 renders scenes in that many processes; every scene has its own seed,
     so the files do not depend on ``workers``.
     """
-    from .robots import get_robot
-    from .simulation import CameraModel, NoiseModel
+    from ..robots import get_robot
+    from .cell import CameraModel, NoiseModel
 
     if n_scenes < 2:
         raise ValueError(f"n_scenes must be >= 2, got {n_scenes}")
@@ -244,7 +244,7 @@ def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "u
                                   "yawed by theta1; z = base axis (lrbo_lib.boxes)",
                 "counts": {s: int(sum(r["split"] == s for r in records)) for s in ("train", "test")},
                 "scenes": records}
-    from . import __version__
+    from .. import __version__
 
     manifest["lrbo_version"] = __version__
     (out / "manifest.json").write_text(json.dumps(manifest))
@@ -255,7 +255,7 @@ class DetectionSplit:
     """The scenes of one split (sequence of :class:`DetectionScene`)."""
 
     def __init__(self, folder: Path, doc: dict, split: str | None):
-        from .simulation import CameraModel
+        from .cell import CameraModel
 
         self.folder, self.doc = folder, doc
         self.records = [r for r in doc["scenes"] if split is None or r["split"] == split]
@@ -328,7 +328,7 @@ def export_kitti(data_dir, out_dir, progress=None) -> dict:
         d.mkdir(parents=True, exist_ok=True)
     (out / "ImageSets").mkdir(parents=True, exist_ok=True)
     cam = data.doc["camera"]
-    from .simulation import CameraModel
+    from .cell import CameraModel
 
     cm = CameraModel(**cam)
     P2 = np.array([[cm.fx, 0, cm.cx, 0], [0, cm.fy, cm.cy, 0], [0, 0, 1, 0]])

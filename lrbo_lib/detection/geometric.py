@@ -19,102 +19,18 @@ the camera frame.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .transforms import check_points
+from ..pointcloud import find_planes, stride_subsample, voxel_down
+from ..transforms import check_points
+from .boxfit import MAX_POINTS, fit_base_box
+from .result import BaseCandidate, Detection
 
-__all__ = ["BaseCandidate", "DetectionResult", "detect_base_geometric", "detect_rois",
-           "shape_signature_score", "voxel_down",
-           "radius_profile", "UR5E_RADIUS_PROFILE"]
-
-
-@dataclass
-class BaseCandidate:
-    """One hypothesis for the robot base.
-
-    centre_cam : (3,) base origin (axis foot on the support plane), camera frame, m
-    normal_cam : (3,) support-plane normal pointing up (towards the camera side)
-    roi_index : (M,) int indices into the input cloud of the ROI points
-    score : number of band points on the fitted circle arc (higher is better)
-    """
-
-    centre_cam: np.ndarray
-    normal_cam: np.ndarray
-    roi_index: np.ndarray
-    score: float
-    n_band_points: int
-
-
-@dataclass
-class DetectionResult:
-    ok: bool
-    reason: str
-    candidates: list = field(default_factory=list)
-    planes: list = field(default_factory=list)  # (4,) [n, d] with n.p + d = 0, d > 0
-    time_s: float = 0.0
-
-
-def voxel_down(points, voxel_m: float):
-    """Voxel-grid filter; returns (points (K, 3), index of one input point per voxel (K,))."""
-    P = np.asarray(points, dtype=np.float64)
-    if len(P) == 0:
-        return P.copy(), np.zeros(0, dtype=np.int64)
-    ijk = np.floor(P / voxel_m).astype(np.int64)
-    ijk -= ijk.min(0)
-    dims = ijk.max(0) + 1
-    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    _, idx = np.unique(keys, return_index=True)
-    return P[idx], idx
-
-
-def _fit_plane_ransac(P, rng, dist, n_iter=400, n_eval=3000):
-    """Deterministic (seeded) RANSAC plane: returns the inlier index of the best plane."""
-    n = len(P)
-    ev = P if n <= n_eval else P[rng.choice(n, n_eval, replace=False)]
-    tri = P[rng.integers(0, n, size=(n_iter, 3))]
-    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(normals, axis=1)
-    good = norm > 1e-9
-    normals, tri = normals[good] / norm[good, None], tri[good]
-    if len(normals) == 0:
-        return np.zeros(0, dtype=np.int64)
-    d = -np.einsum("ij,ij->i", normals, tri[:, 0])
-    counts = (np.abs(ev @ normals.T + d) < dist).sum(0)
-    best = int(np.argmax(counts))
-    nrm, off = normals[best], d[best]
-    for _ in range(2):  # least-squares polish on all inliers
-        inl = np.flatnonzero(np.abs(P @ nrm + off) < dist)
-        if len(inl) < 3:
-            break
-        c = P[inl].mean(0)
-        nrm = np.linalg.svd(P[inl] - c, full_matrices=False)[2][2]
-        off = -nrm @ c
-    return np.flatnonzero(np.abs(P @ nrm + off) < dist)
-
-
-def _planes(P, rng, max_planes=3, dist=0.006, min_frac=0.05):
-    out = []
-    remaining = np.arange(len(P))
-    for _ in range(max_planes):
-        if len(remaining) < 500:
-            break
-        inl = _fit_plane_ransac(P[remaining], rng, dist)
-        if len(inl) < max(150, min_frac * len(P)):
-            break
-        Q = P[remaining[inl]]
-        c = Q.mean(0)
-        n = np.linalg.svd(Q - c, full_matrices=False)[2][2]
-        d = -n @ c
-        if d < 0:  # orient so that the camera (origin) is on the positive side
-            n, d = -n, -d
-        dup = any(abs(n @ o[:3]) > np.cos(np.radians(4)) and abs(d - o[3]) < 0.04 for o in out)
-        if not dup:
-            out.append(np.concatenate([n, [d]]))
-        remaining = np.delete(remaining, inl)
-    return out
+__all__ = ["detect_base_geometric", "detect_box_geometric", "detect_rois",
+           "shape_signature_score", "radius_profile", "UR5E_RADIUS_PROFILE"]
 
 
 def _refine_circle(xy, r, c0):
@@ -218,7 +134,7 @@ def detect_base_geometric(points_cam, *, radius_profile_m=UR5E_RADIUS_PROFILE,
                           roi_radius_m: float = 0.3, roi_height_m: float = 0.75,
                           max_candidates: int = 4, voxel_m: float = 0.005,
                           min_height_m: float = 0.01,
-                          rng: np.random.Generator | None = None) -> DetectionResult:
+                          rng: np.random.Generator | None = None) -> Detection:
     """Find robot-base candidates in a raw cloud.
 
     Parameters
@@ -234,19 +150,17 @@ def detect_base_geometric(points_cam, *, radius_profile_m=UR5E_RADIUS_PROFILE,
 
     Returns
     -------
-    DetectionResult with candidates sorted best first; ``ok`` is False with a reason
+    Detection with candidates sorted best first; ``ok`` is False with a reason
     when no support plane or no base-like cylinder is found.
     """
-    import time
-
     t0 = time.perf_counter()
     P = check_points(points_cam, "points_cam")
     rng = rng if rng is not None else np.random.default_rng(0)
     Pd, idx_d = voxel_down(P, voxel_m)
-    planes = _planes(voxel_down(Pd, 2 * voxel_m)[0], rng)
+    planes = find_planes(voxel_down(Pd, 2 * voxel_m)[0], rng)
     if not planes:
-        return DetectionResult(False, "no support plane found: is the base's table in view?",
-                               time_s=time.perf_counter() - t0)
+        return Detection(False, "no support plane found: is the base's table in view?",
+                         time_s=time.perf_counter() - t0, detector="geometric")
     cands = []
     for pl in planes:
         n, d = pl[:3], pl[3]
@@ -270,18 +184,21 @@ def detect_base_geometric(points_cam, *, radius_profile_m=UR5E_RADIUS_PROFILE,
             centre = c[0] * a + c[1] * b - d * n  # on the plane
             cands.append((n_inl, centre, n, d, n_inl))
     if not cands:
-        return DetectionResult(False, "base not visible: no base-sized cylinder on any "
-                               "support plane", planes=planes, time_s=time.perf_counter() - t0)
+        return Detection(False, "base not visible: no base-sized cylinder on any "
+                         "support plane", planes=planes, time_s=time.perf_counter() - t0,
+                         detector="geometric")
     cands = [c for c in cands if c[0] > 0]
     if not cands:
-        return DetectionResult(False, "base not visible: no base-like solid of revolution on "
-                               "any support plane", planes=planes, time_s=time.perf_counter() - t0)
+        return Detection(False, "base not visible: no base-like solid of revolution on "
+                         "any support plane", planes=planes, time_s=time.perf_counter() - t0,
+                         detector="geometric")
     cands.sort(key=lambda c: -c[0])
-    out = [BaseCandidate(centre, n, np.zeros(0, int), float(score), nb)
+    out = [BaseCandidate(centre, n, np.zeros(0, int), float(score), np.concatenate([n, [d]]),
+                         quality={"n_band_points": int(nb)})
            for score, centre, n, d, nb in cands[:max_candidates]]
     for c, roi in zip(out, detect_rois(P, out, roi_radius_m, roi_height_m, min_height_m)):
         c.roi_index = roi
-    return DetectionResult(True, "", out, planes, time.perf_counter() - t0)
+    return Detection(True, "", out, planes, time.perf_counter() - t0, "geometric")
 
 
 def shape_signature_score(points_cam, candidate, roi_index, model_base, *, cell_m=0.02,
@@ -325,3 +242,43 @@ def detect_rois(points_cam, candidates, roi_radius_m, roi_height_m, min_height_m
         out.append(np.nonzero((h > min_height_m) & (h < roi_height_m) &
                               (radial < roi_radius_m))[0])
     return out
+
+
+def detect_box_geometric(points_cam, joints_rad, robot: str = "ur5e", *,
+                         min_coverage: float = 0.25) -> Detection:
+    """The geometric circle detector's best candidate with the learned detector's box fit.
+
+    The baseline of benchmarks/detection.py: :func:`detect_base_geometric` (which needs the
+    joints for the base's radius profile), its highest circle score becomes the box guess,
+    and the box is accepted when the model coverage reaches ``min_coverage``.
+    ``score`` = min(1, coverage / 0.5).
+    """
+    from ..boxes import points_in_box
+    from ..robots import get_robot, reference_cloud
+
+    t0 = time.perf_counter()
+    P = check_points(points_cam, "points_cam")
+    rob = get_robot(robot)
+    model, _ = reference_cloud(rob, joints_rad)
+    base, _ = reference_cloud(rob, joints_rad, links=rob.reference_links[:2])
+    radial = np.linalg.norm(model[:, :2], axis=1)
+    det = detect_base_geometric(P, radius_profile_m=radius_profile(base),
+                                roi_radius_m=float(radial.max()) + 0.03,
+                                roi_height_m=float(model[:, 2].max()) + 0.03, max_candidates=8)
+    if not det.ok or not det.candidates:
+        return Detection(False, det.reason or "base not found", time_s=time.perf_counter() - t0,
+                         detector="geometric-box")
+    c = max(det.candidates, key=lambda c: c.score)
+    plane = max(det.planes, key=lambda p: abs(p[:3] @ c.normal_cam)) if det.planes else None
+    fit = fit_base_box(P[stride_subsample(len(P), MAX_POINTS)], c.centre_cam + 0.05 * c.normal_cam,
+                       rob.name, plane=plane)
+    if not fit.ok:
+        return Detection(False, f"base not found: {fit.reason}", time_s=time.perf_counter() - t0,
+                         detector="geometric-box")
+    cand = fit.candidate
+    cand.score = min(1.0, cand.coverage / 0.5)
+    cand.roi_index = np.flatnonzero(points_in_box(P, cand.box, margin_m=0.01))
+    ok = cand.coverage >= min_coverage
+    return Detection(ok, "" if ok else f"base not found: model coverage "
+                     f"{cand.coverage:.2f} < {min_coverage}", [cand], [cand.plane],
+                     time.perf_counter() - t0, "geometric-box")

@@ -40,8 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .robots import get_robot, reference_cloud
-from .transforms import invert_transform, make_transform
+from ..robots import get_robot, reference_cloud
+from ..pointcloud import o3d as open3d
+from ..transforms import invert_transform, make_transform
 
 __all__ = ["registration_viewpoints", "generate_registration_dataset",
            "load_registration_dataset", "RegistrationPair", "RegistrationSplit",
@@ -63,7 +64,7 @@ def registration_viewpoints(n_viewpoints: int = 90, *, distance_m: float = 0.5,
     The full grid (5 elevations × 18 azimuths = 90 by default) or an evenly spread
     subset of ``n_viewpoints`` of it. Cameras look at the middle of the reference model.
     """
-    from .simulation import look_at
+    from .cell import look_at
 
     grid = [(float(e), float(a)) for e in elevations_deg
             for a in np.arange(0.0, 360.0, azimuth_step_deg)]
@@ -89,7 +90,7 @@ def _random_rigid(rng, max_translation_m):
 
 
 def _scan_zbuffer(robot, T_base_cam, noise, rng):
-    from .simulation import LABELS, Scene, render
+    from .cell import LABELS, Scene, render
 
     scene = Scene()
     for part in robot.posed_meshes(REFERENCE_Q_RAD, links=robot.reference_links):
@@ -99,9 +100,8 @@ def _scan_zbuffer(robot, T_base_cam, noise, rng):
 
 
 def _scan_katz(model_base, T_base_cam, noise, rng):
-    from ._o3d import o3d as _load_o3d
 
-    o3d = _load_o3d()
+    o3d = open3d()
     eye = T_base_cam[:3, 3]
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model_base))
     radius = 100.0 * np.linalg.norm(model_base - eye, axis=1).max()
@@ -131,8 +131,8 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
     progress : optional callable ``progress(iterable, total=..., desc=...)`` such as
         ``tqdm``; the library itself never prints.
     """
-    from .detection import voxel_down
-    from .simulation import NoiseModel
+    from ..pointcloud import voxel_down
+    from .cell import NoiseModel
 
     methods = HSR_METHODS if hsr == "both" else (hsr,)
     if any(m not in HSR_METHODS for m in methods):
@@ -209,7 +209,7 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
             counts[split] = len(rr)
         manifest["robots"][robot.name] = {"pairs": counts, "skipped_views": skipped,
                                           "reference_points": int(len(model))}
-    from . import __version__
+    from .. import __version__
 
     manifest["lrbo_version"] = __version__
     (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=1))

@@ -42,8 +42,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .robots import RobotModel, get_robot
-from .transforms import invert_transform, make_transform, transform_points
+from ..robots import RobotModel, get_robot
+from ..pointcloud import o3d as open3d
+from ..transforms import invert_transform, make_transform, transform_points
 
 __all__ = [
     "CameraModel",
@@ -169,7 +170,7 @@ def _box(extents, T):
     return m.vertices, m.faces
 
 
-def _cylinder(radius, height, T):
+def cylinder_mesh(radius, height, T):
     import trimesh
 
     m = trimesh.creation.cylinder(radius=radius, height=height, sections=48, transform=T)
@@ -206,7 +207,7 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
             else:
                 rad = min(half, 0.09) if rng.random() < 0.5 else half
                 h = rng.uniform(0.05, 0.4)
-                scene.add(*_cylinder(rad, h, make_transform(t=[*xy, h / 2])), 4,
+                scene.add(*cylinder_mesh(rad, h, make_transform(t=[*xy, h / 2])), 4,
                           black=rng.random() < 0.3, name="cylinder")
     if wall if wall is not None else rng.random() < 0.3:
         d = rng.uniform(0.7, 1.1)
@@ -218,8 +219,7 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
 
 
 def _raycast(scene: Scene, T_base_cam, camera: CameraModel):
-    from ._o3d import o3d as _load_o3d
-    o3d = _load_o3d()
+    o3d = open3d()
 
     rs = o3d.t.geometry.RaycastingScene()
     for v, f in zip(scene.vertices, scene.faces):
@@ -372,14 +372,14 @@ def solve_ik(robot: RobotModel, T_base_flange_target, rng: np.random.Generator, 
     return best
 
 
-def _random_arm_q(rng):
+def random_arm_q(rng):
     """A random joint vector with the arm above the table (eye-to-hand scenes)."""
     return np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-2.4, -0.7),
                      rng.uniform(-2.4, 2.4), rng.uniform(-np.pi, np.pi),
                      rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)])
 
 
-def _arm_clear(robot, q) -> bool:
+def arm_clear(robot, q) -> bool:
     """Crude self/table collision check on the DH frame origins."""
     frames = robot.fk_frames(q)
     pts = np.array([F[:3, 3] for F in frames[2:]])
@@ -389,7 +389,7 @@ def _arm_clear(robot, q) -> bool:
     return bool(np.all((radial > 0.16) | (pts[:, 2] > 0.75)))
 
 
-def _near_mask(scene, T_base_cam, camera):
+def near_mask(scene, T_base_cam, camera):
     depth, gid, _ = _raycast(scene, T_base_cam, camera or CameraModel())
     return (gid >= 0) & (depth < (camera or CameraModel()).min_range_m)
 
@@ -420,8 +420,8 @@ def _view_around_base(rng, dist_range, elev_range_deg, base_dist_range=None):
 def sample_eye_to_hand(robot: RobotModel, rng: np.random.Generator):
     """Joint vector and fixed camera pose T_base_cam, the camera 0.5-1.2 m from the base origin."""
     while True:
-        q = _random_arm_q(rng)
-        if _arm_clear(robot, q):
+        q = random_arm_q(rng)
+        if arm_clear(robot, q):
             break
     return q, _view_around_base(rng, (0.55, 1.2), (10, 60), base_dist_range=(0.5, 1.2))
 
@@ -442,7 +442,7 @@ def sample_eye_in_hand(robot: RobotModel, rng: np.random.Generator, T_flange_cam
     for _ in range(max_tries):
         T_base_cam = _view_around_base(rng, (0.45, 0.8), (30, 75))
         q = solve_ik(robot, T_base_cam @ T_cam_flange, rng, n_starts=6)
-        if q is None or not _arm_clear(robot, q):
+        if q is None or not arm_clear(robot, q):
             continue
         return q, robot.fk(q) @ T_flange_cam
     raise RuntimeError("no reachable eye-in-hand viewpoint found")
@@ -473,7 +473,7 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
     combined: the same ``T_flange_cam`` (eye-in-hand) or the same fixed ``T_base_cam``
     (eye-to-hand) for every ``seed``; the robot pose still varies with ``seed``.
     """
-    from .capture import Capture
+    from ..capture import Capture
 
     if mode not in ("eye-in-hand", "eye-to-hand"):
         raise ValueError(f"mode must be 'eye-in-hand' or 'eye-to-hand', got {mode!r}")
@@ -488,9 +488,9 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
                  if (mode == "eye-to-hand" and rig_seed is not None) else None)
     for _ in range(max_tries):
         if fixed_cam is not None:
-            q = _random_arm_q(rng)
-            while not _arm_clear(model, q):
-                q = _random_arm_q(rng)
+            q = random_arm_q(rng)
+            while not arm_clear(model, q):
+                q = random_arm_q(rng)
             T_base_cam = fixed_cam
         elif mode == "eye-to-hand":
             q, T_base_cam = sample_eye_to_hand(model, rng)
@@ -499,12 +499,12 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
         scene = build_scene(model, q, rng, clutter=clutter)
         scan = render(scene, T_base_cam, camera, noise, rng)
         # a real operator never calibrates with the arm right in front of the lens
-        too_close = np.mean((scan.depth_m == 0) & _near_mask(scene, T_base_cam, camera))
+        too_close = np.mean((scan.depth_m == 0) & near_mask(scene, T_base_cam, camera))
         if _visible_base_points(scan) >= min_base_points and too_close < 0.03:
             break
     else:
         raise RuntimeError(f"seed {seed}: base not visible after {max_tries} viewpoints")
-    from .transforms import ur_pose_from_transform
+    from ..transforms import ur_pose_from_transform
 
     gt = {"T_flange_cam": T_flange_cam} if mode == "eye-in-hand" else {"T_base_cam": T_base_cam}
     cap = Capture(points_cam=scan.points_cam, robot=model.name, mode=mode, joints_rad=q,

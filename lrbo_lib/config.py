@@ -1,0 +1,204 @@
+"""Typed, frozen configuration of the calibration pipeline, one dataclass per stage.
+
+``CalibrationConfig`` holds a :class:`DetectionConfig`, a :class:`RegistrationConfig` and
+a :class:`GateConfig` (the trust thresholds of :mod:`lrbo_lib.quality`). Every value the
+pipeline uses is here; a result's JSON carries ``config.to_dict()`` so that it can be
+re-run from its file (``CalibrationConfig.from_dict(doc["config"])`` or
+``lrbo calibrate --config FILE.yaml``). Lengths are metres, angles degrees where the name
+says ``_deg``.
+
+Quick overrides by field name, whatever the stage::
+
+    cfg = CalibrationConfig().replace(method="learned", min_fitness=0.3)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["DetectionConfig", "RegistrationConfig", "GateConfig", "CalibrationConfig",
+           "METHODS", "DETECTORS", "DEVICES"]
+
+#: Registration methods: lrbo's axis-constrained yaw search (default), the learned matcher,
+#: and the classical baselines (FPFH + RANSAC + ICP, FGR + ICP, plain ICP).
+METHODS = ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
+#: Base detectors: the learned one (the default, the better of the two in
+#: benchmarks/detection.py and benchmarks/single_shot.py) and the geometric circle detector.
+DETECTORS = ("learned", "geometric")
+#: Where the learned networks run: "cpu" (NumPy, no torch import), "cuda", or "auto".
+DEVICES = ("cpu", "cuda", "auto")
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    #: "learned" falls back to "geometric" (said in the quality report) for a robot
+    #: without trained detection weights
+    detector: str = "learned"
+    #: geometric detector: circle candidates kept
+    max_candidates: int = 8
+    #: learned detector: proposals fitted, score needed, early-stop score
+    max_proposals: int = 4
+    score_threshold: float = 0.5
+    stop_score: float = 0.97
+    #: learned detector: candidates scoring at least this share of the best are kept
+    keep_score_ratio: float = 0.5
+    #: the ROI cylinder is the posed model's radius / height plus this margin
+    roi_margin_m: float = 0.03
+    #: ROI points must be this far above the support plane
+    min_height_m: float = 0.01
+    #: where the networks run (see DEVICES)
+    device: str = "cpu"
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    method: str = "yaw-search"
+    #: candidates (best shape signature first) given to the registration
+    max_candidates: int = 8
+    #: ... of which the learned matcher tries this many
+    learned_candidates: int = 3
+    #: the ROI is registered on an even stride of at most this many points
+    max_roi_points: int = 60000
+    #: final refinement: scan points within this distance of the aligned model
+    final_trim_m: float = 0.01
+    final_voxel_m: float = 0.002
+    final_max_points: int = 8000
+    icp_final: tuple = ((0.006, 30), (0.003, 30))
+    #: the base's mounting surface joins the last ICP stage
+    use_support_plane: bool = True
+    support_radius_m: tuple = (0.10, 0.35)
+    support_max_points: int = 4000
+    min_support_points: int = 200
+    #: inlier distance of the reported fitness / overlap / RMSE
+    quality_inlier_m: float = 0.005
+    device: str = "cpu"
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    min_roi_points: int = 300
+    min_fitness: float = 0.2
+    min_overlap: float = 0.25
+    max_inlier_rmse_m: float = 0.0032
+    min_yaw_margin: float = 0.04
+    #: methods without the axis constraint: the base must stand on the detected plane
+    max_axis_tilt_deg: float = 5.0
+    max_plane_offset_m: float = 0.02
+    #: ... and agree with the axis-constrained search on the same detections
+    cross_check: bool = True
+    cross_check_max_deg: float = 2.0
+    cross_check_max_m: float = 0.01
+    #: when such a method fails a gate, also refine the axis-constrained answer and
+    #: report the better fit (the result stays flagged)
+    fallback: bool = True
+    max_base_distance_m: float = 1.15
+    #: several captures: the per-capture answers must agree this well
+    max_spread_deg: float = 0.5
+    max_spread_mm: float = 5.0
+
+
+_STAGES = (("detection", DetectionConfig), ("registration", RegistrationConfig),
+           ("gates", GateConfig))
+
+
+def _plain(v):
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _tuple(v):
+    return tuple(_tuple(x) for x in v) if isinstance(v, list) else v
+
+
+def _stage_from_dict(cls, d, where):
+    if not isinstance(d, dict):
+        raise ValueError(f"config {where}: expected a mapping, got {type(d).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"config {where}: unknown key(s) {', '.join(unknown)}; "
+                         f"known: {', '.join(sorted(names))}")
+    return cls(**{k: _tuple(v) for k, v in d.items()})
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """The whole pipeline's configuration: one frozen dataclass per stage."""
+
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    gates: GateConfig = field(default_factory=GateConfig)
+
+    def __post_init__(self):
+        if self.registration.method not in METHODS:
+            raise ValueError(f"unknown method {self.registration.method!r}; "
+                             f"choose from {', '.join(METHODS)}")
+        if self.detection.detector not in DETECTORS:
+            raise ValueError(f"unknown detector {self.detection.detector!r}; "
+                             f"choose from {', '.join(DETECTORS)}")
+        for stage in (self.detection, self.registration):
+            if stage.device not in DEVICES:
+                raise ValueError(f"unknown device {stage.device!r}; "
+                                 f"choose from {', '.join(DEVICES)}")
+
+    @property
+    def method(self) -> str:
+        return self.registration.method
+
+    @property
+    def detector(self) -> str:
+        return self.detection.detector
+
+    def replace(self, **overrides) -> CalibrationConfig:
+        """A copy with fields changed by name (``method=``, ``detector=``, ``min_fitness=``,
+        ...; ``device=`` sets both network stages). Unknown names raise ValueError."""
+        parts = {name: {} for name, _ in _STAGES}
+        for key, value in overrides.items():
+            hit = [name for name, cls in _STAGES
+                   if key in {f.name for f in dataclasses.fields(cls)}]
+            if key == "detector":
+                hit = ["detection"]
+            if key == "method":
+                hit = ["registration"]
+            if not hit:
+                raise ValueError(f"unknown configuration field {key!r}")
+            for name in hit:
+                parts[name][key] = value
+        return CalibrationConfig(**{name: dataclasses.replace(getattr(self, name), **parts[name])
+                                    for name, _ in _STAGES})
+
+    def to_dict(self) -> dict:
+        """Nested plain dict (tuples as lists): JSON and YAML safe."""
+        return {name: {k: _plain(v) for k, v in dataclasses.asdict(getattr(self, name)).items()}
+                for name, _ in _STAGES}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CalibrationConfig:
+        """Inverse of :meth:`to_dict`; missing keys keep their defaults, unknown ones raise."""
+        if not isinstance(d, dict):
+            raise ValueError(f"config: expected a mapping, got {type(d).__name__}")
+        unknown = sorted(set(d) - {name for name, _ in _STAGES})
+        if unknown:
+            raise ValueError(f"config: unknown section(s) {', '.join(unknown)}; "
+                             "known: detection, registration, gates")
+        return cls(**{name: _stage_from_dict(c, d.get(name, {}), name) for name, c in _STAGES})
+
+    @classmethod
+    def from_yaml(cls, path) -> CalibrationConfig:
+        """Read a YAML (or JSON) file holding :meth:`to_dict`'s layout, or a result JSON
+        whose ``config`` field holds it."""
+        import yaml
+
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"{p}: no such configuration file")
+        doc = yaml.safe_load(p.read_text()) or {}
+        if isinstance(doc, dict) and "config" in doc and isinstance(doc["config"], dict):
+            doc = doc["config"]
+        try:
+            return cls.from_dict(doc)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{p}: {e}") from None

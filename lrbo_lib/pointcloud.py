@@ -1,0 +1,129 @@
+"""Shared helpers for (N, 3) point arrays, and the one Open3D adapter.
+
+Everything here takes and returns NumPy arrays in the caller's frame and units (metres
+inside lrbo). Open3D objects never leave this module: :func:`o3d` hands out the library
+(imported lazily, its console chatter turned down) and :func:`o3d_cloud` wraps an array
+for the few Open3D calls lrbo makes (FPFH, FGR/RANSAC baselines, ray casting).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+__all__ = ["voxel_down", "stride_subsample", "downsample_with_normals", "fit_plane_ransac",
+           "find_planes", "axis_frame", "o3d", "o3d_cloud"]
+
+
+@functools.lru_cache(maxsize=1)
+def o3d():
+    """The ``open3d`` module, imported on first use, with its verbosity set to errors."""
+    import open3d
+
+    open3d.utility.set_verbosity_level(open3d.utility.VerbosityLevel.Error)
+    return open3d
+
+
+def o3d_cloud(points, normals=None):
+    """An ``open3d.geometry.PointCloud`` of (N, 3) points (and normals); for adapters only."""
+    lib = o3d()
+    pc = lib.geometry.PointCloud(lib.utility.Vector3dVector(np.asarray(points, np.float64)))
+    if normals is not None:
+        pc.normals = lib.utility.Vector3dVector(np.asarray(normals, np.float64))
+    return pc
+
+
+def voxel_down(points, voxel_m: float):
+    """Voxel-grid filter; returns (points (K, 3), index of one input point per voxel (K,))."""
+    P = np.asarray(points, dtype=np.float64)
+    if len(P) == 0:
+        return P.copy(), np.zeros(0, dtype=np.int64)
+    ijk = np.floor(P / voxel_m).astype(np.int64)
+    ijk -= ijk.min(0)
+    dims = ijk.max(0) + 1
+    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    _, idx = np.unique(keys, return_index=True)
+    return P[idx], idx
+
+
+def stride_subsample(n: int, max_points: int) -> np.ndarray:
+    """Indices of an even, deterministic stride over ``n`` items, at most ``max_points``
+    (about; the stride is ceil(n / max_points))."""
+    stride = max(1, int(np.ceil(n / max(int(max_points), 1))))
+    return np.arange(0, n, stride)
+
+
+def downsample_with_normals(points, normals, voxel_m: float):
+    """Voxel-filter a cloud together with its normals: (points (K, 3), normals (K, 3))."""
+    _, idx = voxel_down(points, voxel_m)
+    return np.asarray(points)[idx], np.asarray(normals)[idx]
+
+
+def fit_plane_ransac(P, rng: np.random.Generator, dist: float, n_iter: int = 400,
+                     n_eval: int = 3000) -> np.ndarray:
+    """Seeded RANSAC plane with a least-squares polish: the inlier index of the best plane.
+
+    ``dist``: inlier distance (m). Returns an empty index when no three points span a plane.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    n = len(P)
+    if n < 3:
+        return np.zeros(0, dtype=np.int64)
+    ev = P if n <= n_eval else P[rng.choice(n, n_eval, replace=False)]
+    tri = P[rng.integers(0, n, size=(n_iter, 3))]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(normals, axis=1)
+    good = norm > 1e-9
+    normals, tri = normals[good] / norm[good, None], tri[good]
+    if len(normals) == 0:
+        return np.zeros(0, dtype=np.int64)
+    d = -np.einsum("ij,ij->i", normals, tri[:, 0])
+    counts = (np.abs(ev @ normals.T + d) < dist).sum(0)
+    best = int(np.argmax(counts))
+    nrm, off = normals[best], d[best]
+    for _ in range(2):  # least-squares polish on all inliers
+        inl = np.flatnonzero(np.abs(P @ nrm + off) < dist)
+        if len(inl) < 3:
+            break
+        c = P[inl].mean(0)
+        nrm = np.linalg.svd(P[inl] - c, full_matrices=False)[2][2]
+        off = -nrm @ c
+    return np.flatnonzero(np.abs(P @ nrm + off) < dist)
+
+
+def find_planes(P, rng: np.random.Generator, max_planes: int = 3, dist: float = 0.006,
+                min_frac: float = 0.05) -> list:
+    """Up to ``max_planes`` large planes, found one after the other by RANSAC.
+
+    Each is (4,) ``[n, d]`` with ``n . p + d = 0`` and the camera (origin) on the positive
+    side (d > 0). Near-duplicates (4 deg, 4 cm) are dropped.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    out = []
+    remaining = np.arange(len(P))
+    for _ in range(max_planes):
+        if len(remaining) < 500:
+            break
+        inl = fit_plane_ransac(P[remaining], rng, dist)
+        if len(inl) < max(150, min_frac * len(P)):
+            break
+        Q = P[remaining[inl]]
+        c = Q.mean(0)
+        n = np.linalg.svd(Q - c, full_matrices=False)[2][2]
+        d = -n @ c
+        if d < 0:  # orient so that the camera (origin) is on the positive side
+            n, d = -n, -d
+        dup = any(abs(n @ o[:3]) > np.cos(np.radians(4)) and abs(d - o[3]) < 0.04 for o in out)
+        if not dup:
+            out.append(np.concatenate([n, [d]]))
+        remaining = np.delete(remaining, inl)
+    return out
+
+
+def axis_frame(normal) -> np.ndarray:
+    """(3, 3) rotation whose columns are a plane's x, y and its unit ``normal`` (z)."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    x = np.cross([0.0, 1.0, 0.0] if abs(n[1]) < 0.9 else [1.0, 0, 0], n)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(n, x), n], 1)

@@ -1,0 +1,111 @@
+"""lrbo's point-to-plane ICP and the support-plane (mounting surface) helpers.
+
+ICP is Gauss-Newton point-to-plane with a Tukey kernel on a KD-tree of the model built
+once, coarse to fine. It reports failure (``ok`` False with the reason) when a stage
+finds too few correspondences, instead of stopping quietly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from ..pointcloud import stride_subsample
+from ..transforms import invert_transform, make_transform, transform_points
+
+__all__ = ["IcpResult", "refine_icp", "support_plane_points", "support_plane_model",
+           "MIN_ICP_MATCHES"]
+
+#: fewer correspondences than this in an ICP iteration (6 unknowns) is a failure
+MIN_ICP_MATCHES = 6
+
+
+@dataclass
+class IcpResult:
+    """T_cam_base after ICP; ``ok`` False (with ``reason``) when a stage ran out of
+    correspondences, in which case ``T_cam_base`` is the last estimate before it."""
+
+    T_cam_base: np.ndarray
+    ok: bool
+    reason: str
+    n_matches: int
+    iterations: int
+
+
+def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
+               schedule=((0.02, 20), (0.008, 20), (0.004, 30)),
+               tree: cKDTree | None = None, max_points: int = 3000) -> IcpResult:
+    """Coarse-to-fine point-to-plane ICP with a Tukey kernel.
+
+    ``schedule`` lists (max correspondence distance in metres, iterations); the Tukey
+    width equals the distance of each stage. Pass a prebuilt ``tree`` of
+    ``model_base`` to reuse it across calls. At most ``max_points`` scan points are
+    used (an even stride over the input).
+    """
+    src = np.asarray(points_roi_cam, dtype=np.float64)
+    if len(src) > max_points:  # deterministic stride subsample
+        src = src[stride_subsample(len(src), max_points)]
+    tree = tree or cKDTree(model_base)
+    T = invert_transform(T_cam_base_init)  # T_base_cam, estimated directly
+    n_match, its = 0, 0
+    for dist, iters in schedule:
+        for _ in range(iters):
+            p = transform_points(T, src)
+            d, j = tree.query(p, distance_upper_bound=dist)
+            ok = np.isfinite(d)
+            n_match = int(ok.sum())
+            if n_match < MIN_ICP_MATCHES:
+                return IcpResult(invert_transform(T), False,
+                                 f"ICP: only {n_match} scan points within {1000 * dist:.0f} mm "
+                                 f"of the model (< {MIN_ICP_MATCHES})", n_match, its)
+            its += 1
+            p, q, n = p[ok], model_base[j[ok]], normals_base[j[ok]]
+            r = np.einsum("ij,ij->i", p - q, n)
+            w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
+            J = np.hstack([np.cross(p, n), n])
+            H = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
+            x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
+            dT = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:])
+            T = dT @ T
+            if np.linalg.norm(x) < 1e-6:  # 1 um / 1 urad
+                break
+    return IcpResult(invert_transform(T), True, "", n_match, its)
+
+
+def support_plane_points(points_cam, planes_cam, T_cam_base, *, radius_m=(0.10, 0.35),
+                         tol_m: float = 0.015, max_tilt_deg: float = 3.0,
+                         max_offset_m: float = 0.01):
+    """Scan points on the surface the base stands on, in an annulus around the base axis.
+
+    A detected plane (``[n, d]``, camera frame, n.p + d = 0) is used only if it *is* the
+    base's mounting surface under the current estimate ``T_cam_base``: its normal within
+    ``max_tilt_deg`` of the base z axis and the base origin within ``max_offset_m`` of it.
+    Returns (index into ``points_cam`` (K,), plane (4,)) or (empty, None).
+    """
+    P = np.asarray(points_cam, dtype=np.float64)
+    z_axis, origin = T_cam_base[:3, 2], T_cam_base[:3, 3]
+    for pl in planes_cam:
+        if pl is None:
+            continue
+        n, d = np.asarray(pl[:3], dtype=np.float64), float(pl[3])
+        if abs(n @ z_axis) < np.cos(np.radians(max_tilt_deg)) or abs(n @ origin + d) > max_offset_m:
+            continue
+        rel = P - origin
+        h = rel @ z_axis
+        r = np.linalg.norm(rel - h[:, None] * z_axis, axis=1)
+        idx = np.flatnonzero((np.abs(P @ n + d) < tol_m) & (r > radius_m[0]) & (r < radius_m[1]))
+        return idx, np.concatenate([n, [d]])
+    return np.zeros(0, dtype=np.int64), None
+
+
+def support_plane_model(radius_m=(0.10, 0.35), spacing_m: float = 0.005):
+    """Grid points (base frame, z = 0) of the mounting surface annulus and their normals (+z)."""
+    g = np.arange(-radius_m[1], radius_m[1] + spacing_m / 2, spacing_m)
+    x, y = np.meshgrid(g, g)
+    r = np.hypot(x, y)
+    m = (r >= radius_m[0] - 0.02) & (r <= radius_m[1] + 0.02)
+    pts = np.column_stack([x[m], y[m], np.zeros(m.sum())])
+    return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))

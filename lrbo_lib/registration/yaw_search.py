@@ -1,0 +1,102 @@
+"""Axis-constrained yaw search (lrbo's default registration).
+
+The detector gives the support-plane normal and the base axis foot, which fix five of
+the six degrees of freedom up to a few millimetres. The sixth, the yaw about the
+near-symmetric base axis, is searched exhaustively (every 12 degrees) with a cheap
+truncated-distance score; the best few hypotheses are refined by point-to-plane ICP and
+compared. The shoulder and upper arm break the cylinder's symmetry; when the runner-up
+yaw scores almost as well the caller flags the answer (``yaw_margin``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..pointcloud import axis_frame, downsample_with_normals, voxel_down
+from ..transforms import (invert_transform, make_transform, rotation_error_deg, rotation_z,
+                          transform_points)
+from .icp import refine_icp
+from .result import RegistrationResult, alignment_quality, coverage_score
+
+__all__ = ["register_yaw_search"]
+
+
+def register_yaw_search(candidates, model_base, normals_base, *,
+                        yaw_step_deg: float = 12.0, n_refine: int = 4,
+                        coarse_voxel_m: float = 0.02, icp_voxel_m: float = 0.005,
+                        inlier_m: float = 0.005) -> RegistrationResult:
+    """Axis-constrained global search over (candidate, yaw), then ICP on the best few.
+
+    Parameters
+    ----------
+    candidates : list of (points_roi_cam (M, 3), centre_cam (3,), normal_cam (3,)[, offset_base (3,)])
+        Base hypotheses from the detector: ROI points, base-axis foot on the support
+        plane and the plane normal, all in the camera frame (metres). With
+        ``offset_base`` the detected circle is taken to be a model part at that
+        horizontal offset from the base axis (in the base frame, e.g. the shoulder-lift
+        housing), so the base foot moves with the yaw: centre - R(yaw) @ offset.
+    model_base, normals_base : (K, 3) reference model and its normals, base frame.
+
+    Every yaw of every candidate is scored by fitness x coverage at 1.5 cm; the best
+    ``n_refine`` distinct hypotheses are refined by ICP and re-scored at ``inlier_m``.
+    ``extra["candidate"]`` in the result says which candidate won.
+    """
+    t0 = time.perf_counter()
+    mc, nc = downsample_with_normals(model_base, normals_base, coarse_voxel_m)
+    mf, nf = downsample_with_normals(model_base, normals_base, icp_voxel_m)
+    tree_c, tree_f = cKDTree(mc), cKDTree(mf)
+    yaws = np.radians(np.arange(0.0, 360.0, yaw_step_deg))
+    pool = []  # (score, candidate index, yaw)
+    def pose(k, yaw):
+        P, centre, normal, *off = candidates[k]
+        R = axis_frame(normal) @ rotation_z(yaw)[:3, :3]
+        return R, (np.asarray(centre) - R @ off[0]) if off else np.asarray(centre)
+
+    for k, cand in enumerate(candidates):
+        coarse, _ = voxel_down(np.asarray(cand[0], dtype=np.float64), coarse_voxel_m)
+        tree_s = cKDTree(coarse)
+        for yaw in yaws:
+            R, centre = pose(k, yaw)
+            src = (coarse - centre) @ R  # into the base frame
+            sc = coverage_score(src, mc, nc, -(centre @ R), tree_c, 0.015, tree_s,
+                                 make_transform(R, centre))[0]
+            pool.append((sc, k, yaw))
+    pool.sort(key=lambda p: -p[0])
+    picked = []
+    for sc, k, yaw in pool:  # non-maximum suppression over yaw, per candidate
+        if all(k != k2 or abs((yaw - y2 + np.pi) % (2 * np.pi) - np.pi) > np.radians(25)
+               for _, k2, y2 in picked):
+            picked.append((sc, k, yaw))
+        if len(picked) == n_refine:
+            break
+    hyps = []
+    fines = {}
+    for _, k, yaw in picked:
+        if k not in fines:
+            fines[k] = voxel_down(np.asarray(candidates[k][0], dtype=np.float64),
+                                  icp_voxel_m)[0]
+        fine = fines[k]
+        T0 = make_transform(*pose(k, yaw))
+        T = refine_icp(fine, mf, nf, T0, schedule=((0.03, 10), (0.012, 10), (0.006, 8)),
+                       tree=tree_f, max_points=1500).T_cam_base
+        Tbc = invert_transform(T)
+        src = transform_points(Tbc, fine)
+        sc, fit, cov = coverage_score(src, mf, nf, Tbc[:3, 3], tree_f, inlier_m)
+        hyps.append((sc, T, fit, cov, k))
+    hyps.sort(key=lambda h: -h[0])
+    best, T, fit, cov, kbest = hyps[0]
+    margin = 1.0
+    for sc, T2, *_ in hyps[1:]:
+        if rotation_error_deg(T, T2) > 5.0 or np.linalg.norm(T[:3, 3] - T2[:3, 3]) > 0.02:
+            margin = 1.0 - sc / max(best, 1e-9)
+            break
+    q = alignment_quality(fines[kbest], mf, nf, T, inlier_m=inlier_m, tree=tree_f)
+    ok, reason = True, ""
+    if best <= 0.0:
+        ok, reason = False, "yaw search: no hypothesis explains any scan point"
+    return RegistrationResult(T, fit, cov, q["inlier_rmse_m"], q["n_inliers"], ok, reason,
+                              margin, "yaw-search", time.perf_counter() - t0,
+                              [(float(h[0]), h[1]) for h in hyps], kbest)

@@ -1,0 +1,15 @@
+"""The simulated robot cell (SIMULATED data only): ray-cast UR5e scenes with clutter and a
+structured-light-like noise model (:mod:`.cell`), the paper's registration pairs
+(:mod:`.pairs`) and full-frame detection scenes with box labels and KITTI export
+(:mod:`.scenes`). Nothing in detection, registration or calibration imports this package.
+"""
+
+from .cell import (LABELS, CameraModel, NoiseModel, Scene, SimulatedCapture,
+                   base_visible_fraction, render, simulate_capture)
+from .pairs import generate_registration_dataset, load_registration_dataset
+from .scenes import export_kitti, generate_detection_dataset, load_detection_dataset
+
+__all__ = ["LABELS", "CameraModel", "NoiseModel", "Scene", "SimulatedCapture",
+           "base_visible_fraction", "render", "simulate_capture",
+           "generate_registration_dataset", "load_registration_dataset", "export_kitti",
+           "generate_detection_dataset", "load_detection_dataset"]
