@@ -257,7 +257,7 @@ def registration_plotter(pairs, *, ncols: int = 3, window_size=(1200, 420),
 def registration_error_figure(rows, *, title="registration errors (simulated test pairs)"):
     """Error bars (mean ± SD) of RRE, RTE and OR per method, like the paper's comparison.
 
-    ``rows``: the DataFrame of :func:`lrbo_lib.metrics.evaluate_registration`.
+    ``rows``: the DataFrame of :func:`lrbo_lib.evaluation.evaluate_registration`.
     """
     from matplotlib.figure import Figure
 
@@ -294,8 +294,10 @@ def detection_plotter(points_cam, detection=None, *, box_true=None, title=None,
     Parameters
     ----------
     points_cam : (N, 3) metres, camera frame
-    detection : :class:`lrbo_lib.learned_detection.BoxDetection`, optional; its best box
-        is drawn (green wire, actor ``"box"``) with its ROI points (``"roi"``) and score.
+    detection : :class:`lrbo_lib.detection.Detection`, optional; its best candidate's ROI
+        points (``"roi"``) and score are drawn, with its box (green wire, actor ``"box"``)
+        when the detector fitted one (``detection.best.box``; the geometric circle
+        detector fits none).
     box_true : :class:`lrbo_lib.boxes.OrientedBox`, optional; the label (``"box_true"``).
     """
     if off_screen is None:
@@ -314,7 +316,8 @@ def detection_plotter(points_cam, detection=None, *, box_true=None, title=None,
         roi = best.roi_index
         pl.add_points(P[roi], color=LAYERS["roi"][0], point_size=3, name="roi",
                       label=f"detected base (score {best.score:.2f})")
-        pl.add_mesh(_box_lines(best.box), color="green", lighting=False, name="box")
+        if best.box is not None:
+            pl.add_mesh(_box_lines(best.box), color="green", lighting=False, name="box")
     if box_true is not None:
         pl.add_mesh(_box_lines(box_true), color=LAYERS["model"][0], lighting=False,
                     name="box_true",
@@ -371,7 +374,7 @@ def iou_figure(box_a, box_b, *, title="3D IoU of two oriented boxes"):
 
 
 def detection_summary_figure(rows, *, title="base detection (simulated test scenes)"):
-    """IoU and score histograms per detector from :func:`lrbo_lib.metrics.evaluate_detection`."""
+    """IoU and score histograms per detector from :func:`lrbo_lib.evaluation.evaluate_detection`."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(11, 3.8), layout="constrained")
@@ -416,9 +419,9 @@ def depth_image_figure(scan, *, title="simulated depth and label images"):
 
     Parameters
     ----------
-    scan : lrbo_lib.simulation.Scan
+    scan : lrbo_lib.sim.cell.Scan
         Uses ``depth_m`` (H, W) float64 metres (0 = no return), ``labels`` (N,) int
-        (see ``lrbo_lib.simulation.LABELS``) and ``pixels`` (N, 2) int (row, col).
+        (see ``lrbo_lib.sim.cell.LABELS``) and ``pixels`` (N, 2) int (row, col).
     """
     from matplotlib import colormaps
     from matplotlib.colors import ListedColormap

@@ -5,8 +5,8 @@ calibration whenever a control changes, updating its 3D view and its result tabl
 place. Controls:
 
 - ``capture``: which capture to calibrate;
-- ``method``: registration method (:data:`lrbo_lib.METHODS`);
-- ``detector``: base detector (:data:`lrbo_lib.DETECTORS`);
+- ``method``: registration method (:data:`lrbo_lib.config.METHODS`);
+- ``detector``: base detector (:data:`lrbo_lib.config.DETECTORS`);
 - ``noise``: depth-noise factor for *simulated* captures (re-simulates the same seed
   with :meth:`NoiseModel.scaled`; disabled for recorded captures);
 - ``icp_coarse_mm`` / ``icp_fine_mm``: correspondence distances (Tukey widths) of the
@@ -20,8 +20,6 @@ a static image when headless.
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 
@@ -71,7 +69,7 @@ class CalibrationPanel:
                  noise_levels=(0.5, 1.0, 1.5, 2.0)):
         import ipywidgets as W
 
-        from .calibration import DETECTORS, METHODS
+        from .config import DETECTORS, METHODS
 
         if simulated is None and not captures:
             simulated = [("eye-to-hand", 1), ("eye-to-hand", 3), ("eye-in-hand", 0),
@@ -124,17 +122,17 @@ class CalibrationPanel:
     # -- state -------------------------------------------------------------------------
     def config(self):
         """The :class:`CalibrationConfig` the controls describe."""
-        from .calibration import CalibrationConfig
+        from .config import CalibrationConfig
 
         c = self.controls
         coarse, fine = c["icp_coarse_mm"].value / 1000.0, c["icp_fine_mm"].value / 1000.0
-        return replace(CalibrationConfig(), method=c["method"].value,
-                       detector=c["detector"].value,
-                       icp_final=((max(coarse, fine), 30), (min(coarse, fine), 30)))
+        return CalibrationConfig().replace(
+            method=c["method"].value, detector=c["detector"].value,
+            icp_final=((max(coarse, fine), 30), (min(coarse, fine), 30)))
 
     def current_capture(self):
         """The capture selected now (simulated ones at the chosen noise factor)."""
-        from .simulation import NoiseModel, simulate_capture
+        from .sim.cell import NoiseModel, simulate_capture
 
         kind, src = self._sources[self.controls["capture"].value]
         self.controls["noise"].disabled = kind != "simulated"

@@ -11,7 +11,7 @@ pv = pytest.importorskip("pyvista")
 viz = pytest.importorskip("lrbo_lib.viz")
 
 from lrbo_lib.calibration import calibrate_capture  # noqa: E402
-from lrbo_lib.simulation import simulate_capture  # noqa: E402
+from lrbo_lib.sim.cell import simulate_capture  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -121,3 +121,34 @@ def test_set_backend_static(monkeypatch):
     assert pv.global_theme.jupyter_backend == "static"
     with pytest.raises(ValueError, match="mode must be 'static' or 'client'"):
         viz.set_backend("html")
+
+
+def test_detection_plotter_draws_best_candidate():
+    from lrbo_lib.boxes import OrientedBox
+    from lrbo_lib.detection import BaseCandidate, Detection
+    from lrbo_lib.transforms import make_transform
+
+    pts = np.random.default_rng(0).uniform([-0.3, -0.3, 0.5], [0.3, 0.3, 1.0], (2000, 3))
+    box = OrientedBox(make_transform(np.eye(3), [0.0, 0.0, 0.75]), [0.15, 0.15, 0.2])
+    cand = BaseCandidate(np.array([0.0, 0.1, 0.8]), np.array([0.0, -1.0, 0.0]),
+                         np.arange(100), 0.9, box=box)
+    det = Detection(True, "", [cand], detector="learned")
+    pl = viz.detection_plotter(pts, det, box_true=box, off_screen=True)
+    try:
+        assert {"scan", "roi", "box", "box_true", "legend"} <= set(pl.actors)
+    finally:
+        pl.close()
+    # the geometric circle detector fits no box: ROI only
+    no_box = Detection(True, "", [BaseCandidate(cand.centre_cam, cand.normal_cam,
+                                                cand.roi_index, 12.0)], detector="geometric")
+    pl = viz.detection_plotter(pts, no_box, off_screen=True)
+    try:
+        assert "roi" in pl.actors and "box" not in pl.actors
+    finally:
+        pl.close()
+    pl = viz.detection_plotter(pts, Detection(False, "no support plane"), off_screen=True)
+    try:
+        assert "roi" not in pl.actors and "box" not in pl.actors
+        assert "no support plane" in pl.actors["title"].get_text(2)
+    finally:
+        pl.close()

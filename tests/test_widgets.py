@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("ipywidgets")
 
 from lrbo_lib import DETECTORS, METHODS, CalibrationConfig, calibrate_capture  # noqa: E402
-from lrbo_lib.simulation import simulate_capture  # noqa: E402
+from lrbo_lib.sim.cell import simulate_capture  # noqa: E402
 from lrbo_lib.widgets import CalibrationPanel  # noqa: E402
 
 
@@ -43,10 +43,12 @@ def test_icp_sliders_map_to_config(panel):
     panel.controls["icp_coarse_mm"].value = 8.0
     panel.controls["icp_fine_mm"].value = 2.5
     cfg = panel.config()
-    assert cfg.icp_final == ((0.008, 30), (0.0025, 30))
+    assert cfg.registration.icp_final == ((0.008, 30), (0.0025, 30))
+    assert cfg.method == panel.controls["method"].value
+    assert cfg.detector == panel.controls["detector"].value
     panel.controls["icp_coarse_mm"].value = 6.0
     panel.controls["icp_fine_mm"].value = 3.0
-    assert panel.config().icp_final == CalibrationConfig().icp_final
+    assert panel.config() == CalibrationConfig()  # the default controls: the default config
 
 
 def test_capture_pick_and_noise(panel):
@@ -75,8 +77,7 @@ def test_panel_errors():
     with pytest.raises(ValueError, match="noise_levels must include 1.0"):
         CalibrationPanel(noise_levels=(0.5, 2.0))
     with pytest.raises(ValueError, match="unknown detector"):
-        calibrate_capture(simulate_capture("ur5e", "eye-to-hand", seed=1).capture,
-                          CalibrationConfig(detector="magic"))
+        CalibrationConfig().replace(detector="magic")
 
 
 def test_layer_toggle_redraws_without_rerun(panel):
