@@ -28,8 +28,7 @@ from .transforms import (check_points, check_transform, invert_transform, make_t
                          mean_transform, rotation_error_deg, rotation_z, transform_errors,
                          transform_from_ur_pose, transform_points, translation_error_mm,
                          ur_pose_from_transform)
-
-__version__ = "0.1.0"
+from .version import __version__
 
 __all__ = [
     "DETECTORS", "DEVICES", "METHODS", "CalibrationConfig", "DetectionConfig",

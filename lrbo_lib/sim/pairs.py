@@ -209,7 +209,7 @@ def generate_registration_dataset(out_dir, robots=("ur5e",), *, n_viewpoints: in
             counts[split] = len(rr)
         manifest["robots"][robot.name] = {"pairs": counts, "skipped_views": skipped,
                                           "reference_points": int(len(model))}
-    from .. import __version__
+    from ..version import __version__
 
     manifest["lrbo_version"] = __version__
     (out_dir / "manifest.json").write_text(json.dumps(manifest, indent=1))

@@ -244,7 +244,7 @@ def generate_detection_dataset(out_dir, n_scenes: int = 1170, *, robot: str = "u
                                   "yawed by theta1; z = base axis (lrbo_lib.boxes)",
                 "counts": {s: int(sum(r["split"] == s for r in records)) for s in ("train", "test")},
                 "scenes": records}
-    from .. import __version__
+    from ..version import __version__
 
     manifest["lrbo_version"] = __version__
     (out / "manifest.json").write_text(json.dumps(manifest))
