@@ -1,8 +1,8 @@
 """Robot-base detection benchmark on the detection test split (all numbers are SIMULATED).
 
-Compares the learned detector (:func:`lrbo_lib.learned_detection.detect_base_learned`)
+Compares the learned detector (:func:`lrbo_lib.detection.detect_base_learned`)
 with the geometric circle detector whose best circle gets the same model box fit and a
-coverage gate (:func:`lrbo_lib.learned_detection.detect_box_geometric`), so that both
+coverage gate (:func:`lrbo_lib.detection.detect_box_geometric`), so that both
 answer with an oriented box or "base not found".
 
 Reports the paper's detection table (predicted score and 3D IoU: mean, SD, N) on scenes
@@ -26,14 +26,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+from lrbo_lib.detection import detect_base_learned, detect_box_geometric
+from lrbo_lib.evaluation import harness
+from lrbo_lib.sim.scenes import load_detection_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from lrbo_lib import metrics  # noqa: E402
-from lrbo_lib.learned_detection import detect_base_learned, detect_box_geometric  # noqa: E402
-from lrbo_lib.scenes import load_detection_dataset  # noqa: E402
 
 
 def main(argv=None):
@@ -56,13 +53,13 @@ def main(argv=None):
     def progress(it, total, desc):
         return tqdm(it, total=total, desc=desc, unit="scene", file=sys.stderr)
 
-    rows = metrics.evaluate_detection(data, detectors, progress=progress)
+    rows = harness.evaluate_detection(data, detectors, progress=progress)
     subsets = {"all": rows, "distractors": rows[rows["kind"] == "distractors"],
                "eye-in-hand": rows[rows["mode"] == "eye-in-hand"],
                "eye-to-hand": rows[rows["mode"] == "eye-to-hand"]}
-    tables = {k: metrics.summarise_detection(v) for k, v in subsets.items()}
+    tables = {k: harness.summarise_detection(v) for k, v in subsets.items()}
     lines = [f"Robot-base detection, SIMULATED scenes ({args.split} split, {len(data)} clouds; "
-             f"IoU/score/recall over scenes with >= {metrics.VISIBLE_BASE_POINTS} base points "
+             f"IoU/score/recall over scenes with >= {harness.VISIBLE_BASE_POINTS} base points "
              "rendered; false detections over robot-free scenes)", ""]
     hdr = (f"{'detector':10s} {'subset':12s} {'score mean':>10s} {'SD':>5s} {'IoU mean':>8s} "
            f"{'SD':>5s} {'N':>4s} {'recall@.5':>9s} {'N empty':>7s} {'false det':>9s} "

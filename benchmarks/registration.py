@@ -30,20 +30,18 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from lrbo_lib.evaluation.harness import evaluate_registration
+from lrbo_lib.evaluation.metrics import overlap_ratio
+from lrbo_lib.registration import METHODS
+from lrbo_lib.sim.pairs import load_registration_dataset
 
-from lrbo_lib.datasets import load_registration_dataset  # noqa: E402
-from lrbo_lib.metrics import registration_metrics  # noqa: E402
-from lrbo_lib.registration import PAIR_METHODS as METHODS  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 NOT_RUN = {"go-icp": "py-goicp does not build here", "teaser++": "no teaserpp wheel on PyPI",
            "yaw-search": "needs the support plane; pairs are isolated base scans"}
 
 
 def metrics_or(pair, reference):
-    from lrbo_lib.metrics import overlap_ratio
-
     return overlap_ratio(pair.source_points, reference, pair.T_src_base)
 
 
@@ -98,21 +96,22 @@ def main(argv=None):
     idx = np.arange(len(test))
     if args.max_pairs and args.max_pairs < len(idx):
         idx = np.unique(np.linspace(0, len(idx) - 1, args.max_pairs).astype(int))
-    M, N = test.reference_points, test.reference_normals
+    M = test.reference_points
+    names = args.methods.split(",")
+    unknown = [n for n in names if n not in METHODS]
+    if unknown:
+        raise SystemExit(f"unknown method(s) {unknown}; choose from {', '.join(METHODS)}")
+
+    def progress(it, total, desc):
+        return tqdm(it, total=total, desc=desc, unit="pair", file=sys.stderr)
+
+    table = evaluate_registration(test, names, max_pairs=args.max_pairs, progress=progress)
     summary = {}
-    for name in args.methods.split(","):
-        if name not in METHODS:
-            raise SystemExit(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
-        rows = []
-        for i in tqdm(idx, desc=name, unit="pair", file=sys.stderr):
-            pair = test[int(i)]
-            t0 = time.perf_counter()
-            res = METHODS[name](pair.source_points, M, N, pair.sensor_origin)
-            dt = time.perf_counter() - t0
-            m = registration_metrics(res.T_cam_base, pair.T_src_base, pair.source_points, M)
-            m.update(sps=len(pair.source_points), tps=len(M), time_s=dt)
-            rows.append(m)
+    for name in names:
+        rows = table[table["method"] == name].to_dict(orient="records")
         s = summarise(rows)
+        s["flagged"] = float(np.mean([not r["ok"] for r in rows]))
+        s["wrong_but_ok"] = float(np.mean([r["ok"] and not r["success_strict"] for r in rows]))
         s["_values"] = {k: [r[k] for r in rows] for k in ("rre_deg", "rte_m", "or")}
         summary[name] = s
 
@@ -120,7 +119,7 @@ def main(argv=None):
           "errors are means as in the paper's table, plus medians and success rates\n")
     hdr = (f"{'method':18s} {'RMSE[R]':>8s} {'RMSE[T]':>8s} {'RRE°':>7s} {'RTE(m)':>7s} "
            f"{'RE°':>7s} {'OR':>6s} {'SPS':>6s} {'TPS':>6s} {'T(s)':>6s} {'medRRE°':>8s} "
-           f"{'medRTE mm':>9s} {'succ':>6s} {'strict':>6s}")
+           f"{'medRTE mm':>9s} {'succ':>6s} {'strict':>6s} {'flagged':>7s} {'bad-ok':>6s}")
     print(hdr)
     print("-" * len(hdr))
     for name, s in summary.items():
@@ -128,12 +127,15 @@ def main(argv=None):
               f"{s['rte_m']:7.3f} {s['re_deg']:7.2f} {s['or']:6.3f} {s['sps']:6.0f} "
               f"{s['tps']:6.0f} {s['time_s']:6.2f} {s['median_rre_deg']:8.3f} "
               f"{1000 * s['median_rte_m']:9.2f} {100 * s['success']:5.1f}% "
-              f"{100 * s['success_strict']:5.1f}%")
+              f"{100 * s['success_strict']:5.1f}% {100 * s['flagged']:6.1f}% "
+              f"{100 * s['wrong_but_ok']:5.1f}%")
     gt_or = [metrics_or(test[int(i)], M) for i in idx]
     print(f"{'(ground truth)':18s} {'':8s} {'':8s} {'':7s} {'':7s} {'':7s} {np.mean(gt_or):6.3f}"
           "   <- OR of the true alignment, the best any method can reach")
     for name, why in NOT_RUN.items():
         print(f"{name:18s} not run: {why}")
+    print("('flagged' = the method's own ok flag is False; 'bad-ok' = ok but not a strict "
+          "success: a wrong answer the method did not flag)")
     figure(summary, ROOT / "figures" / "registration.png")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -10,7 +10,7 @@ Usage::
 
     python benchmarks/single_shot.py --n 50            # both modes, 50 captures each
     python benchmarks/single_shot.py --n 5 --no-baseline   # quick look
-    python benchmarks/single_shot.py --method learned  # once a learned method exists
+    python benchmarks/single_shot.py --method learned  # the learned registration
 """
 
 from __future__ import annotations
@@ -18,87 +18,30 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from lrbo_lib.config import CalibrationConfig
+from lrbo_lib.evaluation.harness import (
+    ROT_OK_DEG,
+    TRANS_OK_MM,
+    VISIBLE_FRACTION,
+    calibrate_capture,
+    mm_roundtrip,
+    run_single_shot,
+    simulate_captures,
+    summarise_single_shot,
+)
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from lrbo_lib import (CalibrationConfig, calibrate_capture, load_capture,  # noqa: E402
-                      save_capture, simulate_capture)
-
-ROT_OK_DEG, TRANS_OK_MM = 1.0, 5.0
-#: "base visible": at least this share of the base's image footprint is unoccluded
-#: (lrbo_lib.simulation.base_visible_fraction); the success bar is stated on these.
-VISIBLE_FRACTION = 0.5
 
 
-def run_method(captures, method, desc, detector="learned"):
+def _progress(it, total, desc):
     from tqdm import tqdm
 
-    rows = []
-    cfg = CalibrationConfig(method=method, detector=detector)
-    for seed, cap in tqdm(captures, desc=desc, unit="capture", file=sys.stderr):
-        r = calibrate_capture(cap, cfg)
-        err = r.error or {"rotation_deg": np.nan, "translation_mm": np.nan}
-        rot, tr = err["rotation_deg"], err["translation_mm"]
-        correct = bool(np.isfinite(rot) and rot < ROT_OK_DEG and tr < TRANS_OK_MM)
-        rows.append({"seed": seed, "ok": r.ok, "correct": correct, "rotation_deg": rot,
-                     "translation_mm": tr, "reason": r.quality.get("reason", ""),
-                     "n_roi_points": r.quality.get("n_roi_points", 0),
-                     "base_distance_m": float(np.linalg.norm(cap.T_cam_base_gt()[:3, 3])),
-                     "base_visible_fraction": cap.meta.get("base_visible_fraction", np.nan),
-                     "timing_s": r.timing_s})
-    return rows
-
-
-def summarise(rows):
-    n = len(rows)
-    vis = np.array([r["base_visible_fraction"] >= VISIBLE_FRACTION for r in rows])
-    correct = np.array([r["correct"] for r in rows])
-    ok = np.array([r["ok"] for r in rows])
-    rot = np.array([r["rotation_deg"] for r in rows], float)
-    tr = np.array([r["translation_mm"] for r in rows], float)
-    accepted = ok & np.isfinite(rot)
-    tot = np.array([r["timing_s"].get("total", np.nan) for r in rows])
-    stages = {}
-    for k in ("detection", "registration", "refine", "model"):
-        vals = [r["timing_s"].get(k) for r in rows if k in r["timing_s"]]
-        stages[k] = float(np.median(vals)) if vals else float("nan")
-    return {
-        "n": n,
-        "success_rate": float(correct.mean()),
-        "n_visible": int(vis.sum()),
-        "success_rate_visible": float(correct[vis].mean()) if vis.any() else float("nan"),
-        "accepted": int(ok.sum()),
-        "unflagged_failures": int(np.sum(ok & ~correct)),
-        "flagged_but_correct": int(np.sum(~ok & correct)),
-        "median_rot_deg_all": float(np.nanmedian(rot)) if np.isfinite(rot).any() else np.nan,
-        "median_trans_mm_all": float(np.nanmedian(tr)) if np.isfinite(tr).any() else np.nan,
-        "median_rot_deg_accepted": float(np.median(rot[accepted])) if accepted.any() else np.nan,
-        "median_trans_mm_accepted": float(np.median(tr[accepted])) if accepted.any() else np.nan,
-        "p90_rot_deg_accepted": float(np.percentile(rot[accepted], 90)) if accepted.any() else np.nan,
-        "p90_trans_mm_accepted": float(np.percentile(tr[accepted], 90)) if accepted.any() else np.nan,
-        "median_time_s": float(np.nanmedian(tot)),
-        "median_stage_s": stages,
-    }
-
-
-def mm_roundtrip(captures, k):
-    """Captures written in millimetres by 'another simulator' must calibrate the same."""
-    diffs = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for seed, cap in captures[:k]:
-            d = Path(tmp) / f"cap_{seed}"
-            save_capture(cap, d, units="mm")
-            back = load_capture(d)
-            r1, r2 = calibrate_capture(cap), calibrate_capture(back)
-            diffs.append((r1.ok == r2.ok, r2.ok, r2.error["translation_mm"] if r2.error else np.nan,
-                          float(np.abs(r1.X - r2.X).max()) if r1.ok and r2.ok else np.nan))
-    return diffs
+    return tqdm(it, total=total, desc=desc, unit="capture", file=sys.stderr)
 
 
 def figure(results, path):
@@ -147,22 +90,18 @@ def main(argv=None):
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "single_shot.json"))
     args = ap.parse_args(argv)
 
-    from tqdm import tqdm
-
     results, summary = {}, {}
     for mode in args.modes.split(","):
-        caps = []
-        for i in tqdm(range(args.n), desc=f"simulating {mode}", file=sys.stderr):
-            seed = args.seed0 + i
-            caps.append((seed, simulate_capture("ur5e", mode, seed).capture))
+        caps = simulate_captures(mode, args.n, args.seed0, progress=_progress)
         calibrate_capture(caps[0][1])  # warm the reference-model cache
         methods = [args.method] + ([] if args.no_baseline else ["fpfh-ransac"])
         for method in methods:
             det = args.detector if method == args.method else "geometric"
             label = method if det == "geometric" else f"{method} + {det} detector"
-            rows = run_method(caps, method, f"{mode} {label}", det)
+            cfg = CalibrationConfig().replace(method=method, detector=det)
+            rows = run_single_shot(caps, cfg, progress=_progress, desc=f"{mode} {label}")
             results[(mode, label)] = rows
-            summary[f"{mode} / {label}"] = summarise(rows)
+            summary[f"{mode} / {label}"] = summarise_single_shot(rows)
         if args.mm_check:
             summary[f"{mode} / mm-files"] = [list(map(lambda v: v if not isinstance(v, float)
                                                       else round(v, 4), d))

@@ -28,7 +28,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .transforms import check_transform, invert_transform, make_transform
+from .transforms import (
+    check_transform,
+    invert_transform,
+    make_transform,
+    rotation_z,
+    transform_points,
+)
 
 __all__ = ["OrientedBox", "box_corners", "box_iou_3d", "points_in_box", "base_box",
            "kitti_rectification", "to_kitti_line", "from_kitti_line"]
@@ -133,6 +139,23 @@ def box_iou_3d(a: OrientedBox, b: OrientedBox) -> float:
     return float(inter / (a.volume + b.volume - inter))
 
 
+def link_hull(robot, link: str) -> np.ndarray:
+    """Convex-hull vertices (K, 3) of ``link``'s meshes in the link frame (cached on disk)."""
+    from scipy.spatial import ConvexHull
+
+    from .surfaces import cached_array
+
+    def hull():
+        parts = robot.posed_meshes(np.zeros(6), links=(link,))
+        if not parts:
+            raise ValueError(f"robot {robot.name!r} has no {link} mesh for a box label")
+        V = transform_points(invert_transform(robot.link_transforms(np.zeros(6))[link]),
+                             np.vstack([p.vertices_base for p in parts]))
+        return V[ConvexHull(V).vertices]
+
+    return cached_array(robot, "hull", (link,), hull)
+
+
 def base_box(robot, q, T_cam_base=None) -> OrientedBox:
     """The robot-base box label (see the module docstring) at joints ``q``.
 
@@ -142,12 +165,12 @@ def base_box(robot, q, T_cam_base=None) -> OrientedBox:
 
     robot = get_robot(robot) if isinstance(robot, str) else robot
     q = np.asarray(q, dtype=np.float64)
-    parts = [p for p in robot.posed_meshes(q) if p.link in ("base", "shoulder_link")]
-    if not parts:
-        raise ValueError(f"robot {robot.name!r} has no base/shoulder meshes for a box label")
-    c, s = np.cos(q[0]), np.sin(q[0])
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    V = np.vstack([p.vertices_base for p in parts]) @ R  # into the θ1-yawed frame
+    R = rotation_z(q[0])[:3, :3]
+    Ts = robot.link_transforms(q)
+    # the box spans the base + shoulder vertices in the θ1-yawed frame; the extremes of a
+    # posed mesh along any axis lie on its convex hull, cached per link in its own frame
+    V = np.vstack([transform_points(Ts[link], link_hull(robot, link))
+                   for link in ("base", "shoulder_link")]) @ R
     lo, hi = V.min(0), V.max(0)
     T_base_box = make_transform(R, R @ (0.5 * (lo + hi)))
     T = T_base_box if T_cam_base is None else check_transform(T_cam_base, "T_cam_base") @ T_base_box

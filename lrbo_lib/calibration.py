@@ -24,8 +24,14 @@ from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
 from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
 from .pointcloud import stride_subsample, voxel_down
-from .registration import (alignment_quality, refine_icp, register, register_yaw_search,
-                           support_plane_model, support_plane_points)
+from .registration import (
+    alignment_quality,
+    refine_icp,
+    register,
+    register_yaw_search,
+    support_plane_model,
+    support_plane_points,
+)
 from .robots import get_robot, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
 

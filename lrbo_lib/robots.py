@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .surfaces import link_surface
 from .transforms import make_transform
 
 __all__ = [
@@ -256,6 +257,15 @@ class RobotModel:
             raise ValueError(f"no meshes for links {links} on robot {self.name!r}")
         return parts
 
+    def mesh_sources(self, link: str) -> list:
+        """The mesh files of ``link`` with their placement: [(path, T_link_mesh, scale)]."""
+        if self.mjcf_path is not None:
+            return [(path, Tg, 1.0) for b in _parse_mjcf(self.mjcf_path) if b.name == link
+                    for path, _, Tg in b.geoms]
+        return [(str(ml["mesh"]), np.asarray(ml.get("T", np.eye(4)), dtype=np.float64),
+                 float(ml.get("scale", 1.0)))
+                for k, ml in enumerate(self.mesh_links or []) if ml.get("link", f"link{k}") == link]
+
     def reference_q(self, q) -> np.ndarray:
         """Joint vector that poses the reference model: the capture's θ1, θ2; zeros elsewhere."""
         q = self._check_q(q)
@@ -348,65 +358,6 @@ def load_robot_yaml(path) -> RobotModel:
 
 
 # ------------------------------------------------------- reference point cloud
-def _fibonacci_sphere(n):
-    i = np.arange(n) + 0.5
-    phi = np.arccos(1 - 2 * i / n)
-    theta = np.pi * (1 + 5 ** 0.5) * i
-    return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], 1)
-
-
-@functools.lru_cache(maxsize=16)
-def _link_surface(robot_name: str, link: str, spacing_m: float, n_views: int):
-    """Exterior surface samples of one link, in the link frame: (points, normals).
-
-    Orthographic rays from ``n_views`` directions hit only the outside of the link,
-    so faces hidden inside the multi-part meshes are never sampled.
-    """
-    from .pointcloud import o3d as open3d
-
-    o3d = open3d()
-
-    robot = get_robot(robot_name)
-    q0 = np.zeros(6)
-    T_base_link = robot.link_transforms(q0)[link]
-    T_link_base = np.linalg.inv(T_base_link)
-    parts = robot.posed_meshes(q0, links=(link,))
-    scene = o3d.t.geometry.RaycastingScene()
-    allv = []
-    for p in parts:
-        v = p.vertices_base @ T_link_base[:3, :3].T + T_link_base[:3, 3]
-        allv.append(v)
-        scene.add_triangles(v.astype(np.float32), p.faces.astype(np.uint32))
-    allv = np.vstack(allv)
-    centre = 0.5 * (allv.min(0) + allv.max(0))
-    radius = 0.5 * np.linalg.norm(allv.max(0) - allv.min(0)) + 0.01
-    g = np.arange(-radius, radius, spacing_m)
-    gu, gv = np.meshgrid(g, g)
-    pts, nrm = [], []
-    for d in _fibonacci_sphere(n_views):
-        a = np.cross(d, [0.0, 0.0, 1.0] if abs(d[2]) < 0.9 else [1.0, 0.0, 0.0])
-        a /= np.linalg.norm(a)
-        b = np.cross(d, a)
-        origins = centre - 2 * radius * d + gu.reshape(-1, 1) * a + gv.reshape(-1, 1) * b
-        rays = np.hstack([origins, np.broadcast_to(d, origins.shape)]).astype(np.float32)
-        ans = scene.cast_rays(o3d.core.Tensor(rays))
-        t = ans["t_hit"].numpy()
-        hit = np.isfinite(t)
-        pts.append(origins[hit] + t[hit, None] * d)
-        n = ans["primitive_normals"].numpy()[hit].astype(np.float64)
-        n *= -np.sign(n @ d)[:, None]  # face the viewer
-        nrm.append(n)
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.vstack(pts)))
-    pc.normals = o3d.utility.Vector3dVector(np.vstack(nrm))
-    pc = pc.voxel_down_sample(spacing_m)
-    P = np.asarray(pc.points).copy()
-    N = np.asarray(pc.normals).copy()
-    N /= np.linalg.norm(N, axis=1, keepdims=True)
-    P.setflags(write=False)
-    N.setflags(write=False)
-    return P, N
-
-
 def reference_cloud(robot: RobotModel | str, q, *, spacing_m: float = 0.003,
                     links=None, n_views: int = 48):
     """The registration reference: base + shoulder + upper arm posed at the capture's θ1, θ2.
@@ -430,7 +381,7 @@ def reference_cloud(robot: RobotModel | str, q, *, spacing_m: float = 0.003,
     Ts = robot.link_transforms(robot.reference_q(q))
     P, N = [], []
     for link in links:
-        p, n = _link_surface(robot.name.lower(), link, float(spacing_m), int(n_views))
+        p, n = link_surface(robot, link, float(spacing_m), int(n_views))
         T = Ts[link]
         P.append(p @ T[:3, :3].T + T[:3, 3])
         N.append(n @ T[:3, :3].T)

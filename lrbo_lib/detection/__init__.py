@@ -20,8 +20,13 @@ import numpy as np
 from ..config import DetectionConfig
 from ..robots import get_robot, reference_cloud
 from .boxfit import BoxFit, fit_base_box
-from .geometric import (detect_base_geometric, detect_box_geometric, detect_rois,
-                        radius_profile, shape_signature_score)
+from .geometric import (
+    detect_base_geometric,
+    detect_box_geometric,
+    detect_rois,
+    radius_profile,
+    shape_signature_score,
+)
 from .learned import detect_base_learned
 from .nets import detection_weights, score_weights
 from .result import BaseCandidate, Detection

@@ -49,9 +49,15 @@ from scipy.spatial import cKDTree
 from ..boxes import points_in_box
 from ..pointcloud import stride_subsample, voxel_down
 from ..transforms import check_points
-from .nets import (VOXEL_M, detection_weights, feature_vector, load_score, load_segmentation,
-                    score_weights)
 from .boxfit import MAX_POINTS, fit_base_box, plane_near
+from .nets import (
+    VOXEL_M,
+    detection_weights,
+    feature_vector,
+    load_score,
+    load_segmentation,
+    score_weights,
+)
 from .result import Detection
 
 __all__ = ["detect_base_learned", "prepare_points", "proposals", "gate_reason",

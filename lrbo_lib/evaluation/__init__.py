@@ -3,8 +3,12 @@ the benchmarks, ``lrbo demo`` and the notebooks. Named ``evaluation`` rather tha
 so that ``from lrbo_lib import evaluation`` never shadows Python's built-in ``eval``."""
 
 from . import harness, metrics
-from .harness import (evaluate_detection, evaluate_registration, summarise_detection,
-                      summarise_registration)
+from .harness import (
+                      evaluate_detection,
+                      evaluate_registration,
+                      summarise_detection,
+                      summarise_registration,
+)
 from .metrics import overlap_ratio, registration_metrics
 
 __all__ = ["metrics", "harness", "evaluate_registration", "summarise_registration",

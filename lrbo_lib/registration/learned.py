@@ -38,10 +38,21 @@ from scipy.spatial import cKDTree
 from ..pointcloud import voxel_down
 from ..transforms import invert_transform, make_transform, rotation_error_deg, transform_points
 from .icp import refine_icp
-from .nets import (DEFAULT_WEIGHTS, N_SRC, load_registration_model, neighbours, point_features,
-                   reference_inputs)
-from .result import (MIN_PAIR_FITNESS, RegistrationResult, alignment_quality, coverage_score,
-                     judge_fitness)
+from .nets import (
+    DEFAULT_WEIGHTS,
+    N_SRC,
+    load_registration_model,
+    neighbours,
+    point_features,
+    reference_inputs,
+)
+from .result import (
+    MIN_PAIR_FITNESS,
+    RegistrationResult,
+    alignment_quality,
+    coverage_score,
+    judge_fitness,
+)
 
 __all__ = ["register_learned"]
 

@@ -18,8 +18,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..models import load_checkpoint, resolve_device, torch_module, weights_path
-from ..pointcloud import o3d_cloud
 from ..pointcloud import o3d as open3d
+from ..pointcloud import o3d_cloud
 
 __all__ = ["point_features", "neighbours", "reference_inputs", "RegistrationNet",
            "RegistrationModel", "load_registration_model", "DEFAULT_WEIGHTS", "SRC_VOXEL",

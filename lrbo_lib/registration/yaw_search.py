@@ -16,8 +16,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..pointcloud import axis_frame, downsample_with_normals, voxel_down
-from ..transforms import (invert_transform, make_transform, rotation_error_deg, rotation_z,
-                          transform_points)
+from ..transforms import (
+    invert_transform,
+    make_transform,
+    rotation_error_deg,
+    rotation_z,
+    transform_points,
+)
 from .icp import refine_icp
 from .result import RegistrationResult, alignment_quality, coverage_score
 

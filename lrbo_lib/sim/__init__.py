@@ -4,8 +4,16 @@ structured-light-like noise model (:mod:`.cell`), the paper's registration pairs
 (:mod:`.scenes`). Nothing in detection, registration or calibration imports this package.
 """
 
-from .cell import (LABELS, CameraModel, NoiseModel, Scene, SimulatedCapture,
-                   base_visible_fraction, render, simulate_capture)
+from .cell import (
+                   LABELS,
+                   CameraModel,
+                   NoiseModel,
+                   Scene,
+                   SimulatedCapture,
+                   base_visible_fraction,
+                   render,
+                   simulate_capture,
+)
 from .pairs import generate_registration_dataset, load_registration_dataset
 from .scenes import export_kitti, generate_detection_dataset, load_detection_dataset
 

@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..robots import get_robot, reference_cloud
 from ..pointcloud import o3d as open3d
+from ..robots import get_robot, reference_cloud
 from ..transforms import invert_transform, make_transform
 
 __all__ = ["registration_viewpoints", "generate_registration_dataset",

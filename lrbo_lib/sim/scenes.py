@@ -125,8 +125,15 @@ def _eye_in_hand_forward(robot, rng, T_flange_cam, max_tries=20000):
 
 
 def _render_scene(robot, rng, kind, mode, tries=40):
-    from .cell import (LABELS, Scene, near_mask, build_scene, random_flange_camera_mount,
-                             render, sample_eye_to_hand)
+    from .cell import (
+        LABELS,
+        Scene,
+        build_scene,
+        near_mask,
+        random_flange_camera_mount,
+        render,
+        sample_eye_to_hand,
+    )
 
     for _ in range(tries):
         if mode == "eye-in-hand":

@@ -11,11 +11,21 @@ from pathlib import Path
 import numpy as np
 
 from ..boxes import box_iou_3d
-from ..detection.nets import (VOXEL_M, DetectionNet, ScoreHead, detection_weights,
-                               SCORE_FEATURES, feature_vector, graph_inputs, load_score, load_segmentation,
-                               score_weights, torch_module)
 from ..detection.boxfit import lift_axis_distance
 from ..detection.learned import prepare_points, proposals
+from ..detection.nets import (
+    SCORE_FEATURES,
+    VOXEL_M,
+    DetectionNet,
+    ScoreHead,
+    detection_weights,
+    feature_vector,
+    graph_inputs,
+    load_score,
+    load_segmentation,
+    score_weights,
+    torch_module,
+)
 from ..models import save_checkpoint
 from ..robots import get_robot
 from ..sim.scenes import load_detection_dataset

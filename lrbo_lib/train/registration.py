@@ -11,9 +11,16 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..models import save_checkpoint, torch_module
-from ..registration.nets import (DEFAULT_WEIGHTS, KIND, N_SRC, RegistrationNet,
-                                 load_registration_model, neighbours, point_features,
-                                 reference_inputs)
+from ..registration.nets import (
+    DEFAULT_WEIGHTS,
+    KIND,
+    N_SRC,
+    RegistrationNet,
+    load_registration_model,
+    neighbours,
+    point_features,
+    reference_inputs,
+)
 from ..sim.pairs import load_registration_dataset
 from ..transforms import invert_transform, transform_points
 

@@ -1,4 +1,6 @@
-"""Command-line interface: ``lrbo simulate | calibrate | demo | info``.
+"""Command-line interface: ``lrbo simulate | calibrate | demo | info | dataset | train``.
+
+The dataset and training commands live in :mod:`lrbo_lib.cli.training`.
 
 Exit codes
 ----------
@@ -20,12 +22,13 @@ import math
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
 __all__ = ["main", "build_parser", "json_safe", "json_dumps"]
+
+from ..jsonio import json_dumps, json_safe  # noqa: E402  (re-exported)
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_UNTRUSTED = 0, 1, 2, 3
 MODES = ("eye-in-hand", "eye-to-hand")
@@ -45,41 +48,6 @@ class _Parser(argparse.ArgumentParser):
 def _err(message) -> None:
     text = " ".join(str(message).split())  # exactly one line
     print(f"lrbo: error: {text}", file=sys.stderr)
-
-
-def json_safe(obj):
-    """Recursively convert numpy values and tuples to JSON types; NaN/inf become None."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, np.generic):
-        return json_safe(obj.item())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def json_dumps(obj, indent: int = 2, _level: int = 0) -> str:
-    """``json.dumps`` of a :func:`json_safe` object, with flat lists of scalars on one line
-    (so 4x4 matrices read as four rows). Raises ValueError on NaN/inf."""
-    pad, inner = " " * (indent * _level), " " * (indent * (_level + 1))
-    if isinstance(obj, dict):
-        if not obj:
-            return "{}"
-        items = [f"{inner}{json.dumps(str(k))}: {json_dumps(v, indent, _level + 1)}"
-                 for k, v in obj.items()]
-        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
-    if isinstance(obj, list):
-        if all(not isinstance(v, (dict, list)) for v in obj):
-            return json.dumps(obj, allow_nan=False)
-        items = [inner + json_dumps(v, indent, _level + 1) for v in obj]
-        return "[\n" + ",\n".join(items) + "\n" + pad + "]"
-    return json.dumps(obj, allow_nan=False)
 
 
 def _fmt(v, nd=4) -> str:
@@ -109,7 +77,7 @@ def _progress(iterable, total, desc, enabled):
 
 # ---------------------------------------------------------------- simulate
 def cmd_simulate(args) -> int:
-    from .evaluation.harness import simulate_capture_folders
+    from ..evaluation.harness import simulate_capture_folders
 
     bar = args.count > 1
 
@@ -130,7 +98,7 @@ def cmd_simulate(args) -> int:
 def _config(args):
     """The configuration of ``calibrate``: --config FILE (YAML/JSON, or an earlier result),
     then --method / --detector / --device when given on the command line."""
-    from .config import CalibrationConfig
+    from ..config import CalibrationConfig
 
     cfg = CalibrationConfig.from_yaml(args.config) if args.config else CalibrationConfig()
     over = {k: v for k, v in (("method", args.method), ("detector", args.detector),
@@ -139,9 +107,9 @@ def _config(args):
 
 
 def _run_calibration(folders, config):
-    from .calibration import calibrate
-    from .capture import load_captures
-    from .evaluation.harness import check_same_rig
+    from ..calibration import calibrate
+    from ..capture import load_captures
+    from ..evaluation.harness import check_same_rig
 
     captures = load_captures(folders)
     check_same_rig(captures)
@@ -150,7 +118,7 @@ def _run_calibration(folders, config):
 
 
 def _result_document(captures, result) -> dict:
-    from . import __version__
+    from .. import __version__
 
     doc = result.to_dict()
     sim = _is_simulated(captures)
@@ -244,7 +212,7 @@ def cmd_demo(args) -> int:
     Exit 0 when each mode gives at least one trusted result and no trusted result is
     further than DEMO_TOL_DEG / DEMO_TOL_MM from the simulated truth; 3 otherwise.
     """
-    from .evaluation.harness import DEMO_TOL_DEG, DEMO_TOL_MM, demo_rows
+    from ..evaluation.harness import DEMO_TOL_DEG, DEMO_TOL_MM, demo_rows
 
     if args.count < 1:
         raise ValueError(f"--count must be at least 1, got {args.count}")
@@ -296,8 +264,8 @@ def _version(module_name):
 
 
 def cmd_info(args) -> int:
-    from . import __version__
-    from .robots import available_robots, get_robot
+    from .. import __version__
+    from ..robots import available_robots, get_robot
 
     print(f"lrbo {__version__}  (python {sys.version.split()[0]}, {sys.platform})")
     for name in ("numpy", "scipy", "open3d", "torch", "pyvista", "vtk"):
@@ -312,133 +280,10 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
-# ----------------------------------------------------------------- dataset
-def cmd_dataset(args) -> int:
-    from tqdm import tqdm
-
-    from .sim.pairs import generate_registration_dataset
-
-    robots = [r.strip() for r in args.robots.split(",") if r.strip()]
-    if not robots:
-        raise ValueError("--robots needs at least one robot name")
-
-    def progress(it, total, desc):
-        return tqdm(it, total=total, desc=desc, unit="view", file=sys.stderr)
-
-    t0 = time.perf_counter()
-    man = generate_registration_dataset(
-        args.out, robots, n_viewpoints=args.viewpoints, n_augment=args.augment, hsr=args.hsr,
-        distance_m=args.distance[0] if len(args.distance) == 1 else args.distance,
-        seed=args.seed, progress=progress)
-    for name, info in man["robots"].items():
-        print(f"{name}: {info['pairs']['train']} train / {info['pairs']['test']} test pairs "
-              f"(SIMULATED; {info['skipped_views']} views skipped, too few points), "
-              f"reference {info['reference_points']} points")
-    print(f"wrote {args.out} in {time.perf_counter() - t0:.1f} s")
-    return EXIT_OK
-
-
-def cmd_dataset_detection(args) -> int:
-    from tqdm import tqdm
-
-    from .sim.scenes import SCENE_KINDS, export_kitti, generate_detection_dataset
-
-    kinds = tuple(k.strip() for k in args.kinds.split(",") if k.strip())
-    if any(k not in SCENE_KINDS for k in kinds) or not kinds:
-        raise ValueError(f"--kinds must be a comma-separated subset of {','.join(SCENE_KINDS)}")
-
-    def progress(it, total, desc):
-        return tqdm(it, total=total, desc=desc, unit="scene", file=sys.stderr)
-
-    t0 = time.perf_counter()
-    if not args.kitti_only:
-        man = generate_detection_dataset(args.out, args.scenes, robot=args.robot, seed=args.seed,
-                                         kinds=kinds, progress=progress,
-                                         workers=args.workers)
-        n_empty = sum(not r["has_robot"] for r in man["scenes"])
-        print(f"{man['counts']['train']} train / {man['counts']['test']} test scenes "
-              f"(SIMULATED; {n_empty} without a robot) in {time.perf_counter() - t0:.1f} s")
-    if args.kitti:
-        c = export_kitti(args.out, args.kitti, progress=progress)
-        print(f"KITTI layout: {c['scenes']} scenes, {c['boxes']} boxes -> {args.kitti}")
-    print(f"wrote {args.out}")
-    return EXIT_OK
-
-
-# ------------------------------------------------------------------- train
-def _training_io(args, kind, default_weights):
-    """Progress bar, figures folder, log path, weights path and time budget (s) of a training."""
-    from tqdm import tqdm
-
-    def progress(it, total, desc):
-        return tqdm(it, total=total, desc=desc, file=sys.stderr)
-
-    figs = Path(args.figures)
-    figs.mkdir(parents=True, exist_ok=True)
-    budget = args.time_budget_min * 60.0 if args.time_budget_min else None
-    return (progress, figs, figs / f"{kind}_training_log.jsonl",
-            Path(args.out or default_weights), budget)
-
-
-def cmd_train(args) -> int:
-    from .train.figures import registration_training_figure
-    from .train.registration import DEFAULT_WEIGHTS, train_registration
-
-    progress, figs, log_path, out, budget = _training_io(args, "registration", DEFAULT_WEIGHTS)
-    t0 = time.perf_counter()
-    res = train_registration(args.data, out, robot=args.robot, epochs=args.epochs,
-                             seed=args.seed, max_pairs=args.max_pairs, log_path=log_path,
-                             progress=progress, time_budget_s=budget)
-    hist = res["history"]
-    registration_training_figure(hist, figs / "registration_training.png")
-    last = hist[-1]
-    print(f"trained {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on SIMULATED data: "
-          f"loss {last['loss']:.3f}, test-split correspondence recall (2 cm) "
-          f"{last['val_recall_2cm']:.3f}, overlap accuracy {last['val_overlap_acc']:.3f}")
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB), {log_path} and "
-          f"{figs / 'registration_training.png'}")
-    return EXIT_OK
-
-
-def cmd_train_detection(args) -> int:
-    from .train.detection import DEFAULT_DET_WEIGHTS, train_detection, train_detection_score
-    from .train.figures import detection_training_figure, score_training_figure
-
-    progress, figs, log_path, out, budget = _training_io(args, "detection", DEFAULT_DET_WEIGHTS)
-    t0 = time.perf_counter()
-    if args.stage in ("all", "segmentation"):
-        hist = train_detection(args.data, out, epochs=args.epochs, seed=args.seed,
-                               max_scenes=args.max_scenes, log_path=log_path,
-                               progress=progress, time_budget_s=budget)
-        detection_training_figure(hist, figs / "detection_training.png")
-        last = hist[-1]
-        print(f"segmentation: {len(hist)} epochs in {time.perf_counter() - t0:.0f} s on "
-              f"SIMULATED data: loss {last['loss']:.3f}, test-split base-point IoU "
-              f"{last['val_point_iou']:.3f} (precision {last['val_precision']:.3f}, "
-              f"recall {last['val_recall']:.3f})")
-        print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB), {log_path} and "
-              f"{figs / 'detection_training.png'}")
-    if args.stage in ("all", "score"):
-        t1 = time.perf_counter()
-        score_log = figs / "detection_score_training.json"
-        res = train_detection_score(args.data, out, seed=args.seed, log_path=score_log,
-                                    progress=progress)
-        last = res["history"][-1]
-        print(f"scoring head: {res['proposals']} proposals ({res['positives']} on the base) "
-              f"from the train split in {time.perf_counter() - t1:.0f} s (SIMULATED); "
-              f"proposal accuracy {last['fit_accuracy']:.3f} fitted, "
-              f"{last['holdout_accuracy']:.3f} held out; right answer on "
-              f"{100 * res['holdout_scene_accuracy']:.1f}% of {res['holdout_scenes']} "
-              f"held-out scenes")
-        score_training_figure(res["history"], figs / "detection_score_training.png")
-        print(f"wrote {res['weights']}, {score_log} and "
-              f"{figs / 'detection_score_training.png'}")
-    return EXIT_OK
-
-
 # ------------------------------------------------------------------ parser
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .. import __version__
+    from .training import cmd_dataset, cmd_dataset_detection, cmd_train, cmd_train_detection
 
     p = _Parser(prog="lrbo", description="Marker-less hand-eye calibration from one point "
                 "cloud of the robot base (simulated cell included).",
@@ -466,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("captures", nargs="+", metavar="CAPTURE_DIR",
                    help="capture folder(s), all of the same mode")
     c.add_argument("--out", metavar="result.json", help="write the result as JSON")
-    from .config import DETECTORS, DEVICES, METHODS
+    from ..config import DETECTORS, DEVICES, METHODS
 
     c.add_argument("--config", metavar="FILE.yaml",
                    help="configuration (YAML/JSON with detection / registration / gates "
@@ -560,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Run the CLI; returns the exit code (see the module docstring)."""
-    from .capture import CaptureError
+    from ..capture import CaptureError
 
     parser = build_parser()
     try:
