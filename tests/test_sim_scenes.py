@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lrbo_lib.boxes import box_iou_3d, from_kitti_line, points_in_box
-from lrbo_lib.scenes import export_kitti, generate_detection_dataset, load_detection_dataset
+from lrbo_lib.sim.scenes import export_kitti, generate_detection_dataset, load_detection_dataset
 
 
 @pytest.fixture(scope="module")

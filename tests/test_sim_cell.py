@@ -1,4 +1,4 @@
-"""Tests for lrbo_lib.simulation: camera model, noise statistics, occlusion, determinism and
+"""Tests for lrbo_lib.sim.cell: camera model, noise statistics, occlusion, determinism and
 the ground truth of simulated captures. All data here is simulated."""
 
 from dataclasses import replace
@@ -8,8 +8,9 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from lrbo_lib import robots, simulation
-from lrbo_lib.simulation import CameraModel, NoiseModel, Scene, render
+from lrbo_lib import robots
+from lrbo_lib.sim import cell as simulation
+from lrbo_lib.sim.cell import CameraModel, NoiseModel, Scene, render
 from lrbo_lib.transforms import make_transform, ur_pose_from_transform
 
 #: only the random depth noise (item 1 of the noise model), nothing else
