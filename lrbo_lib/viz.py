@@ -336,7 +336,7 @@ def iou_figure(box_a, box_b, *, title="3D IoU of two oriented boxes"):
     """Illustrate 3D IoU: both boxes in 3D, and IoU against yaw and offset errors."""
     from matplotlib.figure import Figure
 
-    from .boxes import OrientedBox, BOX_EDGES, box_corners, box_iou_3d
+    from .boxes import BOX_EDGES, OrientedBox, box_corners, box_iou_3d
     from .transforms import make_transform
 
     fig = Figure(figsize=(11, 4), layout="constrained")
