@@ -51,6 +51,7 @@ class CalibrationResult:
     quality : dict with ok, reason, fitness, overlap, inlier_rmse_mm, n_roi_points, ...
     timing_s : per-stage wall-clock seconds
     error : rotation_deg / translation_mm of X against ground truth, if known
+    roi_index : indices into ``capture.points_cam`` of the points the final fit used
     config : the configuration it ran with (``CalibrationConfig.to_dict()``)
     """
 
@@ -277,7 +278,8 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     """
     cfg = config or CalibrationConfig()
     timing, t0 = {}, time.perf_counter()
-    P = capture.points_cam
+    sub = stride_subsample(len(capture.points_cam), cfg.detection.max_cloud_points)
+    P = capture.points_cam[sub] if len(sub) < len(capture.points_cam) else capture.points_cam
     ref = _reference_model(capture, cfg)
     timing["model"] = time.perf_counter() - t0
     t = time.perf_counter()
@@ -303,13 +305,14 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
         reg, cand, fit, reasons, extra_q = _constraint_gates(P, reg, cand, fit, det, cands,
                                                              housing, ref, cfg)
     quality = _quality_report(reg, cand, fit, det, ref, cfg, reasons, extra_q)
+    quality["n_points_used"] = int(len(P))
     timing["refine"] = time.perf_counter() - t
     timing["total"] = time.perf_counter() - t0
     X = hand_eye_from_base_pose(capture.mode, fit.T_cam_base, capture.T_base_flange())
     gt = capture.ground_truth
     error = transform_errors(X, gt[next(iter(gt))]) if gt else None
     return CalibrationResult(capture.mode, X, fit.T_cam_base, quality, timing, error,
-                             fit.roi_index, config=cfg.to_dict(),
+                             sub[fit.roi_index], config=cfg.to_dict(),
                              extra={"simulated": bool(capture.meta.get("simulated", False))})
 
 

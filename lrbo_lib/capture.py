@@ -226,6 +226,9 @@ def _read_ply_xyz(path: Path) -> np.ndarray:
     dtype = np.dtype([(p, order + dt) for p, dt in props])
     if len(data) < offset + count * dtype.itemsize:
         raise ValueError("truncated binary body")
+    if [p for p, _ in props] == ["x", "y", "z"] and len({dt for _, dt in props}) == 1:
+        flat = np.frombuffer(data, dtype=order + props[0][1], count=3 * count, offset=offset)
+        return flat.reshape(count, 3).astype(np.float64)  # the common xyz-only layout, fast
     v = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
     return np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
 
@@ -324,11 +327,13 @@ def load_capture(folder) -> Capture:
     if (n - finite.sum()) > 0.5 * n:
         raise CaptureError(f"{ppath}: cloud.ply is mostly NaN ({n - finite.sum()} of {n} "
                            "points are NaN/inf)")
-    points = points[finite]
+    if not finite.all():
+        points = points[finite]
     if len(points) < MIN_POINTS:
         raise CaptureError(f"{ppath}: cloud.ply has only {len(points)} finite points, "
                            f"at least {MIN_POINTS} needed")
-    median = float(np.median(np.linalg.norm(points, axis=1)))
+    # (a units check: an even stride of at most 200 000 points gives the same median range)
+    median = float(np.median(np.linalg.norm(points[::max(1, len(points) // 200_000)], axis=1)))
     units = doc["units"]
     if units == "m" and median > MM_THRESHOLD:
         raise CaptureError(f"{ppath}: cloud.ply extent is ~{median:.3g}, which looks like "

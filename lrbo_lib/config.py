@@ -33,6 +33,9 @@ DEVICES = ("cpu", "cuda", "auto")
 
 @dataclass(frozen=True)
 class DetectionConfig:
+    #: clouds larger than this are stride-subsampled to it before anything else (a 7 M
+    #: point cloud then costs little more than a 640 x 480 frame; quality reports the count)
+    max_cloud_points: int = 1_000_000
     #: "learned" falls back to "geometric" (said in the quality report) for a robot
     #: without trained detection weights
     detector: str = "learned"
