@@ -21,3 +21,14 @@ def eye_to_hand_sim():
     from lrbo_lib.sim.cell import simulate_capture
 
     return simulate_capture(mode="eye-to-hand", seed=1)
+
+
+@pytest.fixture(scope="session")
+def detection_scenes(tmp_path_factory):
+    """Six detection scenes with a robot (cell and distractor kinds, seed 11): (folder,
+    all scenes)."""
+    from lrbo_lib.sim.scenes import generate_detection_dataset, load_detection_dataset
+
+    d = tmp_path_factory.mktemp("det")
+    generate_detection_dataset(d, 6, seed=11, kinds=("cell", "distractors"))
+    return d, load_detection_dataset(d, None)
