@@ -120,8 +120,10 @@ def register_learned(points_src, model_base, normals_base, *, sensor_origin=(0.0
     logits, ov = net.match(feats, neighbours(pts), ref_enc)
     z = np.exp(logits - logits.max(1, keepdims=True))
     prob = z / z.sum(1, keepdims=True)
-    jk = np.argsort(-prob, axis=1, kind="stable")[:, :top_k]  # a few model candidates per point
+    jk = np.argpartition(-prob, top_k - 1, axis=1)[:, :top_k]  # a few model candidates per point
     pk = np.take_along_axis(prob, jk, axis=1)
+    order = np.argsort(-pk, axis=1, kind="stable")  # best first, as torch.topk returns them
+    jk, pk = np.take_along_axis(jk, order, axis=1), np.take_along_axis(pk, order, axis=1)
     conf = (pk * (1.0 / (1.0 + np.exp(-ov)))[:, None]).astype(np.float64).ravel()
     jk = jk.ravel()
     src_i = np.repeat(np.arange(len(pts)), top_k)
