@@ -1,0 +1,101 @@
+"""lrbo's point-to-plane ICP and the mounting-surface helpers (lrbo_lib.registration.icp).
+
+ICP started 2 deg / 1 cm from a seeded true pose must converge to it; started where no
+scan point is near the model it must say so (``ok`` False with the reason) rather than
+stop quietly. Scans are ray cast from the reference meshes (simulated)."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from lrbo_lib.registration import (IcpResult, refine_icp, support_plane_model,
+                                   support_plane_points)
+from lrbo_lib.registration.icp import MIN_ICP_MATCHES
+from lrbo_lib.transforms import make_transform, transform_errors
+
+#: measured: 0.07-0.18 deg, 0.1-0.4 mm from 2 deg / 1 cm on default-noise scans
+MAX_ROT_DEG, MAX_TRANS_MM = 0.3, 1.0
+
+
+def _perturbation(rng, angle_deg, shift_m):
+    rv = rng.normal(size=3)
+    rv *= np.radians(angle_deg) / np.linalg.norm(rv)
+    t = rng.normal(size=3)
+    t *= shift_m / np.linalg.norm(t)
+    return make_transform(Rotation.from_rotvec(rv).as_matrix(), t)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_converges_from_2_deg_1_cm(seed, reference_model, render_reference):
+    _, model, normals = reference_model
+    rng = np.random.default_rng(seed)
+    P, T = render_reference(rng.uniform(0, 360), rng.uniform(15, 60), seed=seed)
+    T0 = _perturbation(rng, 2.0, 0.01) @ T
+    start = transform_errors(T0, T)
+    assert start["rotation_deg"] == pytest.approx(2.0, abs=0.01)
+    r = refine_icp(P, model, normals, T0)
+    assert isinstance(r, IcpResult) and r.ok and r.reason == ""
+    e = transform_errors(r.T_cam_base, T)
+    assert e["rotation_deg"] < MAX_ROT_DEG and e["translation_mm"] < MAX_TRANS_MM, e
+    assert r.iterations > 0 and r.n_matches > 1000
+
+
+def test_prebuilt_tree_and_point_budget_give_the_same_answer(reference_model,
+                                                             render_reference):
+    from scipy.spatial import cKDTree
+
+    _, model, normals = reference_model
+    P, T = render_reference(120.0, seed=4)
+    T0 = _perturbation(np.random.default_rng(4), 2.0, 0.01) @ T
+    a = refine_icp(P, model, normals, T0)
+    b = refine_icp(P, model, normals, T0, tree=cKDTree(model))
+    np.testing.assert_allclose(a.T_cam_base, b.T_cam_base, atol=1e-12)
+    c = refine_icp(P, model, normals, T0, max_points=500)  # fewer points, still converges
+    e = transform_errors(c.T_cam_base, T)
+    assert c.ok and e["rotation_deg"] < 0.5 and e["translation_mm"] < 2.0
+
+
+def test_reports_failure_when_started_far_away(reference_model, render_reference):
+    _, model, normals = reference_model
+    P, T = render_reference(200.0, seed=5)
+    T0 = make_transform(None, [1.0, 0.0, 0.0]) @ T  # 1 m off: no scan point within 2 cm
+    r = refine_icp(P, model, normals, T0)
+    assert not r.ok
+    assert r.reason.startswith("ICP: only 0 scan points within 20 mm")
+    assert r.n_matches < MIN_ICP_MATCHES and r.iterations == 0
+    np.testing.assert_allclose(r.T_cam_base, T0, atol=1e-12)  # the last estimate, unchanged
+
+
+def test_too_few_correspondences_is_a_failure(reference_model):
+    """Six unknowns need at least MIN_ICP_MATCHES correspondences."""
+    _, model, normals = reference_model
+    few = model[:: len(model) // (MIN_ICP_MATCHES - 1)][: MIN_ICP_MATCHES - 1]
+    r = refine_icp(few, model, normals, np.eye(4))
+    assert not r.ok and r.reason.startswith(f"ICP: only {MIN_ICP_MATCHES - 1} scan points")
+    r = refine_icp(model[::500], model, normals, np.eye(4))
+    assert r.ok and r.reason == ""
+
+
+def test_support_plane_points_and_model():
+    rng = np.random.default_rng(0)
+    T = make_transform(Rotation.from_rotvec([0.4, 0.1, 0.0]).as_matrix(), [0.1, 0.2, 0.9])
+    # the mounting surface around the base: base frame z = 0, in the camera frame
+    xy = rng.uniform(-0.5, 0.5, (20000, 2))
+    table_base = np.column_stack([xy, np.zeros(len(xy))])
+    table = table_base @ T[:3, :3].T + T[:3, 3]
+    n = T[:3, 2]
+    plane = np.concatenate([n, [-n @ T[:3, 3]]])
+    wall = np.concatenate([T[:3, 0], [-T[:3, 0] @ T[:3, 3] + 0.3]])  # tilted 90 deg: unused
+    idx, used = support_plane_points(table, [None, wall, plane], T)
+    np.testing.assert_array_equal(used, plane)
+    r = np.hypot(*xy[idx].T)
+    expected = np.flatnonzero((np.hypot(*xy.T) > 0.10) & (np.hypot(*xy.T) < 0.35))
+    assert r.min() > 0.10 and r.max() < 0.35 and len(idx) == len(expected)
+    # a plane 3 cm below the base is not its mounting surface
+    low = np.concatenate([n, [-n @ T[:3, 3] + 0.03]])
+    idx2, used2 = support_plane_points(table, [low], T)
+    assert used2 is None and len(idx2) == 0
+    pts, nrm = support_plane_model((0.10, 0.35), 0.005)
+    rr = np.hypot(pts[:, 0], pts[:, 1])
+    assert np.all(pts[:, 2] == 0) and np.all(nrm == [0, 0, 1])
+    assert rr.min() >= 0.08 - 1e-9 and rr.max() <= 0.37 + 1e-9

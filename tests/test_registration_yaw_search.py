@@ -1,0 +1,77 @@
+"""The axis-constrained yaw search (lrbo_lib.registration.yaw_search), lrbo's default
+registration: given the true axis foot and support-plane normal, it must recover the
+base's yaw about that axis, seeded at random, and the full pose. Scans are ray cast from
+the reference meshes (simulated)."""
+
+import numpy as np
+import pytest
+
+from lrbo_lib.registration import RegistrationResult, register_yaw_search
+from lrbo_lib.transforms import transform_errors
+
+#: measured: 0.06-0.25 deg, 0.6-0.9 mm from the true axis on default-noise scans
+MAX_ROT_DEG, MAX_TRANS_MM = 0.5, 2.0
+
+
+def _yaw_deg(T_est, T):
+    """The yaw of T_est relative to T about T's base z axis, degrees in (-180, 180]."""
+    R = T[:3, :3].T @ T_est[:3, :3]
+    return float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_recovers_a_random_yaw(seed, reference_model, render_reference):
+    _, model, normals = reference_model
+    rng = np.random.default_rng(seed)
+    yaw = rng.uniform(0.0, 360.0)  # the base's yaw as the camera sees it
+    P, T = render_reference(yaw, rng.uniform(15, 60), seed=seed)
+    res = register_yaw_search([(P, T[:3, 3], T[:3, 2])], model, normals)
+    assert isinstance(res, RegistrationResult) and res.ok and res.reason == ""
+    assert res.method == "yaw-search" and res.candidate == 0
+    e = transform_errors(res.T_cam_base, T)
+    assert e["rotation_deg"] < MAX_ROT_DEG and e["translation_mm"] < MAX_TRANS_MM, e
+    assert abs(_yaw_deg(res.T_cam_base, T)) < MAX_ROT_DEG
+    # the shoulder and upper arm make the yaw unambiguous
+    assert res.yaw_margin > 0.3 and res.fitness > 0.9 and res.overlap > 0.5
+
+
+def test_an_offset_axis_estimate_still_converges(reference_model, render_reference):
+    """A detector's axis foot is a few millimetres off and its normal a little tilted."""
+    _, model, normals = reference_model
+    P, T = render_reference(250.0, 40.0, seed=3)
+    n = T[:3, 2] + np.array([0.01, -0.005, 0.0])
+    n /= np.linalg.norm(n)
+    res = register_yaw_search([(P, T[:3, 3] + [0.006, -0.004, 0.003], n)], model, normals)
+    e = transform_errors(res.T_cam_base, T)
+    assert res.ok and e["rotation_deg"] < MAX_ROT_DEG and e["translation_mm"] < MAX_TRANS_MM, e
+
+
+def test_picks_the_right_candidate(reference_model, render_reference):
+    """Two hypotheses: a wrong axis 30 cm to the side, then the true one."""
+    _, model, normals = reference_model
+    P, T = render_reference(60.0, seed=6)
+    wrong = T[:3, 3] + 0.3 * T[:3, 0]
+    res = register_yaw_search([(P, wrong, T[:3, 2]), (P, T[:3, 3], T[:3, 2])], model, normals)
+    assert res.ok and res.candidate == 1
+    e = transform_errors(res.T_cam_base, T)
+    assert e["rotation_deg"] < MAX_ROT_DEG and e["translation_mm"] < MAX_TRANS_MM, e
+
+
+def test_housing_offset_moves_the_foot_with_the_yaw(reference_model, render_reference):
+    """With offset_base the circle is taken to be a model part off the axis: the true foot
+    is recovered from a centre placed at that part."""
+    q, model, normals = reference_model
+    P, T = render_reference(300.0, seed=7)
+    offset_base = np.array([0.0, -0.13, 0.0])  # a part 13 cm from the axis (base frame)
+    centre = T[:3, 3] + T[:3, :3] @ offset_base
+    res = register_yaw_search([(P, centre, T[:3, 2], offset_base)], model, normals)
+    e = transform_errors(res.T_cam_base, T)
+    assert res.ok and e["rotation_deg"] < MAX_ROT_DEG and e["translation_mm"] < MAX_TRANS_MM, e
+
+
+def test_no_scan_near_any_hypothesis_is_a_failure(reference_model, render_reference):
+    _, model, normals = reference_model
+    P, T = render_reference(10.0, seed=8)
+    far = P + [3.0, 0.0, 0.0]
+    res = register_yaw_search([(far, T[:3, 3], T[:3, 2])], model, normals)
+    assert not res.ok and "no hypothesis explains any scan point" in res.reason
