@@ -32,7 +32,7 @@ import numpy as np
 
 from lrbo_lib.evaluation.harness import evaluate_registration
 from lrbo_lib.evaluation.metrics import overlap_ratio
-from lrbo_lib.registration import METHODS
+from lrbo_lib.registration import PAIR_METHODS as METHODS
 from lrbo_lib.sim.pairs import load_registration_dataset
 
 ROOT = Path(__file__).resolve().parents[1]

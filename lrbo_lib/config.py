@@ -40,7 +40,7 @@ class DetectionConfig:
     #: without trained detection weights
     detector: str = "learned"
     #: geometric detector: circle candidates kept
-    max_candidates: int = 8
+    max_circles: int = 8
     #: learned detector: proposals fitted, score needed, early-stop score
     max_proposals: int = 4
     score_threshold: float = 0.5
@@ -58,7 +58,7 @@ class DetectionConfig:
 @dataclass(frozen=True)
 class RegistrationConfig:
     method: str = "yaw-search"
-    #: candidates (best shape signature first) given to the registration
+    #: detected candidates (best shape signature first) given to the registration
     max_candidates: int = 8
     #: ... of which the learned matcher tries this many
     learned_candidates: int = 3
@@ -157,7 +157,8 @@ class CalibrationConfig:
 
     def replace(self, **overrides) -> CalibrationConfig:
         """A copy with fields changed by name (``method=``, ``detector=``, ``min_fitness=``,
-        ...; ``device=`` sets both network stages). Unknown names raise ValueError."""
+        ...). Field names are unique across the stages except ``device``, which sets both
+        network stages. Unknown names raise ValueError."""
         parts = {name: {} for name, _ in _STAGES}
         for key, value in overrides.items():
             hit = [name for name, cls in _STAGES

@@ -75,7 +75,7 @@ def detect_base(points_cam, robot: str, joints_rad, config: DetectionConfig | No
         base, _ = reference_cloud(rob, joints_rad, links=rob.reference_links[:2])
         det = detect_base_geometric(points_cam, radius_profile_m=radius_profile(base),
                                     roi_radius_m=rr, roi_height_m=hh,
-                                    max_candidates=cfg.max_candidates,
+                                    max_candidates=cfg.max_circles,
                                     min_height_m=cfg.min_height_m)
     else:
         t0 = time.perf_counter()

@@ -25,7 +25,7 @@ from ..calibration import calibrate, calibrate_capture
 from ..capture import load_capture, load_captures, save_capture
 from ..config import CalibrationConfig
 from ..detection import detect_base_learned, detect_box_geometric
-from ..registration import METHODS as REG_METHODS
+from ..registration import PAIR_METHODS as REG_METHODS
 from ..registration import register
 from ..sim.cell import LABELS, NoiseModel, simulate_capture
 from .metrics import registration_metrics
@@ -47,7 +47,7 @@ def evaluate_registration(split, methods=None, *, max_pairs: int = 0, progress=N
     Parameters
     ----------
     split : :class:`lrbo_lib.sim.pairs.RegistrationSplit`
-    methods : iterable of names in :data:`lrbo_lib.registration.METHODS` (default all)
+    methods : iterable of names in :data:`lrbo_lib.registration.PAIR_METHODS` (default all)
     max_pairs : evenly spread subset of the split (0: all pairs)
     progress : optional ``tqdm``-like callable
 

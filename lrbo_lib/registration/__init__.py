@@ -10,7 +10,9 @@ Methods (all return :class:`RegistrationResult`, each sets ``ok`` and ``reason``
 * :func:`refine_icp` (:mod:`.icp`), lrbo's point-to-plane ICP, and the mounting-surface
   helpers used by the final refinement.
 
-:func:`register` runs one method on an isolated scan/model pair by name (:data:`METHODS`).
+:func:`register` runs one method on an isolated scan/model pair by name
+(:data:`PAIR_METHODS`; the pipeline-level names, ``yaw-search`` etc., are
+:data:`lrbo_lib.config.METHODS`).
 All clouds are (N, 3) float64 metres: the model in the base frame, the ROI in the camera
 (scan) frame. Registration never imports detection.
 """
@@ -25,7 +27,7 @@ from .learned import register_learned
 from .result import RegistrationResult, alignment_quality, coverage_score
 from .yaw_search import register_yaw_search
 
-__all__ = ["register", "METHODS", "RegistrationResult", "IcpResult", "alignment_quality",
+__all__ = ["register", "PAIR_METHODS", "RegistrationResult", "IcpResult", "alignment_quality",
            "coverage_score", "refine_icp", "support_plane_points", "support_plane_model",
            "register_yaw_search", "register_learned", "register_fpfh_ransac",
            "register_fgr_fpfh", "register_icp_centroid"]
@@ -33,7 +35,7 @@ __all__ = ["register", "METHODS", "RegistrationResult", "IcpResult", "alignment_
 #: Methods for isolated scan/model pairs (the registration dataset; the yaw search needs a
 #: detected plane and axis and is compared end to end instead):
 #: name -> callable(points_src, model_base, normals_base, sensor_origin, up_src, device)
-METHODS = {
+PAIR_METHODS = {
     "icp": lambda P, M, N, o, up, dev: register_icp_centroid(P, M, N),
     "fgr-fpfh": lambda P, M, N, o, up, dev: register_fgr_fpfh(P, M, N, refine=False),
     "fgr-fpfh+icp": lambda P, M, N, o, up, dev: register_fgr_fpfh(P, M, N, refine=True),
@@ -46,14 +48,15 @@ METHODS = {
 def register(method: str, points_src, model_base, normals_base, *,
              sensor_origin=(0.0, 0.0, 0.0), up_src=None,
              device: str = "cpu") -> RegistrationResult:
-    """Register ``points_src`` (scan frame) to the model with ``method`` (see METHODS).
+    """Register ``points_src`` (scan frame) to the model with ``method``, a key of
+    :data:`PAIR_METHODS`.
 
     ``sensor_origin``: the camera centre in the scan frame (the origin for a camera-frame
     ROI); ``up_src``: the support-plane normal in the scan frame when known (the learned
     matcher drops upside-down hypotheses with it).
     """
-    if method not in METHODS:
+    if method not in PAIR_METHODS:
         raise ValueError(f"unknown registration method {method!r}; "
-                         f"choose from {', '.join(METHODS)}")
-    return METHODS[method](np.asarray(points_src, np.float64), model_base, normals_base,
+                         f"choose from {', '.join(PAIR_METHODS)}")
+    return PAIR_METHODS[method](np.asarray(points_src, np.float64), model_base, normals_base,
                            np.asarray(sensor_origin, np.float64), up_src, device)
