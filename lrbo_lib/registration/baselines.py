@@ -67,10 +67,8 @@ def register_fpfh_ransac(points_roi_cam, model_base, normals_base, *, voxel_m: f
          reg.CorrespondenceCheckerBasedOnDistance(1.5 * voxel_m)],
         reg.RANSACConvergenceCriteria(100000, 0.999))
     T = invert_transform(np.asarray(r.transformation))
-    res = _finish(points_roi_cam, model_base, normals_base, T, refine, inlier_m, "fpfh-ransac",
-                  t0)
-    res.method = "fpfh-ransac"
-    return res
+    return _finish(points_roi_cam, model_base, normals_base, T, refine, inlier_m, "fpfh-ransac",
+                   t0)
 
 
 def register_fgr_fpfh(points_src, model_base, normals_base, *, voxel_m: float = 0.01,
@@ -97,4 +95,6 @@ def register_icp_centroid(points_src, model_base, normals_base, *,
     if len(P) == 0:
         raise ValueError("register_icp_centroid: the scan has no points")
     T = make_transform(None, P.mean(0) - np.asarray(model_base).mean(0))
-    return _finish(P, model_base, normals_base, T, True, inlier_m, "icp", t0)
+    res = _finish(P, model_base, normals_base, T, True, inlier_m, "icp", t0)
+    res.method = "icp"  # the method is ICP itself, not "icp" + a refining ICP
+    return res
