@@ -78,6 +78,9 @@ def load_checkpoint(path, kind: str, *, version: int = 1) -> tuple[dict, dict]:
         raise CheckpointError(f"{p}: refused, it holds pickled data ({e})") from None
     except (OSError, zipfile.BadZipFile) as e:
         raise CheckpointError(f"{p}: unreadable checkpoint ({e})") from None
+    raw = sorted(k for k, v in arrays.items() if not isinstance(v, np.ndarray))
+    if raw:  # np.load hands non-.npy zip members back as raw bytes (a pickle, say)
+        raise CheckpointError(f"{p}: refused, member(s) {', '.join(raw)} are not .npy arrays")
     if "__header__" not in arrays:
         raise CheckpointError(f"{p}: no '__header__': not an lrbo checkpoint")
     try:
