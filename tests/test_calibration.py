@@ -1,4 +1,4 @@
-"""End-to-end tests of the calibration pipeline on simulated captures (all results here are
+"""End-to-end tests of the calibration pipeline (lrbo_lib.calibration) on simulated captures (all results here are
 simulated): accuracy, the I = A·X·B identity, multi-capture fusion and failure reporting."""
 
 import json
@@ -6,13 +6,15 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
-from lrbo_lib import calibration, robots, simulation
-from lrbo_lib.calibration import CalibrationConfig, calibrate, calibrate_capture, \
-    hand_eye_from_base_pose
+from lrbo_lib import robots
+from lrbo_lib.calibration import calibrate, calibrate_capture, hand_eye_from_base_pose
 from lrbo_lib.capture import Capture
+from lrbo_lib.config import METHODS, CalibrationConfig, GateConfig
+from lrbo_lib.sim import cell as simulation
 from lrbo_lib.transforms import check_transform, invert_transform, make_transform, \
-    transform_errors, ur_pose_from_transform
+    transform_errors, transform_points, ur_pose_from_transform
 
 MAX_ROT_DEG = 0.5
 MAX_TRANS_MM = 3.0
@@ -66,11 +68,23 @@ def test_result_cardinality_and_consistency(runs, sims, case):
         atol=1e-12)
     assert result.roi_index.ndim == 1 and result.roi_index.max() < len(cap.points_cam)
     assert result.quality["n_roi_points"] == len(result.roi_index) >= 300
-    for key in ("fitness", "overlap", "inlier_rmse_mm", "yaw_margin"):
-        assert np.isfinite(result.quality[key])
+    # a trusted result passed every gate, with the thresholds of the configuration it records
+    g, q = GateConfig(), result.quality
+    assert result.config == CalibrationConfig().to_dict()
+    assert g.min_fitness <= q["fitness"] <= 1.0 and g.min_overlap <= q["overlap"] <= 1.0
+    assert 0.0 < q["inlier_rmse_mm"] <= 1000 * g.max_inlier_rmse_m
+    assert q["yaw_margin"] >= g.min_yaw_margin and q["registration_ok"] is True
+    assert q["base_distance_m"] == pytest.approx(np.linalg.norm(result.T_cam_base[:3, 3]),
+                                                 abs=1e-3)
+    # the ROI it reports lies on the model under the answer
+    model, _ = robots.reference_cloud("ur5e", cap.joints_rad)
+    d, _ = cKDTree(model).query(transform_points(invert_transform(result.T_cam_base),
+                                                 cap.points_cam[result.roi_index]))
+    assert np.median(d) < 0.002 and np.percentile(d, 95) < 0.01
     assert result.timing_s["total"] > 0
     d = json.loads(json.dumps(result.to_dict()))
     assert d["mode"] == cap.mode and np.asarray(d[GT_KEY[cap.mode]]).shape == (4, 4)
+    assert CalibrationConfig.from_dict(d["config"]) == CalibrationConfig()
     assert d["error_vs_ground_truth"]["simulated"] is True
 
 
@@ -149,7 +163,7 @@ def test_calibrate_argument_errors(sims):
     with pytest.raises(ValueError, match="captures mix modes"):
         calibrate(mixed)
     with pytest.raises(ValueError, match="unknown method 'icp-only'"):
-        calibrate_capture(sims[CASES[0]].capture, CalibrationConfig(method="icp-only"))
+        calibrate_capture(sims[CASES[0]].capture, CalibrationConfig().replace(method="icp-only"))
 
 
 # ----------------------------------------------------------------------- failure paths
@@ -197,7 +211,7 @@ def test_plane_patch_only_is_not_trusted(detector, message):
     P = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-0.3, 0.3, n),
                          0.8 + 0.001 * rng.normal(size=n)])
     result = calibrate_capture(Capture(P, "ur5e", "eye-to-hand", Q_ANY),
-                               CalibrationConfig(detector=detector))
+                               CalibrationConfig().replace(detector=detector))
     _assert_untrusted(result)
     assert message in result.quality["reason"]
     assert result.quality["detector"] == detector
@@ -211,7 +225,7 @@ def test_tiny_cloud_is_not_trusted(detector, message):
     P = rng.uniform(-0.2, 0.2, (50, 3)) + [0, 0, 0.8]
     result = calibrate_capture(Capture(P, "ur5e", "eye-in-hand", Q_ANY,
                                        ur_pose_from_transform(robots.get_robot("ur5e").fk(Q_ANY))),
-                               CalibrationConfig(detector=detector))
+                               CalibrationConfig().replace(detector=detector))
     _assert_untrusted(result)
     assert message in result.quality["reason"]
 
@@ -235,9 +249,24 @@ def test_joints_in_degrees_raise():
         calibrate_capture(cap)
 
 
-def test_methods_listed():
-    assert calibration.METHODS == ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
-    assert CalibrationConfig().method in calibration.METHODS
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_runs_end_to_end_and_is_right_when_trusted(sims, method):
+    """Each configured method calibrates the same capture; the result names the method and
+    records it; a trusted answer is accurate, an untrusted one says why. The default and
+    the learned matcher are expected to be trusted here."""
+    sim = sims[CASES[0]]
+    result = calibrate_capture(sim.capture, CalibrationConfig().replace(method=method))
+    assert result.quality["method"] == method
+    assert result.config["registration"]["method"] == method
+    if result.ok:
+        err = transform_errors(result.X, sim.capture.ground_truth["T_base_cam"])
+        assert err["rotation_deg"] < MAX_ROT_DEG and err["translation_mm"] < MAX_TRANS_MM
+    else:
+        assert result.quality["reason"]
+    if method in ("yaw-search", "learned"):
+        assert result.ok, result.quality["reason"]
+    if method != "yaw-search":  # checked against the axis-constrained search
+        assert "axis_tilt_deg" in result.quality
 
 
 def test_robot_without_learned_weights_falls_back_to_geometric(sims, monkeypatch, tmp_path):
@@ -245,7 +274,9 @@ def test_robot_without_learned_weights_falls_back_to_geometric(sims, monkeypatch
     geometric detector runs, and the quality report says so (never silently)."""
     cap = sims[CASES[0]].capture
     assert CalibrationConfig().detector == "learned"
-    monkeypatch.setattr(calibration, "detection_weights", lambda name: tmp_path / "none.pt")
+    import lrbo_lib.detection as detection
+
+    monkeypatch.setattr(detection, "detection_weights", lambda name: tmp_path / "none.npz")
     result = calibrate_capture(cap)
     assert result.quality["detector"] == "geometric"
     assert "no learned detection weights" in result.quality["detector_note"]
