@@ -1,5 +1,6 @@
-"""End-to-end tests of the calibration pipeline (lrbo_lib.calibration) on simulated captures (all results here are
-simulated): accuracy, the I = A·X·B identity, multi-capture fusion and failure reporting."""
+"""End-to-end tests of the calibration pipeline (lrbo_lib.calibration) on simulated captures
+(all results here are simulated): accuracy, the I = A·X·B identity, multi-capture fusion,
+every method, and failure reporting."""
 
 import json
 
