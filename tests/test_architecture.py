@@ -13,7 +13,8 @@ Rules:
     (``lrbo_lib.train``);
 (e) no module over 500 lines;
 (f) ``calibrate_capture`` at most 80 lines;
-(g) no ``print(`` outside ``lrbo_lib/cli.py``;
+(g) no ``print(`` outside the command line (``lrbo_lib/cli.py``, or the ``lrbo_lib.cli``
+    package once it is one);
 (h) no ``torch.load`` without ``weights_only=True``.
 """
 
@@ -197,7 +198,7 @@ def function_length(mods: dict, module: str, func: str) -> int:
 def print_calls(mods: dict, allowed=PRINT_ALLOWED) -> list:
     bad = []
     for m, (path, src) in mods.items():
-        if m in allowed:
+        if any(_within(m, a) for a in allowed):
             continue
         for node in ast.walk(ast.parse(src)):
             if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
@@ -278,7 +279,7 @@ def test_calibrate_capture_is_short(mods):
 
 def test_only_the_cli_prints(mods):
     bad = print_calls(mods)
-    assert not bad, "print( outside lrbo_lib/cli.py: " + ", ".join(bad)
+    assert not bad, "print( outside lrbo_lib.cli: " + ", ".join(bad)
 
 
 def test_no_unsafe_torch_load(mods):
@@ -310,7 +311,9 @@ def test_rules_catch_crafted_violations(tmp_path):
         "pointcloud.py": "from . import _private\nfrom ._private import y\n" + "x = 1\n" * 501,
         "_private.py": "y = 1\n",
         "calibration.py": "def calibrate_capture():\n" + "    x = 1\n" * 80,
-        "cli.py": "print('fine here')\n",
+        "cli/__init__.py": "print('fine here')\n",
+        "cli/training.py": "print('and here')\n",
+        "clinic.py": "print('not here')\n",
         "models/__init__.py": ("import torch\nfrom torch import load as tl\n"
                                "a = torch.load('a', weights_only=True)\n"
                                "b = tl('b')\nc = torch.load('c', weights_only=False)\n"),
@@ -342,7 +345,7 @@ def test_rules_catch_crafted_violations(tmp_path):
     # (f)
     assert function_length(mods, "lrbo_lib.calibration", "calibrate_capture") == 81
     # (g)
-    assert print_calls(mods) == ["lrbo_lib.detection.geometric:4"]
+    assert print_calls(mods) == ["lrbo_lib.clinic:1", "lrbo_lib.detection.geometric:4"]
     # (h)
     assert unsafe_torch_loads(mods) == ["lrbo_lib.models:4", "lrbo_lib.models:5",
                                         "lrbo_lib.registration.icp:4"]
