@@ -88,9 +88,19 @@ def test_training_smoke(detection_scenes, tmp_path):
     out = tmp_path / "w.npz"
     hist = train_detection(d, out, epochs=1, max_scenes=2, log_path=tmp_path / "log.jsonl")
     assert out.is_file() and out.stat().st_size < 20e6
-    assert len(hist) == 1 and np.isfinite(hist[0]["loss"])
+    assert len(hist) == 1 and hist[0]["loss"] > 0
     assert {"val_point_iou", "val_precision", "val_recall"} <= set(hist[0])
     assert (tmp_path / "log.jsonl").read_text().count("\n") == 1
+    # the trainer writes the checkpoint the NumPy inference reads, hyper-parameters included
+    from lrbo_lib.detection.nets import load_segmentation
+    from lrbo_lib.models import load_checkpoint
+
+    header, _ = load_checkpoint(out, "detection-segmentation")
+    assert header["meta"]["epochs"] == 1 and header["hparams"]["voxel_m"] > 0
+    V, _ = prepare_points(load_detection_dataset(d, None)[0].points_cam,
+                          voxel_m=header["hparams"]["voxel_m"])
+    prob = load_segmentation(str(out)).predict(V)
+    assert prob.shape == (len(V),) and np.all((prob >= 0) & (prob <= 1))
     # the scoring head on the shipped segmentation weights (needs base and other proposals)
     if DEFAULT_DET_WEIGHTS.is_file():
         w = tmp_path / "seg.npz"
@@ -99,6 +109,7 @@ def test_training_smoke(detection_scenes, tmp_path):
         generate_detection_dataset(mixed, 6, seed=5, kinds=("cell", "empty"))
         res = train_detection_score(mixed, w, steps=50, log_path=tmp_path / "score.json")
         assert score_weights(w).is_file() and res["features"] == list(SCORE_FEATURES)
+        load_checkpoint(score_weights(w), "detection-score")
         assert res["positives"] >= 1 and res["proposals"] > res["positives"]
         r = detect_base_learned(load_detection_dataset(mixed, None)[0].points_cam, weights=w)
         assert r.best is None or 0.0 <= r.best.score <= 1.0

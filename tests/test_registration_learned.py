@@ -8,7 +8,7 @@ import pytest
 
 from lrbo_lib.evaluation import metrics
 from lrbo_lib.registration import RegistrationResult, register_learned
-from lrbo_lib.registration.nets import load_registration_model, point_features
+from lrbo_lib.registration.nets import DEFAULT_WEIGHTS, load_registration_model, point_features
 from lrbo_lib.sim.pairs import load_registration_dataset
 
 
@@ -45,11 +45,16 @@ def test_training_smoke_and_inference(tiny, tmp_path):
 
     out = tmp_path / "w.npz"
     res = train_registration(tiny, out, epochs=1, max_pairs=2, batch_size=2,
-                               log_path=tmp_path / "log.jsonl")
+                             log_path=tmp_path / "log.jsonl")
     assert out.is_file() and out.stat().st_size < 20e6
     h = res["history"]
-    assert len(h) == 1 and np.isfinite(h[0]["loss"]) and 0 <= h[0]["val_recall_2cm"] <= 1
+    assert len(h) == 1 and h[0]["loss"] > 0 and 0 <= h[0]["val_recall_2cm"] <= 1
     assert (tmp_path / "log.jsonl").read_text().count("\n") == 1
+    from lrbo_lib.models import load_checkpoint
+
+    _, arrays = load_checkpoint(out, "registration")  # the format the inference reads
+    _, shipped = load_checkpoint(DEFAULT_WEIGHTS, "registration")
+    assert {k: v.shape for k, v in arrays.items()} == {k: v.shape for k, v in shipped.items()}
     test = load_registration_dataset(tiny, "test")
     p = test[0]
     r = register_learned(p.source_points, test.reference_points, test.reference_normals,
