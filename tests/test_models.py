@@ -255,3 +255,27 @@ def test_resolve_device():
         assert resolve_device("auto") == "cpu"
         with pytest.raises(ValueError, match="torch sees no CUDA device"):
             resolve_device("cuda")
+
+
+def _cuda():
+    torch = pytest.importorskip("torch")
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device")
+    return torch
+
+
+def test_cuda_inference_matches_numpy(eye_to_hand_sim, reference_model):
+    """device='cuda' runs the torch modules on the GPU: the same answers as NumPy."""
+    _cuda()
+    header, arrays = load_checkpoint(detection_weights("ur5e"), "detection-segmentation")
+    hp = header["hparams"]
+    V, _ = prepare_points(eye_to_hand_sim.capture.points_cam, voxel_m=hp["voxel_m"])
+    inputs = graph_inputs(V)[:5]
+    np.testing.assert_allclose(SegmentationModel(arrays, hp, "cuda").logits(*inputs),
+                               SegmentationModel(arrays, hp).logits(*inputs),
+                               rtol=1e-3, atol=1e-3)
+    _, model, normals = reference_model
+    _, reg = load_checkpoint(DEFAULT_WEIGHTS, "registration")
+    _, feats, nbr = reference_inputs(model, normals)
+    np.testing.assert_allclose(RegistrationModel(reg, "cuda").encode(feats, nbr),
+                               RegistrationModel(reg).encode(feats, nbr), rtol=1e-3, atol=1e-3)
