@@ -5,8 +5,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from lrbo_lib import get_robot, make_transform
-from lrbo_lib.boxes import (OrientedBox, base_box, box_corners, box_iou_3d, from_kitti_line,
-                            kitti_rectification, points_in_box, to_kitti_line)
+from lrbo_lib.boxes import (
+    OrientedBox,
+    base_box,
+    box_corners,
+    box_iou_3d,
+    from_kitti_line,
+    kitti_rectification,
+    points_in_box,
+    to_kitti_line,
+)
 
 
 def _rz(deg):

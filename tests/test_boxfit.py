@@ -3,11 +3,15 @@ geometric box baseline: it must place the base template where the simulator put 
 and return ok=False with the reason when it cannot. All data here is simulated."""
 
 import numpy as np
-import pytest
 
 from lrbo_lib.boxes import base_box, box_iou_3d
-from lrbo_lib.detection.boxfit import MAX_POINTS, BoxFit, fit_base_box, lift_axis_distance, \
-    plane_near
+from lrbo_lib.detection.boxfit import (
+    MAX_POINTS,
+    BoxFit,
+    fit_base_box,
+    lift_axis_distance,
+    plane_near,
+)
 from lrbo_lib.pointcloud import stride_subsample
 from lrbo_lib.robots import get_robot
 from lrbo_lib.transforms import make_transform, rotation_z

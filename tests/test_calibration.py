@@ -13,9 +13,15 @@ from lrbo_lib import robots
 from lrbo_lib.calibration import calibrate, calibrate_capture, hand_eye_from_base_pose
 from lrbo_lib.capture import Capture
 from lrbo_lib.config import METHODS, CalibrationConfig, GateConfig
-from lrbo_lib.sim import cell as simulation
-from lrbo_lib.transforms import check_transform, invert_transform, make_transform, \
-    transform_errors, transform_points, ur_pose_from_transform
+from lrbo_lib.sim import cell
+from lrbo_lib.transforms import (
+    check_transform,
+    invert_transform,
+    make_transform,
+    transform_errors,
+    transform_points,
+    ur_pose_from_transform,
+)
 
 MAX_ROT_DEG = 0.5
 MAX_TRANS_MM = 3.0
@@ -27,7 +33,7 @@ Q_ANY = np.array([0.3, -1.2, 1.0, -1.4, -1.57, 0.0])
 
 @pytest.fixture(scope="module")
 def sims():
-    return {case: simulation.simulate_capture(mode=case[0], seed=case[1]) for case in CASES}
+    return {case: cell.simulate_capture(mode=case[0], seed=case[1]) for case in CASES}
 
 
 @pytest.fixture(scope="module")
@@ -123,12 +129,12 @@ def _eye_in_hand_session(seed, n, min_base_points=1500):
     """``n`` simulated eye-in-hand captures sharing one camera mount (one T_flange_cam)."""
     model = robots.get_robot("ur5e")
     rng = np.random.default_rng(seed)
-    T_flange_cam = simulation.random_flange_camera_mount(rng)
+    T_flange_cam = cell.random_flange_camera_mount(rng)
     caps = []
     while len(caps) < n:
-        q, T_base_cam = simulation.sample_eye_in_hand(model, rng, T_flange_cam)
-        scan = simulation.render(simulation.build_scene(model, q, rng), T_base_cam, rng=rng)
-        if np.sum(scan.labels == simulation.LABELS["base"]) < min_base_points:
+        q, T_base_cam = cell.sample_eye_in_hand(model, rng, T_flange_cam)
+        scan = cell.render(cell.build_scene(model, q, rng), T_base_cam, rng=rng)
+        if np.sum(scan.labels == cell.LABELS["base"]) < min_base_points:
             continue
         caps.append(Capture(scan.points_cam, "ur5e", "eye-in-hand", q,
                             ur_pose_from_transform(model.fk(q)),
@@ -171,17 +177,17 @@ def test_calibrate_argument_errors(sims):
 def _robot_free_scene(seed, T_base_cam):
     """A table with boxes only (no robot), seen from about 0.8 m; eye-to-hand capture."""
     rng = np.random.default_rng(seed)
-    scene = simulation.Scene()
+    scene = cell.Scene()
     table = trimesh.creation.box(extents=[1.8, 1.4, 0.05],
                                  transform=make_transform(t=[0, 0, -0.025]))
-    scene.add(table.vertices, table.faces, simulation.LABELS["table"])
+    scene.add(table.vertices, table.faces, cell.LABELS["table"])
     for _ in range(6):
         box = trimesh.creation.box(extents=rng.uniform(0.05, 0.25, 3))
         box.apply_transform(trimesh.transformations.rotation_matrix(rng.uniform(0, 2 * np.pi),
                                                                     [0, 0, 1]))
         box.apply_translation([*rng.uniform(-0.4, 0.4, 2), -box.bounds[0][2]])
-        scene.add(box.vertices, box.faces, simulation.LABELS["clutter"])
-    scan = simulation.render(scene, T_base_cam, rng=rng)
+        scene.add(box.vertices, box.faces, cell.LABELS["clutter"])
+    scan = cell.render(scene, T_base_cam, rng=rng)
     assert len(scan.points_cam) > 50000
     return Capture(scan.points_cam, "ur5e", "eye-to-hand", Q_ANY, None,
                    {"T_base_cam": T_base_cam}, meta={"simulated": True})
@@ -199,7 +205,7 @@ def _assert_untrusted(result):
 def test_no_robot_in_view_is_not_trusted(seed):
     """Robot-free table scenes reach overlap 0.23-0.25, close under the 0.25 gate (these two
     seeds are the closest seen), so this guards against loosening the gates too far."""
-    cap = _robot_free_scene(seed, simulation.look_at([0.7, 0.3, 0.5], [0, 0, 0.1]))
+    cap = _robot_free_scene(seed, cell.look_at([0.7, 0.3, 0.5], [0, 0, 0.1]))
     result = calibrate_capture(cap)
     _assert_untrusted(result)
 

@@ -8,8 +8,15 @@ import json
 import numpy as np
 import pytest
 
-from lrbo_lib.config import (DETECTORS, DEVICES, METHODS, CalibrationConfig, DetectionConfig,
-                             GateConfig, RegistrationConfig)
+from lrbo_lib.config import (
+    DETECTORS,
+    DEVICES,
+    METHODS,
+    CalibrationConfig,
+    DetectionConfig,
+    GateConfig,
+    RegistrationConfig,
+)
 
 #: a configuration that differs from the defaults in every stage and in a nested tuple
 CUSTOM = dict(method="learned", detector="geometric", min_fitness=0.3, max_circles=5,

@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lrbo_lib.detection import (detect_base, detect_base_geometric, detect_box_geometric,
-                                detect_rois, radius_profile, roi_size, shape_signature_score)
 from lrbo_lib.boxes import base_box, box_iou_3d
 from lrbo_lib.config import DetectionConfig
+from lrbo_lib.detection import (
+    detect_base,
+    detect_base_geometric,
+    detect_box_geometric,
+    detect_rois,
+    radius_profile,
+    roi_size,
+    shape_signature_score,
+)
 from lrbo_lib.robots import get_robot, reference_cloud
 from lrbo_lib.sim.cell import LABELS, simulate_capture
 from lrbo_lib.transforms import make_transform, transform_points

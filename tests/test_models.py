@@ -9,14 +9,33 @@ import zipfile
 import numpy as np
 import pytest
 
-from lrbo_lib.detection.nets import (SCORE_FEATURES, DetectionNet, ScoreHead, ScoreModel,
-                                     SegmentationModel, detection_weights, graph_inputs,
-                                     score_weights)
 from lrbo_lib.detection.learned import prepare_points
-from lrbo_lib.models import (MODELS_DIR, CheckpointError, load_checkpoint, resolve_device,
-                             save_checkpoint, weights_path)
-from lrbo_lib.registration.nets import (DEFAULT_WEIGHTS, RegistrationModel, RegistrationNet,
-                                        neighbours, point_features, reference_inputs)
+from lrbo_lib.detection.nets import (
+    SCORE_FEATURES,
+    DetectionNet,
+    ScoreHead,
+    ScoreModel,
+    SegmentationModel,
+    detection_weights,
+    graph_inputs,
+    score_weights,
+)
+from lrbo_lib.models import (
+    MODELS_DIR,
+    CheckpointError,
+    load_checkpoint,
+    resolve_device,
+    save_checkpoint,
+    weights_path,
+)
+from lrbo_lib.registration.nets import (
+    DEFAULT_WEIGHTS,
+    RegistrationModel,
+    RegistrationNet,
+    neighbours,
+    point_features,
+    reference_inputs,
+)
 
 SHIPPED = {"detection_ur5e.npz": "detection-segmentation",
            "detection_ur5e_score.npz": "detection-score",

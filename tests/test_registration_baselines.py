@@ -7,11 +7,22 @@ import numpy as np
 import pytest
 
 from lrbo_lib.pointcloud import o3d
-from lrbo_lib.registration import (PAIR_METHODS, RegistrationResult, register, register_fgr_fpfh,
-                                   register_fpfh_ransac, register_icp_centroid)
+from lrbo_lib.registration import (
+    PAIR_METHODS,
+    RegistrationResult,
+    register,
+    register_fgr_fpfh,
+    register_fpfh_ransac,
+    register_icp_centroid,
+)
 from lrbo_lib.sim.cell import look_at
-from lrbo_lib.transforms import (invert_transform, make_transform, rotation_z,
-                                 transform_errors, transform_points)
+from lrbo_lib.transforms import (
+    invert_transform,
+    make_transform,
+    rotation_z,
+    transform_errors,
+    transform_points,
+)
 
 #: measured on Katz-sampled model scans with 0.5 mm noise: at most 0.03 deg / 0.1 mm
 MAX_ROT_DEG, MAX_TRANS_MM = 0.5, 2.0

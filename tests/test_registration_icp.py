@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lrbo_lib.registration import (IcpResult, refine_icp, support_plane_model,
-                                   support_plane_points)
+from lrbo_lib.registration import IcpResult, refine_icp, support_plane_model, support_plane_points
 from lrbo_lib.registration.icp import MIN_ICP_MATCHES
 from lrbo_lib.transforms import make_transform, transform_errors
 

@@ -9,7 +9,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from lrbo_lib import robots
-from lrbo_lib.sim import cell as simulation
+from lrbo_lib.sim import cell
 from lrbo_lib.sim.cell import CameraModel, NoiseModel, Scene, render
 from lrbo_lib.transforms import make_transform, ur_pose_from_transform
 
@@ -86,7 +86,7 @@ def test_scan_fields_are_consistent():
     n = len(scan.points_cam)
     assert 0.75 * N_PIXELS < n < 0.85 * N_PIXELS  # 20 % dropped
     assert scan.labels.shape == (n,) and scan.labels.dtype == np.int8
-    assert np.all(scan.labels == simulation.LABELS["wall"])
+    assert np.all(scan.labels == cell.LABELS["wall"])
     rows, cols = scan.pixels.T
     rays = CameraModel().ray_directions_cam()[rows, cols]
     np.testing.assert_allclose(scan.points_cam, rays * scan.depth_m[rows, cols, None], atol=1e-12)
@@ -189,9 +189,9 @@ def test_hidden_surfaces_are_hidden():
 
 # -------------------------------------------------------------------- simulated captures
 def test_simulate_capture_is_deterministic():
-    a = simulation.simulate_capture(seed=1)
-    b = simulation.simulate_capture(seed=1)
-    c = simulation.simulate_capture(seed=7)
+    a = cell.simulate_capture(seed=1)
+    b = cell.simulate_capture(seed=1)
+    c = cell.simulate_capture(seed=7)
     np.testing.assert_array_equal(a.capture.points_cam, b.capture.points_cam)
     np.testing.assert_array_equal(a.scan.labels, b.scan.labels)
     np.testing.assert_array_equal(a.capture.joints_rad, b.capture.joints_rad)
@@ -211,21 +211,21 @@ def test_render_noise_is_seeded():
 
 
 def test_eye_to_hand_capture_ground_truth():
-    sim = simulation.simulate_capture(mode="eye-to-hand", seed=1)
+    sim = cell.simulate_capture(mode="eye-to-hand", seed=1)
     cap = sim.capture
     np.testing.assert_array_equal(cap.ground_truth["T_base_cam"], sim.T_base_cam)
     model = robots.get_robot("ur5e")
     np.testing.assert_allclose(cap.tcp_pose, ur_pose_from_transform(model.fk(cap.joints_rad)),
                                atol=1e-12)
     assert cap.meta["simulated"] is True and cap.meta["seed"] == 1
-    assert np.sum(sim.scan.labels == simulation.LABELS["base"]) >= 1500
+    assert np.sum(sim.scan.labels == cell.LABELS["base"]) >= 1500
     assert cap.points_cam.shape == sim.scan.points_cam.shape
 
 
 def test_eye_in_hand_capture_ground_truth():
     """The labelled base points of a noise-free eye-in-hand capture lie on the posed base
     model once mapped by T_base_flange @ T_flange_cam."""
-    sim = simulation.simulate_capture(mode="eye-in-hand", seed=3, noise=NoiseModel.ideal())
+    sim = cell.simulate_capture(mode="eye-in-hand", seed=3, noise=NoiseModel.ideal())
     cap = sim.capture
     gt = cap.ground_truth["T_flange_cam"]
     np.testing.assert_allclose(sim.T_base_cam, cap.T_base_flange() @ gt, atol=1e-9)
@@ -233,7 +233,7 @@ def test_eye_in_hand_capture_ground_truth():
                                atol=1e-9)
     # a plausible flange mount: 4-9 cm off the flange axis
     assert 0.04 <= np.hypot(gt[0, 3], gt[1, 3]) <= 0.1
-    base = sim.scan.points_cam[sim.scan.labels == simulation.LABELS["base"]]
+    base = sim.scan.points_cam[sim.scan.labels == cell.LABELS["base"]]
     base_in_base = base @ sim.T_base_cam[:3, :3].T + sim.T_base_cam[:3, 3]
     model, _ = robots.reference_cloud("ur5e", cap.joints_rad, links=("base", "shoulder_link"))
     d, _ = cKDTree(model).query(base_in_base)
@@ -243,14 +243,14 @@ def test_eye_in_hand_capture_ground_truth():
 
 def test_eye_to_hand_camera_distance_in_range():
     """The issue's fixed camera: 0.5-1.2 m from the base frame origin."""
-    dists = [np.linalg.norm(simulation.simulate_capture(mode="eye-to-hand", seed=s)
+    dists = [np.linalg.norm(cell.simulate_capture(mode="eye-to-hand", seed=s)
                             .T_base_cam[:3, 3]) for s in range(6)]
     assert all(0.5 <= d <= 1.2 for d in dists), dists
 
 
 def test_base_visible_fraction():
-    sim = simulation.simulate_capture(mode="eye-to-hand", seed=1, clutter=False)
-    full = simulation.base_visible_fraction(sim.scene, sim.T_base_cam)
+    sim = cell.simulate_capture(mode="eye-to-hand", seed=1, clutter=False)
+    full = cell.base_visible_fraction(sim.scene, sim.T_base_cam)
     assert 0.0 < full <= 1.0
     assert sim.capture.meta["base_visible_fraction"] == pytest.approx(full, abs=1e-4)
     # a large box right in front of the lens hides everything
@@ -260,18 +260,18 @@ def test_base_visible_fraction():
     hidden = Scene(list(sim.scene.vertices) + [blocker.vertices],
                    list(sim.scene.faces) + [blocker.faces], list(sim.scene.labels) + [4],
                    list(sim.scene.black) + [False], list(sim.scene.names) + ["blocker"])
-    assert simulation.base_visible_fraction(hidden, cam) == 0.0
+    assert cell.base_visible_fraction(hidden, cam) == 0.0
     # half of the image blocked: the fraction drops but stays in [0, 1]
     half = trimesh.creation.box(extents=[2.0, 2.0, 0.01],
                                 transform=cam @ make_transform(None, [1.0, 0, 0.35]))
     part = Scene(list(sim.scene.vertices) + [half.vertices],
                  list(sim.scene.faces) + [half.faces], list(sim.scene.labels) + [4],
                  list(sim.scene.black) + [False], list(sim.scene.names) + ["half"])
-    assert 0.0 <= simulation.base_visible_fraction(part, cam) <= full
+    assert 0.0 <= cell.base_visible_fraction(part, cam) <= full
 
 
 def test_simulate_capture_errors():
     with pytest.raises(ValueError, match="mode must be 'eye-in-hand' or 'eye-to-hand'"):
-        simulation.simulate_capture(mode="eye_in_hand")
+        cell.simulate_capture(mode="eye_in_hand")
     with pytest.raises(ValueError, match="has no meshes"):
-        simulation.simulate_capture(robot="ur10e")
+        cell.simulate_capture(robot="ur10e")

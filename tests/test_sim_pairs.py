@@ -8,8 +8,11 @@ from scipy.spatial import cKDTree
 
 from lrbo_lib.cli import main
 from lrbo_lib.evaluation import metrics
-from lrbo_lib.sim.pairs import (generate_registration_dataset, load_registration_dataset,
-                                registration_viewpoints)
+from lrbo_lib.sim.pairs import (
+    generate_registration_dataset,
+    load_registration_dataset,
+    registration_viewpoints,
+)
 
 
 def test_viewpoints_grid():
