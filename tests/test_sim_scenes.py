@@ -84,6 +84,7 @@ def test_errors_name_the_problem(tmp_path):
         generate_detection_dataset(tmp_path / "x", 4, workers=0)
 
 
+@pytest.mark.slow
 def test_worker_processes_write_the_same_dataset(det_dir, tmp_path):
     """Every scene has its own seed: two worker processes give identical scenes."""
     generate_detection_dataset(tmp_path, 6, seed=3, kinds=("distractors", "empty"), workers=2)
