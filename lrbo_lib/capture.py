@@ -16,20 +16,30 @@ A capture folder holds two files:
     and free-form fields belong under ``meta``.
 
 In memory every cloud is (N, 3) float64 in metres (see :class:`Capture`).
+
+Checks beyond the format (README, *Capture format*): ``tcp_pose`` must agree with the DH
+FK of ``joints_rad`` (:func:`check_tcp_pose`, within :data:`TCP_TOL_MM` / :data:`TCP_TOL_DEG`),
+the cloud must be in the OpenCV convention (:func:`check_camera_convention`), and the input
+limits hold (:data:`DEFAULT_MAX_POINTS` / ``$LRBO_MAX_POINTS``, :data:`NONPHYSICAL_M`;
+points beyond :data:`MAX_RANGE_M` are dropped and counted in ``meta``).
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from . import robots, transforms
+from .plyio import PlyError, PlyTooLargeError, read_ply_xyz
 
-__all__ = ["CaptureError", "Capture", "save_capture", "load_capture", "load_captures"]
+__all__ = ["CaptureError", "Capture", "save_capture", "load_capture", "load_captures",
+           "check_tcp_pose", "check_camera_convention"]
 
 MODES = ("eye-in-hand", "eye-to-hand")
 UNITS = {"m": 1.0, "mm": 1e-3}
@@ -38,6 +48,16 @@ REQUIRED = ("robot", "mode", "joints_rad", "units")
 ALLOWED = REQUIRED + ("tcp_pose", "ground_truth", "meta")
 MIN_POINTS = 100
 MM_THRESHOLD = 20.0  # median range from the camera; metres of range are 0.3-3, millimetres 300-3000
+#: tcp_pose against the DH forward kinematics of joints_rad: a real controller's calibrated
+#: kinematics differ from the nominal DH table by a few mm and a fraction of a degree
+TCP_TOL_MM = 5.0
+TCP_TOL_DEG = 0.5
+MAX_TOOL_OFFSET_M = 0.5  # a position gap up to this, with the rotation agreeing, reads as a TCP offset
+MAX_RANGE_M = 20.0  # points farther from the camera are flying pixels: dropped and counted
+NONPHYSICAL_M = 1e3  # a cloud mostly farther than this (after units) is refused
+DEFAULT_MAX_POINTS = 20_000_000  # PLY vertex cap, checked from the header
+MAX_POINTS_ENV = "LRBO_MAX_POINTS"
+MAX_JSON_BYTES = 64 << 20  # capture.json holds a few numbers and meta, never this much
 
 
 class CaptureError(ValueError):
@@ -88,14 +108,18 @@ class Capture:
             raise CaptureError(f"joints_rad must have 6 values, got {self.joints_rad.shape[0]}")
         if self.tcp_pose is not None:
             self.tcp_pose = np.asarray(self.tcp_pose, dtype=np.float64).reshape(-1)
-            if self.tcp_pose.shape != (6,):
-                raise CaptureError(f"tcp_pose must have 6 values, got {self.tcp_pose.shape[0]}")
+            if self.tcp_pose.shape != (6,) or not np.all(np.isfinite(self.tcp_pose)):
+                raise CaptureError(f"tcp_pose must be 6 finite values, got {self.tcp_pose}")
         if self.ground_truth is not None:
             if set(self.ground_truth) != {GT_KEY[self.mode]}:
                 raise CaptureError(f"ground_truth for {self.mode} must hold exactly "
                                    f"{GT_KEY[self.mode]!r}, got {sorted(self.ground_truth)}")
             self.ground_truth = {k: np.asarray(v, dtype=np.float64)
                                  for k, v in self.ground_truth.items()}
+        where = self.source or "capture"
+        if self.tcp_pose is not None:
+            check_tcp_pose(self.robot, self.joints_rad, self.tcp_pose, where)
+        check_camera_convention(self.points_cam, where)
 
     def T_base_flange(self) -> np.ndarray:
         """(4, 4) flange pose in the base frame: from ``tcp_pose`` if present, else DH FK."""
@@ -116,6 +140,93 @@ class Capture:
         """A deep copy of this capture with ``points_cam`` ((N, 3), metres, camera frame)."""
         others = copy.deepcopy({k: v for k, v in vars(self).items() if k != "points_cam"})
         return Capture(points_cam=np.array(points_cam, dtype=np.float64), **others)
+
+
+# ------------------------------------------------------------- consistency checks
+def _rot_gap_deg(R_a, R_b) -> float:
+    return float(np.degrees(Rotation.from_matrix(R_a.T @ R_b).magnitude()))
+
+
+def _tcp_cause(R_fk, p_fk, p, rv) -> str:
+    """The most likely reason why tcp_pose (p, rv) disagrees with the FK (R_fk, p_fk)."""
+    def pos_ok(pp):
+        return 1000.0 * np.linalg.norm(pp - p_fk) <= TCP_TOL_MM
+
+    def rot_ok(R):
+        return _rot_gap_deg(R_fk, R.as_matrix()) <= TCP_TOL_DEG
+
+    rot = "ok" if rot_ok(Rotation.from_rotvec(rv)) else None
+    for name, R in (("degrees", lambda: Rotation.from_rotvec(np.radians(rv))),
+                    ("rpy", lambda: Rotation.from_euler("xyz", rv)),
+                    ("rpy in degrees", lambda: Rotation.from_euler("xyz", rv, degrees=True))):
+        if rot is None and rot_ok(R()):
+            rot = name
+    pos = "ok" if pos_ok(p) else ("mm" if pos_ok(p / 1000.0) else None)
+    rot_text = {"degrees": "its rotation looks like degrees (the same numbers in radians "
+                           "match); rx, ry, rz must be a rotation vector in radians",
+                "rpy": "its rotation looks like roll-pitch-yaw angles (the pendant's RPY "
+                       "view); rx, ry, rz must be a rotation vector (axis x angle, radians)",
+                "rpy in degrees": "its rotation looks like roll-pitch-yaw angles in degrees; "
+                                  "rx, ry, rz must be a rotation vector in radians"}
+    if rot is not None and pos is not None:
+        parts = (["its position looks like millimetres (x, y, z / 1000 match); x, y, z must "
+                  "be in metres"] if pos == "mm" else []) + ([rot_text[rot]] if rot != "ok" else [])
+        return "; ".join(parts)
+    offset_mm = 1000.0 * R_fk.T @ (p - p_fk)
+    if rot == "ok" and np.linalg.norm(offset_mm) <= 1000.0 * MAX_TOOL_OFFSET_M:
+        o = ", ".join(f"{round(v, 1) + 0.0:.1f}" for v in offset_mm)  # no "-0.0"
+        return (f"a TCP offset of [{o}] mm in the flange frame is set on the controller (the "
+                "rotation agrees, the position is off by that offset along the flange axes); "
+                "set it to zero or give the flange pose (if no TCP offset is set, tcp_pose "
+                "and joints_rad were not read at the same moment)")
+    return ("tcp_pose and joints_rad were not read at the same moment (or not from this "
+            "robot); read both from the controller together, while the robot stands still")
+
+
+def check_tcp_pose(robot, joints_rad, tcp_pose, where="capture") -> None:
+    """Raise :class:`CaptureError` unless the DH FK of ``joints_rad`` agrees with ``tcp_pose``.
+
+    The tolerance is :data:`TCP_TOL_MM` (5 mm) in position and :data:`TCP_TOL_DEG`
+    (0.5 deg) in rotation, which admits a real controller's calibrated kinematics against
+    the nominal DH table (the simulator's Menagerie chain differs from it by ~1 mm, but
+    simulated ``tcp_pose`` comes from the same DH FK). The message names the likely cause
+    by testing hypotheses: position in millimetres, rotation in degrees or roll-pitch-yaw,
+    a TCP offset set on the controller, or state read at another moment.
+    """
+    try:
+        T_fk = robots.get_robot(robot).fk(joints_rad)
+    except ValueError as exc:
+        raise CaptureError(f"{where}: {exc}") from None
+    pose = np.asarray(tcp_pose, dtype=np.float64).reshape(-1)
+    T = transforms.transform_from_ur_pose(pose)
+    dp_mm = 1000.0 * float(np.linalg.norm(T[:3, 3] - T_fk[:3, 3]))
+    dr_deg = _rot_gap_deg(T_fk[:3, :3], T[:3, :3])
+    if dp_mm <= TCP_TOL_MM and dr_deg <= TCP_TOL_DEG:
+        return
+    cause = _tcp_cause(T_fk[:3, :3], T_fk[:3, 3], pose[:3], pose[3:])
+    raise CaptureError(f"{where}: tcp_pose disagrees with the forward kinematics of joints_rad "
+                       f"by {dp_mm:.1f} mm / {dr_deg:.2f} deg (tolerance {TCP_TOL_MM:g} mm / "
+                       f"{TCP_TOL_DEG:g} deg): {cause}")
+
+
+def check_camera_convention(points_cam, where="capture") -> None:
+    """Raise :class:`CaptureError` when most finite, non-zero points are at z <= 0.
+
+    lrbo expects clouds in the camera's optical frame in the OpenCV convention (+z
+    forward along the view, x right, y down); a cloud behind the camera is in the OpenGL
+    convention (-z forward) or in another frame. Empty and all-NaN clouds pass (other
+    checks refuse them).
+    """
+    P = np.asarray(points_cam, dtype=np.float64)
+    valid = np.all(np.isfinite(P), axis=1) & np.any(P != 0.0, axis=1)
+    n = int(valid.sum())
+    behind = int(np.sum(P[valid, 2] <= 0.0))
+    if n and behind > 0.5 * n:
+        raise CaptureError(
+            f"{where}: {behind} of {n} points are at z <= 0, behind the camera; lrbo expects "
+            "the cloud in the camera's optical frame in the OpenCV convention (+z forward, "
+            "x right, y down), and this cloud looks like the OpenGL convention (-z forward: "
+            "negate y and z) or is expressed in another frame (robot base, world)")
 
 
 # ------------------------------------------------------------------------ saving
@@ -170,114 +281,64 @@ def save_capture(capture: Capture, folder, *, units: str = "m") -> Path:
 
 
 # ----------------------------------------------------------------------- loading
-_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
-              "int16": "i2", "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4",
-              "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4",
-              "double": "f8", "float64": "f8"}
-
-
-def _read_ply_xyz(path: Path) -> np.ndarray:
-    """(N, 3) float64 vertex x, y, z of a PLY file; ValueError if it is not a readable PLY."""
-    data = path.read_bytes()
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
-        raise ValueError("no PLY header")
-    nl = data.find(b"\n", end)
-    body_start = nl + 1 if nl >= 0 else len(data)
-    lines = data[:end].decode("ascii").splitlines()
-    fmt, elements = None, []  # elements: [name, count, [(prop, dtype)]]
-    for line in lines[1:]:
-        tok = line.split()
-        if not tok or tok[0] in ("comment", "obj_info"):
-            continue
-        if tok[0] == "format":
-            fmt = tok[1]
-        elif tok[0] == "element":
-            elements.append([tok[1], int(tok[2]), []])
-        elif tok[0] == "property":
-            if tok[1] == "list":
-                elements[-1][2].append((tok[-1], None))
-            else:
-                elements[-1][2].append((tok[2], _PLY_TYPES[tok[1]]))
-    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise ValueError(f"unknown PLY format {fmt!r}")
-    names = [e[0] for e in elements]
-    if "vertex" not in names:
-        raise ValueError("no vertex element")
-    vi = names.index("vertex")
-    _, count, props = elements[vi]
-    if not {"x", "y", "z"} <= {p for p, _ in props}:
-        raise ValueError("vertex element lacks x, y, z")
-    if fmt == "ascii":
-        rows = data[body_start:].decode("ascii").splitlines()
-        skip = sum(e[1] for e in elements[:vi])
-        rows = rows[skip:skip + count]
-        if len(rows) < count:
-            raise ValueError("truncated ASCII body")
-        table = np.array([r.split()[:len(props)] for r in rows], dtype=np.float64).reshape(
-            count, len(props))
-        cols = [p for p, _ in props]
-        return table[:, [cols.index(c) for c in "xyz"]]
-    if any(dt is None for e in elements[:vi + 1] for _, dt in e[2]):
-        raise ValueError("list properties before/in the vertex element are not supported")
-    order = "<" if fmt == "binary_little_endian" else ">"
-    offset = body_start + sum(e[1] * np.dtype([(p, order + dt) for p, dt in e[2]]).itemsize
-                              for e in elements[:vi])
-    dtype = np.dtype([(p, order + dt) for p, dt in props])
-    if len(data) < offset + count * dtype.itemsize:
-        raise ValueError("truncated binary body")
-    if [p for p, _ in props] == ["x", "y", "z"] and len({dt for _, dt in props}) == 1:
-        flat = np.frombuffer(data, dtype=order + props[0][1], count=3 * count, offset=offset)
-        return flat.reshape(count, 3).astype(np.float64)  # the common xyz-only layout, fast
-    v = np.frombuffer(data, dtype=dtype, count=count, offset=offset)
-    return np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
-
-
 def _numbers(doc, key, n, where, *, allow_null=False):
     val = doc.get(key)
     if val is None and allow_null:
         return None
     ok = (isinstance(val, list) and len(val) == n
           and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in val))
-    if not ok or not np.all(np.isfinite(val)):
+    if ok:
+        try:
+            arr = np.array([float(x) for x in val], dtype=np.float64)
+        except OverflowError:  # an integer too large for a float
+            ok = False
+    if not ok or not np.all(np.isfinite(arr)):
         raise CaptureError(f"{where}: {key} must be {n} finite numbers"
-                           f"{' or null' if allow_null else ''}, got {val!r}")
-    return np.array(val, dtype=np.float64)
+                           f"{' or null' if allow_null else ''}, got {str(val)[:200]}")
+    return arr
 
 
-def load_capture(folder) -> Capture:
-    """Read and validate a capture folder (see the module docstring for the format).
+def _point_cap(max_points) -> int:
+    """The PLY vertex cap: ``max_points``, else $LRBO_MAX_POINTS, else DEFAULT_MAX_POINTS."""
+    if max_points is None:
+        env = os.environ.get(MAX_POINTS_ENV, "").strip()
+        if not env:
+            return DEFAULT_MAX_POINTS
+        try:
+            max_points = int(float(env))
+        except ValueError:
+            raise CaptureError(f"{MAX_POINTS_ENV}={env!r} must be a positive number of "
+                               "points") from None
+    if isinstance(max_points, bool) or int(max_points) < 1:
+        raise CaptureError(f"max_points must be a positive number of points, got {max_points!r}")
+    return int(max_points)
 
-    Non-finite points are dropped and ``"mm"`` clouds are converted to metres.
 
-    Returns
-    -------
-    Capture
-        ``points_cam`` (N, 3) float64, metres, camera frame; ``source = str(folder)``.
-
-    Raises
-    ------
-    CaptureError
-        For any missing file, malformed or inconsistent field, unknown robot, joints that
-        look like degrees, unreadable or empty cloud, or units that contradict the cloud.
-    """
-    folder = Path(folder)
-    if not folder.exists():
-        raise CaptureError(f"capture folder {folder} does not exist")
-    if not folder.is_dir():
-        raise CaptureError(f"capture folder {folder} is not a folder")
-    jpath, ppath = folder / "capture.json", folder / "cloud.ply"
-    for p in (jpath, ppath):
-        if not p.is_file():
-            raise CaptureError(f"{p.name} missing in capture folder {folder}")
-
+def _read_json(jpath: Path) -> dict:
+    size = jpath.stat().st_size
+    if size > MAX_JSON_BYTES:
+        raise CaptureError(f"{jpath} is {size} bytes, more than {MAX_JSON_BYTES} for a "
+                           "capture.json (keep bulk data out of meta)")
     try:
-        doc = json.loads(jpath.read_text())
+        text = jpath.read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CaptureError(f"{jpath} is not UTF-8 text (byte {exc.start}: {exc.reason}); "
+                           "save capture.json as UTF-8") from None
+    try:
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CaptureError(f"{jpath} is not valid JSON: {exc.msg} at line {exc.lineno} "
                            f"column {exc.colno}") from None
+    except RecursionError:
+        raise CaptureError(f"{jpath} is nested too deeply to be a capture.json") from None
     if not isinstance(doc, dict):
         raise CaptureError(f"{jpath} must hold a JSON object, got {type(doc).__name__}")
+    return doc
+
+
+def _read_fields(jpath: Path) -> dict:
+    """capture.json validated: robot, mode, units, joints_rad, tcp_pose, meta, ground_truth."""
+    doc = _read_json(jpath)
     unknown = sorted(set(doc) - set(ALLOWED))
     if unknown:
         raise CaptureError(f"{jpath}: unknown field(s) {unknown}; allowed: {list(ALLOWED)} "
@@ -285,10 +346,12 @@ def load_capture(folder) -> Capture:
     missing = [k for k in REQUIRED if k not in doc]
     if missing:
         raise CaptureError(f"{jpath}: missing required field(s) {missing}")
-    if doc["mode"] not in MODES:
-        raise CaptureError(f"{jpath}: mode must be one of {list(MODES)}, got {doc['mode']!r}")
-    if doc["units"] not in UNITS:
-        raise CaptureError(f"{jpath}: units must be 'm' or 'mm', got {doc['units']!r}")
+    if not isinstance(doc["mode"], str) or doc["mode"] not in MODES:
+        raise CaptureError(f"{jpath}: mode must be one of {list(MODES)}, got {doc['mode']!r}"[:300])
+    if not isinstance(doc["units"], str) or doc["units"] not in UNITS:
+        raise CaptureError(f"{jpath}: units must be 'm' or 'mm', got {doc['units']!r}"[:300])
+    if not isinstance(doc["robot"], str):
+        raise CaptureError(f"{jpath}: robot must be a name such as 'ur5e', got {doc['robot']!r}"[:300])
     try:
         robots.get_robot(doc["robot"])
     except ValueError as exc:
@@ -298,6 +361,8 @@ def load_capture(folder) -> Capture:
         raise CaptureError(f"{jpath}: joints_rad {np.round(q, 3).tolist()} exceed 2*pi "
                            "(degrees?); joints_rad must be in radians")
     tcp_pose = _numbers(doc, "tcp_pose", 6, jpath, allow_null=True)
+    if tcp_pose is not None:
+        check_tcp_pose(doc["robot"], q, tcp_pose, jpath)
     meta = doc.get("meta") or {}
     if not isinstance(meta, dict):
         raise CaptureError(f"{jpath}: meta must be a JSON object, got {type(meta).__name__}")
@@ -310,41 +375,121 @@ def load_capture(folder) -> Capture:
                                f"{{{key!r}: 4x4}}, got {got}")
         try:
             gt = {key: transforms.check_transform(gt[key], f"ground_truth.{key}")}
-        except ValueError as exc:
+        except (ValueError, TypeError) as exc:
             raise CaptureError(f"{jpath}: {exc}") from None
+    return dict(robot=doc["robot"], mode=doc["mode"], units=doc["units"], joints_rad=q,
+                tcp_pose=tcp_pose, ground_truth=gt, meta=meta)
 
+
+def _read_cloud(ppath: Path, units: str, max_points: int) -> tuple[np.ndarray, dict]:
+    """cloud.ply in metres, with the dropped points counted ({meta key: count > 0})."""
     if ppath.stat().st_size == 0:
         raise CaptureError(f"{ppath}: cloud.ply is empty (0 bytes); it holds no points")
     try:
-        points = _read_ply_xyz(ppath)
-    except (ValueError, KeyError, IndexError, UnicodeDecodeError) as exc:
+        points = read_ply_xyz(ppath, max_points=max_points)
+    except PlyTooLargeError as exc:
+        raise CaptureError(
+            f"{ppath}: cloud.ply holds {exc.count} points (from its header), more than the "
+            f"limit of {exc.limit}; downsample the cloud (a 2-3 mm voxel grid is plenty), or "
+            f"raise the limit with {MAX_POINTS_ENV}={exc.count} or "
+            "load_capture(..., max_points=...) if the memory allows") from None
+    except (PlyError, OSError) as exc:
         raise CaptureError(f"{ppath}: cloud.ply is not a readable PLY point cloud "
-                           f"({exc})") from None
+                           f"({' '.join(str(exc).split())})") from None
     n = len(points)
     if n == 0:
         raise CaptureError(f"{ppath}: cloud.ply holds no points")
+    dropped = {}
     finite = np.all(np.isfinite(points), axis=1)
     if (n - finite.sum()) > 0.5 * n:
         raise CaptureError(f"{ppath}: cloud.ply is mostly NaN ({n - finite.sum()} of {n} "
                            "points are NaN/inf)")
-    if not finite.all():
-        points = points[finite]
-    if len(points) < MIN_POINTS:
-        raise CaptureError(f"{ppath}: cloud.ply has only {len(points)} finite points, "
-                           f"at least {MIN_POINTS} needed")
+    keep = finite & np.any(points != 0.0, axis=1)  # (0, 0, 0): "no return" of depth cameras
+    dropped["dropped_non_finite"] = int(n - finite.sum())
+    dropped["dropped_zero"] = int(finite.sum() - keep.sum())
+    if not keep.all():
+        points = points[keep]
+    if len(points) == 0:
+        raise CaptureError(f"{ppath}: cloud.ply holds no points other than (0, 0, 0)")
+    # ranges without overflow for absurd coordinates (1e300)
+    rng = np.hypot(np.hypot(points[:, 0], points[:, 1]), points[:, 2])
     # (a units check: an even stride of at most 200 000 points gives the same median range)
-    median = float(np.median(np.linalg.norm(points[::max(1, len(points) // 200_000)], axis=1)))
-    units = doc["units"]
-    if units == "m" and median > MM_THRESHOLD:
+    median = float(np.median(rng[::max(1, len(rng) // 200_000)]))
+    plausible_mm = median * UNITS["mm"] <= NONPHYSICAL_M
+    if units == "m" and median > MM_THRESHOLD and plausible_mm:
         raise CaptureError(f"{ppath}: cloud.ply extent is ~{median:.3g}, which looks like "
                            "millimetres but capture.json says units 'm'; set \"units\": \"mm\"")
     if units == "mm" and median < MM_THRESHOLD:
         raise CaptureError(f"{ppath}: cloud.ply extent is ~{median:.3g}, which looks like "
                            "metres but capture.json says units 'mm'; set \"units\": \"m\"")
-    return Capture(points * UNITS[units], str(doc["robot"]), doc["mode"], q, tcp_pose,
-                   gt, meta, source=str(folder))
+    rng = rng * UNITS[units]
+    far = int(np.sum(rng > NONPHYSICAL_M))
+    if far > 0.5 * len(rng):
+        raise CaptureError(f"{ppath}: cloud.ply coordinates are not physical: {far} of "
+                           f"{len(rng)} points lie beyond {NONPHYSICAL_M:g} m of the camera "
+                           f"(median {median * UNITS[units]:.3g} m; units {units!r}); check "
+                           "the exporter and the units")
+    in_range = rng <= MAX_RANGE_M
+    dropped["dropped_out_of_range"] = int(len(rng) - in_range.sum())
+    if not in_range.all():
+        points = points[in_range]
+    if len(points) < MIN_POINTS:
+        beyond = dropped["dropped_out_of_range"]
+        raise CaptureError(f"{ppath}: cloud.ply has only {len(points)} finite points"
+                           + (f" within {MAX_RANGE_M:g} m of the camera ({beyond} farther "
+                              "were dropped)" if beyond else "")
+                           + f", at least {MIN_POINTS} needed")
+    points = points * UNITS[units]
+    check_camera_convention(points, ppath)
+    return points, {k: v for k, v in dropped.items() if v}
 
 
-def load_captures(folders) -> list[Capture]:
+def load_capture(folder, *, max_points: int | None = None) -> Capture:
+    """Read and validate a capture folder (see the module docstring for the format).
+
+    Non-finite points, points at (0, 0, 0) and points beyond :data:`MAX_RANGE_M` of the
+    camera are dropped, and counted in ``meta`` (``"dropped_non_finite"``,
+    ``"dropped_zero"``, ``"dropped_out_of_range"``, each only when non-zero); ``"mm"``
+    clouds are converted to metres.
+
+    Parameters
+    ----------
+    folder : str or Path
+    max_points : int or None
+        Refuse a cloud.ply whose header declares more points, before reading its body.
+        None: ``$LRBO_MAX_POINTS`` if set, else :data:`DEFAULT_MAX_POINTS` (20 M).
+
+    Returns
+    -------
+    Capture
+        ``points_cam`` (N, 3) float64, metres, camera frame; ``source = str(folder)``.
+
+    Raises
+    ------
+    CaptureError
+        For any missing file, malformed or inconsistent field, unknown robot, joints that
+        look like degrees, a ``tcp_pose`` that disagrees with the joints, a non-UTF-8 or
+        too deeply nested capture.json, an unreadable, empty, too large, non-physical or
+        header-inconsistent cloud, a cloud behind the camera (not the OpenCV convention),
+        or units that contradict the cloud. The message is one line and names the file.
+    """
+    folder = Path(folder)
+    cap = _point_cap(max_points)
+    if not folder.exists():
+        raise CaptureError(f"capture folder {folder} does not exist")
+    if not folder.is_dir():
+        raise CaptureError(f"capture folder {folder} is not a folder")
+    jpath, ppath = folder / "capture.json", folder / "cloud.ply"
+    for p in (jpath, ppath):
+        if not p.is_file():
+            raise CaptureError(f"{p.name} missing in capture folder {folder}")
+    f = _read_fields(jpath)
+    points, dropped = _read_cloud(ppath, f["units"], cap)
+    meta = {**f["meta"], **dropped}
+    return Capture(points, str(f["robot"]), f["mode"], f["joints_rad"], f["tcp_pose"],
+                   f["ground_truth"], meta, source=str(folder))
+
+
+def load_captures(folders, *, max_points: int | None = None) -> list[Capture]:
     """:func:`load_capture` for each folder in ``folders``, in order."""
-    return [load_capture(f) for f in folders]
+    return [load_capture(f, max_points=max_points) for f in folders]

@@ -1,6 +1,7 @@
 """Tests for lrbo_lib.capture: round trips, kinematics sources and every validation path."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -314,3 +315,305 @@ def test_capture_rejects_bad_shapes():
         Capture(np.zeros((5, 2)), "ur5e", "eye-in-hand", np.zeros(6))
     with pytest.raises(CaptureError, match="joints_rad must have 6 values"):
         Capture(np.zeros((5, 3)), "ur5e", "eye-in-hand", np.zeros(5))
+
+
+# ------------------------------------------------- kinematic consistency (issue 11, item 2)
+@pytest.fixture(scope="module")
+def sim_capture():
+    """A simulated eye-in-hand capture: tcp_pose written by the simulator from the DH FK."""
+    from lrbo_lib.sim import cell
+
+    return cell.simulate_capture("ur5e", "eye-in-hand", 5).capture
+
+
+@pytest.fixture
+def sim_folder(sim_capture, tmp_path):
+    return save_capture(sim_capture, tmp_path / "sim")
+
+
+def _flange_pose(cap):
+    return robots.get_robot("ur5e").fk(cap.joints_rad)
+
+
+def test_simulated_capture_passes_the_kinematic_check(sim_capture, sim_folder):
+    back = load_capture(sim_folder)
+    np.testing.assert_allclose(back.T_base_flange(), _flange_pose(sim_capture), atol=1e-9)
+    assert "dropped_out_of_range" not in back.meta  # the simulator's range is 0.3-1.5 m
+
+
+def _tool_offset(cap):
+    T = _flange_pose(cap) @ transforms.make_transform(None, [0.0, 0.0, 0.15])
+    return transforms.ur_pose_from_transform(T)
+
+
+def _other_moment(cap):
+    q = np.random.default_rng(99).uniform(-np.pi, np.pi, 6)
+    return transforms.ur_pose_from_transform(robots.get_robot("ur5e").fk(q))
+
+
+def _scaled(pos=1.0, rot_deg=False):
+    def make(cap):
+        pose = transforms.ur_pose_from_transform(_flange_pose(cap))
+        pose[:3] *= pos
+        if rot_deg:
+            pose[3:] = np.degrees(pose[3:])
+        return pose
+    return make
+
+
+def _rpy(cap):
+    from scipy.spatial.transform import Rotation
+
+    T = _flange_pose(cap)
+    return np.r_[T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_euler("xyz")]
+
+
+@pytest.mark.parametrize("make, cause", [
+    (_scaled(pos=1000.0), r"position looks like millimetres.*must be in metres"),
+    (_scaled(rot_deg=True), r"rotation looks like degrees.*rotation vector in radians"),
+    (_scaled(pos=1000.0, rot_deg=True), r"millimetres.*; its rotation looks like degrees"),
+    (_tool_offset, r"a TCP offset of \[0\.0, 0\.0, 150\.0\] mm in the flange frame is set on "
+                   r"the controller .*; set it to zero or give the flange pose"),
+    (_other_moment, r"tcp_pose and joints_rad were not read at the same moment"),
+    (_rpy, r"roll-pitch-yaw"),
+], ids=["mm", "degrees", "mm+degrees", "tool-15cm", "other-moment", "rpy"])
+def test_inconsistent_tcp_pose_names_the_cause(sim_capture, sim_folder, make, cause):
+    bad = make(sim_capture)
+    _edit(sim_folder, tcp_pose=bad.tolist())
+    with pytest.raises(CaptureError, match="capture.json: tcp_pose disagrees with the forward "
+                                           "kinematics of joints_rad") as exc:
+        load_capture(sim_folder)
+    msg = str(exc.value)
+    assert re.search(cause, msg), msg
+    assert "\n" not in msg
+    others = {"millimetres", "degrees", "TCP offset", "same moment", "roll-pitch-yaw"}
+    named = {w for w in others if w in msg}
+    assert len(named) >= 1
+    if "TCP offset" not in cause:  # the TCP-offset message also mentions the other moment
+        assert "TCP offset" not in msg
+    # an in-memory Capture is checked the same way
+    with pytest.raises(CaptureError, match=cause):
+        Capture(sim_capture.points_cam, "ur5e", "eye-in-hand", sim_capture.joints_rad, bad)
+
+
+@pytest.mark.parametrize("dp_mm, dr_deg", [(1.0, 0.05), (2.0, 0.1), (4.5, 0.4)])
+def test_real_controller_discrepancy_is_accepted(sim_capture, sim_folder, dp_mm, dr_deg):
+    """A calibrated controller differs from the nominal DH by a few mm / a fraction of a deg."""
+    from scipy.spatial.transform import Rotation
+
+    T = _flange_pose(sim_capture).copy()
+    T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(np.radians([dr_deg, 0, 0])).as_matrix()
+    T[:3, 3] += dp_mm / 1000.0 * np.array([0.6, -0.8, 0.0])
+    _edit(sim_folder, tcp_pose=transforms.ur_pose_from_transform(T).tolist())
+    back = load_capture(sim_folder)
+    np.testing.assert_allclose(back.T_base_flange(), T, atol=1e-9)  # tcp_pose stays authoritative
+
+
+def test_just_beyond_the_tolerance_is_refused(sim_capture, sim_folder):
+    from lrbo_lib import capture as capture_module
+
+    T = _flange_pose(sim_capture).copy()
+    T[:3, 3] += (capture_module.TCP_TOL_MM + 1.0) / 1000.0 * np.array([1.0, 0, 0])
+    _edit(sim_folder, tcp_pose=transforms.ur_pose_from_transform(T).tolist())
+    with pytest.raises(CaptureError, match=r"by 6\.0 mm / 0\.00 deg \(tolerance 5 mm / 0\.5 deg\)"):
+        load_capture(sim_folder)
+
+
+def test_no_tcp_pose_no_kinematic_check(sim_folder):
+    _edit(sim_folder, tcp_pose=None)
+    assert load_capture(sim_folder).tcp_pose is None
+
+
+# ------------------------------------------------------ camera convention (item 3)
+def test_opengl_cloud_is_refused(folder):
+    pts = load_capture(folder).points_cam * np.array([1.0, -1.0, -1.0])  # OpenCV -> OpenGL
+    _write_cloud(folder, pts)
+    with pytest.raises(CaptureError, match=r"cloud.ply: 500 of 500 points are at z <= 0") as exc:
+        load_capture(folder)
+    msg = str(exc.value)
+    assert "OpenCV convention (+z forward, x right, y down)" in msg and "OpenGL" in msg
+    with pytest.raises(CaptureError, match="OpenGL"):
+        Capture(pts, "ur5e", "eye-to-hand", np.zeros(6))
+
+
+def test_a_few_points_behind_the_camera_are_fine(folder):
+    pts = load_capture(folder).points_cam
+    pts[:200, 2] *= -1.0  # 40 %: not "most"
+    _write_cloud(folder, pts)
+    assert len(load_capture(folder).points_cam) == 500
+
+
+# ------------------------------------------------------------- input limits (item 7)
+def _write_ascii_cloud(folder, points, count=None, extra_rows=()):
+    rows = [" ".join(repr(float(v)) for v in p) for p in points] + list(extra_rows)
+    header = ("ply\nformat ascii 1.0\n"
+              f"element vertex {len(points) if count is None else count}\n"
+              "property double x\nproperty double y\nproperty double z\nend_header\n")
+    (folder / "cloud.ply").write_text(header + "\n".join(rows) + "\n")
+
+
+def _write_double_cloud(folder, points):
+    pts = np.asarray(points, dtype="<f8")
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"element vertex {len(pts)}\n"
+              "property double x\nproperty double y\nproperty double z\nend_header\n")
+    (folder / "cloud.ply").write_bytes(header.encode() + pts.tobytes())
+
+
+@pytest.mark.parametrize("units", ["m", "mm"])
+def test_non_physical_coordinates_are_refused(folder, units):
+    _edit(folder, units=units)
+    _write_double_cloud(folder, np.full((500, 3), 1e300))
+    with pytest.raises(CaptureError, match=r"cloud.ply coordinates are not physical: 500 of "
+                                           r"500 points lie beyond 1000 m"):
+        load_capture(folder)
+
+
+def test_ascii_1e300_is_refused(folder):
+    _write_ascii_cloud(folder, np.full((200, 3), 1e300))
+    with pytest.raises(CaptureError, match="not physical"):
+        load_capture(folder)
+
+
+def test_flying_pixels_are_dropped_and_counted(folder):
+    pts = _points(np.random.default_rng(5), 1000)
+    pts[:40] = 1e20  # flying pixels
+    pts[40:70] = [0.0, 0.0, 25.0]  # beyond the scanner's range
+    pts[70:80] = 0.0  # "no return"
+    pts[80:90] = np.nan
+    _write_cloud(folder, pts)
+    cap = load_capture(folder)
+    assert len(cap.points_cam) == 910
+    assert cap.meta["dropped_out_of_range"] == 70
+    assert cap.meta["dropped_zero"] == 10 and cap.meta["dropped_non_finite"] == 10
+    assert np.linalg.norm(cap.points_cam, axis=1).max() < 2.0
+    assert cap.meta["label"] == "synthetic"  # the capture's own meta is kept
+
+
+def test_too_few_points_in_range(folder):
+    pts = np.full((140, 3), 30.0)
+    pts[:90] = _points(np.random.default_rng(6), 90)
+    _write_cloud(folder, pts)
+    with pytest.raises(CaptureError, match=r"only 90 finite points within 20 m of the camera "
+                                           r"\(50 farther were dropped\), at least 100"):
+        load_capture(folder)
+
+
+@pytest.mark.parametrize("units", [["m"], 1, None, {"m": 1}])
+def test_units_of_another_type(folder, units):
+    _edit(folder, units=units)
+    with pytest.raises(CaptureError, match=r"capture.json: units must be 'm' or 'mm', got"):
+        load_capture(folder)
+
+
+def test_robot_of_another_type(folder):
+    _edit(folder, robot=["ur5e"])
+    with pytest.raises(CaptureError, match="robot must be a name such as 'ur5e'"):
+        load_capture(folder)
+
+
+def test_mode_of_another_type(folder):
+    _edit(folder, mode=["eye-in-hand"])
+    with pytest.raises(CaptureError, match="mode must be one of"):
+        load_capture(folder)
+
+
+def test_huge_integer_joint(folder):
+    doc = (folder / "capture.json").read_text()
+    doc = re.sub(r'"joints_rad": \[[^\]]*\]', '"joints_rad": [' + "9" * 400 + ", 0, 0, 0, 0, 0]",
+                 doc)
+    (folder / "capture.json").write_text(doc)
+    with pytest.raises(CaptureError, match="joints_rad must be 6 finite numbers"):
+        load_capture(folder)
+
+
+def test_deeply_nested_json(folder):
+    depth = 100_000
+    (folder / "capture.json").write_text('{"meta": ' + "[" * depth + "]" * depth + "}")
+    with pytest.raises(CaptureError, match="capture.json is nested too deeply"):
+        load_capture(folder)
+
+
+def test_non_utf8_json(folder):
+    text = (folder / "capture.json").read_text().replace('"synthetic"', '"caf\u00e9"')
+    (folder / "capture.json").write_bytes(text.encode("latin-1"))
+    with pytest.raises(CaptureError, match=r"capture.json is not UTF-8 text \(byte \d+"):
+        load_capture(folder)
+
+
+def test_utf8_bom_json_is_read(folder):
+    (folder / "capture.json").write_bytes(b"\xef\xbb\xbf" + (folder / "capture.json").read_bytes())
+    assert load_capture(folder).robot == "ur5e"
+
+
+def test_point_cap_from_the_header_before_the_body(folder):
+    """A header declaring 30 M points is refused by the cap, not read (the body is tiny)."""
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 30000000\n"
+              "property float x\nproperty float y\nproperty float z\nend_header\n")
+    (folder / "cloud.ply").write_bytes(header.encode() + b"\0" * 120)
+    with pytest.raises(CaptureError, match=r"cloud.ply holds 30000000 points \(from its "
+                                           r"header\), more than the limit of 20000000") as exc:
+        load_capture(folder)
+    assert "LRBO_MAX_POINTS=30000000" in str(exc.value) and "max_points" in str(exc.value)
+
+
+def test_point_cap_keyword_and_env(folder, monkeypatch):
+    assert len(load_capture(folder).points_cam) == 500
+    with pytest.raises(CaptureError, match="more than the limit of 499; .*LRBO_MAX_POINTS"):
+        load_capture(folder, max_points=499)
+    with pytest.raises(CaptureError, match="limit of 100"):
+        load_captures([folder], max_points=100)
+    monkeypatch.setenv("LRBO_MAX_POINTS", "400")
+    with pytest.raises(CaptureError, match="limit of 400"):
+        load_capture(folder)
+    assert len(load_capture(folder, max_points=500).points_cam) == 500  # keyword wins
+    monkeypatch.setenv("LRBO_MAX_POINTS", "lots")
+    with pytest.raises(CaptureError, match="LRBO_MAX_POINTS='lots' must be a positive number"):
+        load_capture(folder)
+
+
+def _binary_parts(folder):
+    data = (folder / "cloud.ply").read_bytes()
+    head, body = data.split(b"end_header\n", 1)
+    return head + b"end_header\n", body
+
+
+@pytest.mark.parametrize("change, what", [
+    (lambda b: b + b"\0" * 12, r"12 more than the header declares .*vertex count in the "
+                               r"header is wrong"),
+    (lambda b: b + b"\0" * 5, "more than the header declares"),
+    (lambda b: b[:-12], r"header declares 500 vertices of 12 bytes \(truncated file\?\)"),
+])
+def test_binary_body_length_must_match_the_header(folder, change, what):
+    head, body = _binary_parts(folder)
+    (folder / "cloud.ply").write_bytes(head + change(body))
+    with pytest.raises(CaptureError, match="cloud.ply is not a readable PLY point cloud") as exc:
+        load_capture(folder)
+    assert re.search(what, str(exc.value)), str(exc.value)
+
+
+def test_ascii_body_rows_must_match_the_header(folder):
+    pts = _points(np.random.default_rng(7), 300)
+    _write_ascii_cloud(folder, pts)
+    assert len(load_capture(folder).points_cam) == 300
+    _write_ascii_cloud(folder, pts, count=200)
+    with pytest.raises(CaptureError, match=r"300 rows but the header declares 200 \(the vertex "
+                                           r"count in the header is wrong\)"):
+        load_capture(folder)
+    _write_ascii_cloud(folder, pts, count=400)
+    with pytest.raises(CaptureError, match=r"300 rows but the header declares 400 \(truncated"):
+        load_capture(folder)
+    _write_ascii_cloud(folder, pts[:-1], count=300, extra_rows=["0.1 0.2"])
+    with pytest.raises(CaptureError, match="has 2 values, 3 properties declared"):
+        load_capture(folder)
+
+
+def test_ply_with_faces_after_the_vertices(folder):
+    """A mesh PLY (faces with list properties after the vertices) is read for its vertices."""
+    pts = _points(np.random.default_rng(8), 200).astype("<f4")
+    face = np.array([3], "u1").tobytes() + np.array([0, 1, 2], "<i4").tobytes()
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 200\n"
+              "property float x\nproperty float y\nproperty float z\nelement face 1\n"
+              "property list uchar int vertex_indices\nend_header\n")
+    (folder / "cloud.ply").write_bytes(header.encode() + pts.tobytes() + face)
+    np.testing.assert_allclose(load_capture(folder).points_cam, pts, atol=0)
