@@ -328,3 +328,205 @@ def test_unexpected_error_is_one_line_unless_debug(monkeypatch, capsys):
     monkeypatch.setenv("LRBO_DEBUG", "1")
     with pytest.raises(RuntimeError):
         cli.main(["info"])
+
+
+# ------------------------------------------------- issue 11: refusals at load (exit 2)
+def _fk_pose(folder):
+    from lrbo_lib import robots, transforms
+
+    q = json.loads((folder / "capture.json").read_text())["joints_rad"]
+    return transforms.ur_pose_from_transform(robots.get_robot("ur5e").fk(q))
+
+
+def _tcp_in_mm(folder):
+    pose = _fk_pose(folder)
+    pose[:3] *= 1000.0
+    _edit_json(folder, tcp_pose=pose.tolist())
+
+
+def _tcp_with_tool(folder):
+    from lrbo_lib import robots, transforms
+
+    q = json.loads((folder / "capture.json").read_text())["joints_rad"]
+    T = robots.get_robot("ur5e").fk(q) @ transforms.make_transform(None, [0, 0, 0.15])
+    _edit_json(folder, tcp_pose=transforms.ur_pose_from_transform(T).tolist())
+
+
+def _opengl(folder):
+    _write_ply(folder, load_capture(folder).points_cam * [1.0, -1.0, -1.0])
+
+
+def _huge_coordinates(folder):
+    pts = np.full((1000, 3), 1e300, dtype="<f8")
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty double x\n"
+              "property double y\nproperty double z\nend_header\n")
+    (folder / "cloud.ply").write_bytes(header.encode() + pts.tobytes())
+
+
+def _nested(folder):
+    (folder / "capture.json").write_text('{"meta": ' + "[" * 100_000 + "]" * 100_000 + "}")
+
+
+def _latin1(folder):
+    (folder / "capture.json").write_bytes(
+        (folder / "capture.json").read_text().replace('"robot"', '"robot", "x\u00e9": 1, "robot"'
+                                                      ).encode("latin-1"))
+
+
+def _header_count_too_small(folder):
+    data = (folder / "cloud.ply").read_bytes()
+    n = int(data.split(b"element vertex ", 1)[1].split(b"\n", 1)[0])
+    (folder / "cloud.ply").write_bytes(data.replace(f"element vertex {n}\n".encode(),
+                                                    f"element vertex {n - 10}\n".encode(), 1))
+
+
+def _too_many_points(folder):
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 25000000\n"
+              "property float x\nproperty float y\nproperty float z\nend_header\n")
+    (folder / "cloud.ply").write_bytes(header.encode() + b"\0" * 1200)
+
+
+@pytest.mark.parametrize("fault, words", [
+    (_tcp_in_mm, ["capture.json", "tcp_pose", "millimetres"]),
+    (_tcp_with_tool, ["capture.json", "TCP offset of [0.0, 0.0, 150.0] mm"]),
+    (_opengl, ["cloud.ply", "OpenCV", "+z forward", "OpenGL"]),
+    (_huge_coordinates, ["cloud.ply", "not physical"]),
+    (lambda f: _edit_json(f, units=["m"]), ["capture.json", "units must be 'm' or 'mm'"]),
+    (_nested, ["capture.json", "nested too deeply"]),
+    (_latin1, ["capture.json", "not UTF-8"]),
+    (_header_count_too_small, ["cloud.ply", "header", "vertex count"]),
+    (_too_many_points, ["cloud.ply", "25000000 points", "LRBO_MAX_POINTS"]),
+], ids=["tcp-mm", "tcp-tool", "opengl", "1e300", "units-list", "nested-json", "non-utf8",
+        "header-count", "point-cap"])
+def test_faulty_input_is_exit_2_naming_the_file(cap, capsys, fault, words):
+    fault(cap)
+    line = _one_line_error(capsys, ["calibrate", str(cap)])
+    assert str(cap) in line
+    for w in words:
+        assert w in line, line
+
+
+def test_point_cap_raised_by_env(cap, capsys, monkeypatch):
+    monkeypatch.setenv("LRBO_MAX_POINTS", "1000")
+    line = _one_line_error(capsys, ["calibrate", str(cap)])
+    assert "more than the limit of 1000" in line and "LRBO_MAX_POINTS=" in line
+
+
+# ------------------------------------------------------ issue 11: --out (item 6)
+@pytest.fixture
+def no_calibration(monkeypatch):
+    """Fail the test if the calibration runs: --out must be refused before the work."""
+    import lrbo_lib.cli as cli
+
+    def run(*a, **k):
+        raise AssertionError("the calibration ran before --out was checked")
+
+    monkeypatch.setattr(cli, "_run_calibration", run)
+
+
+@pytest.mark.parametrize("where, words", [
+    (lambda cap, tmp: cap / "result.json", ["inside the capture folder"]),
+    (lambda cap, tmp: cap / "sub" / "result.json", ["inside the capture folder"]),
+    (lambda cap, tmp: cap / "cloud.ply", ["inside the capture folder"]),
+    (lambda cap, tmp: cap, ["is a folder"]),
+    (lambda cap, tmp: tmp / "a_file" / "result.json", ["is not a folder", "cannot be created"]),
+], ids=["into-capture", "below-capture", "over-cloud", "folder", "parent-is-a-file"])
+def test_bad_out_is_refused_before_the_work(cap, tmp_path, capsys, no_calibration, where, words):
+    (tmp_path / "a_file").write_text("x")
+    before = (cap / "cloud.ply").read_bytes()
+    out = where(cap, tmp_path)
+    line = _one_line_error(capsys, ["calibrate", str(cap), "--out", str(out)])
+    for w in words:
+        assert w in line, line
+    assert (cap / "cloud.ply").read_bytes() == before
+    assert not (cap / "result.json").exists() and not (cap / "sub").exists()
+
+
+def test_out_through_a_symlink_into_the_capture_is_refused(cap, tmp_path, capsys,
+                                                            no_calibration):
+    link = tmp_path / "link.json"
+    link.symlink_to(cap / "capture.json")
+    assert "capture folder" in _one_line_error(capsys, ["calibrate", str(cap), "--out",
+                                                        str(link)])
+
+
+def test_out_over_the_config_file_is_refused(cap, tmp_path, capsys, no_calibration):
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text("method: yaw-search\n")
+    line = _one_line_error(capsys, ["calibrate", str(cap), "--config", str(cfg), "--out",
+                                    str(cfg)])
+    assert "is the input file" in line
+    assert cfg.read_text() == "method: yaw-search\n"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into read-only folders")
+def test_out_in_a_read_only_folder_is_refused(cap, tmp_path, capsys, no_calibration):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        assert "not writable" in _one_line_error(capsys, ["calibrate", str(cap), "--out",
+                                                          str(ro / "r.json")])
+    finally:
+        ro.chmod(0o755)
+
+
+def test_failed_write_keeps_the_earlier_result(sim_dir, tmp_path, capsys, monkeypatch):
+    """The result goes to a temporary file renamed into place: a write that fails half-way
+    leaves the earlier good result untouched and no temporary file behind."""
+    import lrbo_lib.cli.outfile as outfile
+
+    res = tmp_path / "result.json"
+    assert main(["calibrate", str(sim_dir / "capture_000"), "--out", str(res)]) == 0
+    good = res.read_text()
+    assert json.loads(good)["quality"]["ok"] is True
+    capsys.readouterr()
+
+    def disk_full(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(outfile.os, "fsync", disk_full)
+    line = _one_line_error(capsys, ["calibrate", str(sim_dir / "capture_000"), "--out",
+                                    str(res)])
+    assert "No space left on device" in line
+    assert res.read_text() == good
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["result.json"]
+
+
+def test_write_atomic_keeps_the_file_mode(tmp_path):
+    from lrbo_lib.cli.outfile import write_atomic
+
+    out = tmp_path / "new" / "r.json"
+    write_atomic(out, "{}\n")
+    assert out.read_text() == "{}\n" and (out.stat().st_mode & 0o777) != 0o600
+    out.chmod(0o640)
+    write_atomic(out, "[]\n")
+    assert out.read_text() == "[]\n" and (out.stat().st_mode & 0o777) == 0o640
+    assert [p.name for p in out.parent.iterdir()] == ["r.json"]
+
+
+# -------------------------------------------------- issue 11: every exit code of calibrate
+def test_exit_code_1_internal_error_in_calibrate(cap, tmp_path, capsys, monkeypatch):
+    import lrbo_lib.calibration as calibration
+
+    def broken(*a, **k):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(calibration, "calibrate", broken)
+    monkeypatch.delenv("LRBO_DEBUG", raising=False)
+    res = tmp_path / "r.json"
+    line = _one_line_error(capsys, ["calibrate", str(cap), "--out", str(res)], code=1)
+    assert "unexpected RuntimeError: a bug" in line and "LRBO_DEBUG=1" in line
+    assert not res.exists()
+
+
+def test_exit_codes_are_documented():
+    import lrbo_lib.cli as cli
+
+    doc = cli.__doc__
+    for code, words in ((0, "success"), (1, "internal error"), (2, "bad input"),
+                        (3, "UNTRUSTED")):
+        assert any(ln.startswith(f"{code}  ") and words in ln for ln in doc.splitlines()), code
+    readme = (REPO / "README.md").read_text()
+    for code in "0123":
+        assert f"| {code} " in readme or f"| `{code}` " in readme, code

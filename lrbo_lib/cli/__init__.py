@@ -185,17 +185,15 @@ def _print_summary(captures, result, method) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    if args.out and Path(args.out).is_dir():
-        raise ValueError(f"--out {args.out} is a folder; give a file name such as result.json")
+    from .outfile import check_out, write_atomic
+
+    inputs = [*args.captures, *([args.config] if args.config else [])]
+    out = check_out(args.out, inputs) if args.out else None  # before any work
     cfg = _config(args)
     captures, result = _run_calibration(args.captures, cfg)
     _print_summary(captures, result, cfg.method)
-    if args.out:
-        out = Path(args.out)
-        doc = _result_document(captures, result)
-        if out.parent and not out.parent.exists():
-            out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json_dumps(doc) + "\n")
+    if out is not None:
+        write_atomic(out, json_dumps(_result_document(captures, result)) + "\n")
         print(f"result written to {out}")
     if not result.ok:
         print(f"UNTRUSTED: {result.quality.get('reason') or 'quality checks failed'}")
@@ -310,7 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("calibrate", help="calibrate from capture folders")
     c.add_argument("captures", nargs="+", metavar="CAPTURE_DIR",
                    help="capture folder(s), all of the same mode")
-    c.add_argument("--out", metavar="result.json", help="write the result as JSON")
+    c.add_argument("--out", metavar="result.json",
+                   help="write the result as JSON (checked before the work starts, written "
+                        "atomically; never an input file or inside a capture folder)")
     from ..config import DETECTORS, DEVICES, METHODS
 
     c.add_argument("--config", metavar="FILE.yaml",
