@@ -7,7 +7,9 @@ missing, unless ``LRBO_REQUIRE_BROWSER=1`` (set by ``.ci/run``), which turns the
 into a failure.
 
 For each notebook the suite (1) starts JupyterLab headless on 127.0.0.1 with a copy of
-``notebooks/`` (so that the committed notebooks stay output-free), (2) opens it with
+``notebooks/`` (so that the committed notebooks stay output-free) and a random token
+(an empty token would let any local process run code in the test server; the pages are
+opened with ``?token=`` and the API is called with it), (2) opens it with
 ``?reset``, waits for the kernel to be ``Idle`` and runs all cells, (3) saves it and
 checks through the contents API that every code cell ran and none has an error output,
 (4) checks by pixel statistics that a 3D view shows geometry (base ROI green, model
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -60,22 +63,29 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _get_json(url: str):
-    with urllib.request.urlopen(url, timeout=10) as r:
+def _get_json(url: str, token: str | None):
+    headers = {"Authorization": f"token {token}"} if token else {}
+    with urllib.request.urlopen(urllib.request.Request(url, headers=headers), timeout=10) as r:
         return json.loads(r.read().decode())
 
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """A JupyterLab server on 127.0.0.1 serving a copy of notebooks/; yields its base URL."""
+    """A JupyterLab server on 127.0.0.1 serving a copy of notebooks/, protected by a random
+    token; yields (base URL, root folder, token)."""
     _require_browser()
     root = tmp_path_factory.mktemp("lab")
     for name in NOTEBOOKS:
         shutil.copy(ROOT / "notebooks" / name, root / name)
     port = _free_port()
+    token = secrets.token_hex(24)
     env = {k: v for k, v in os.environ.items() if k not in STATIC_ENV}
     env["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkEGLRenderWindow"
     env["JUPYTER_CONFIG_DIR"] = str(root / ".jupyter")  # no user settings leak in
+    # the IdentityProvider.token default reads JUPYTER_TOKEN: unlike --IdentityProvider.token=
+    # on the command line, the environment is not world-readable in /proc/<pid>/cmdline
+    env["JUPYTER_TOKEN"] = token
+    env.pop("JUPYTER_TOKEN_FILE", None)
     labconfig = root / ".jupyter" / "labconfig"
     labconfig.mkdir(parents=True)
     (labconfig / "page_config.json").write_text(json.dumps({
@@ -84,8 +94,7 @@ def lab(tmp_path_factory):
     log = open(root / "lab.log", "w")
     proc = subprocess.Popen(
         [sys.executable, "-m", "jupyterlab", "--no-browser", "--allow-root",
-         "--ip=127.0.0.1", f"--port={port}", "--ServerApp.token=",
-         "--ServerApp.password=", "--ServerApp.disable_check_xsrf=True",
+         "--ip=127.0.0.1", f"--port={port}",
          f"--ServerApp.root_dir={root}", "--LabApp.news_url=None",
          "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"],
         cwd=root, env=env, stdout=log, stderr=subprocess.STDOUT)
@@ -93,7 +102,7 @@ def lab(tmp_path_factory):
     deadline = time.time() + 90
     while True:
         try:
-            _get_json(f"{url}/api/status")
+            _get_json(f"{url}/api/status", token)
             break
         except OSError:
             if proc.poll() is not None or time.time() > deadline:
@@ -102,7 +111,7 @@ def lab(tmp_path_factory):
                                    + (root / "lab.log").read_text()[-3000:])
             time.sleep(0.5)
     try:
-        yield url, root
+        yield url, root, token
     finally:
         proc.terminate()
         try:
@@ -146,8 +155,8 @@ def _view_shows_geometry(s: dict) -> bool:
             and s["distinct"] > 8)
 
 
-def _run_all(page, url, name):
-    page.goto(f"{url}/lab/tree/{name}?reset", wait_until="domcontentloaded")
+def _run_all(page, url, name, token):
+    page.goto(f"{url}/lab/tree/{name}?reset&token={token}", wait_until="domcontentloaded")
     page.wait_for_selector(".jp-Notebook", timeout=90_000)
     page.wait_for_function(  # the status bar (its text, visible or for screen readers)
         """() => { const s = document.querySelector('#jp-main-statusbar');
@@ -163,7 +172,7 @@ def _run_all(page, url, name):
         }""", timeout=RUN_TIMEOUT_S * 1000, polling=1000)
 
 
-def _saved_outputs(page, url, name):
+def _saved_outputs(page, url, name, token):
     """Save the notebook and read it back through the contents API (retrying the save:
     a key press can land in a 3D view's iframe instead of the notebook)."""
     for attempt in range(4):
@@ -176,7 +185,7 @@ def _saved_outputs(page, url, name):
         deadline = time.time() + 15
         while time.time() < deadline:
             try:  # a read while the server is still writing the file can fail (400)
-                nb = _get_json(f"{url}/api/contents/{name}?content=1")["content"]
+                nb = _get_json(f"{url}/api/contents/{name}?content=1", token)["content"]
             except (OSError, ValueError):
                 time.sleep(0.5)
                 continue
@@ -209,15 +218,28 @@ def _find_view(page, timeout_s=90, scope=".jp-OutputArea-output"):
     raise AssertionError(f"no 3D view with geometry within {timeout_s} s; last stats {stats}")
 
 
+def test_server_requires_the_token(lab):
+    """The test server is not open to other local processes: no token, no access."""
+    import urllib.error
+
+    url, _, token = lab
+    assert len(token) >= 32
+    for bad in (None, "0" * len(token)):
+        with pytest.raises(urllib.error.HTTPError) as exc:
+            _get_json(f"{url}/api/contents", bad)
+        assert exc.value.code in (401, 403)
+    assert isinstance(_get_json(f"{url}/api/contents", token), dict)
+
+
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_in_browser(lab, browser, name):
-    url, _ = lab
+    url, _, token = lab
     SHOTS.mkdir(parents=True, exist_ok=True)
     stem = Path(name).stem
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
     try:
-        _run_all(page, url, name)
-        code = _saved_outputs(page, url, name)
+        _run_all(page, url, name, token)
+        code = _saved_outputs(page, url, name, token)
         errors = [o for c in code for o in c.get("outputs", []) if o["output_type"] == "error"]
         assert not errors, f"{name}: error output {errors[0]['ename']}: {errors[0]['evalue']}"
         view, stats = _find_view(page)
