@@ -22,11 +22,14 @@ from scipy.spatial import cKDTree
 
 from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
+from .consistency import mirror_fit, part_consistency, pixel_order_handedness, predicted_error
 from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
 from .pointcloud import stride_subsample, voxel_down
 from .registration import (
     alignment_quality,
+    apply_depth_model,
     refine_icp,
+    refine_icp_depth,
     register,
     register_yaw_search,
     support_plane_model,
@@ -106,15 +109,29 @@ class _Reference:
     roi_radius_m: float
     roi_height_m: float
     housing_offset: np.ndarray  # base-frame horizontal offset of the shoulder-lift housing
+    plane_model: np.ndarray  # the mounting-surface annulus (base frame, z = 0) and normals
+    plane_normals: np.ndarray
+    parts: dict  # "base", "base_shoulder", "upper_arm_link": (points, normals), base frame
+    _with_plane: tuple | None = None
+
+    def with_plane(self):
+        """(points, normals, KD-tree) of the model plus the mounting surface (built once)."""
+        if self._with_plane is None:
+            M = np.vstack([self.model, self.plane_model])
+            self._with_plane = (M, np.vstack([self.normals, self.plane_normals]), cKDTree(M))
+        return self._with_plane
 
 
 @dataclass
 class _Fit:
     T_cam_base: np.ndarray
     roi_index: np.ndarray
-    fine: np.ndarray
+    fine: np.ndarray  # the final fit's scan points (depth-corrected when a correction applied)
     n_plane: int
     icp_reason: str = ""
+    depth: dict = field(default_factory=dict)  # the depth model's entries of the quality report
+    depth_model: tuple = (1.0, 0.0)  # (scale, offset m) applied to the cloud
+    pose_covariance: np.ndarray | None = None  # (6, 6) of the final fit (depth fit), if any
 
 
 def _failed(capture, cfg, reason, timing, **quality):
@@ -129,8 +146,12 @@ def _reference_model(capture, cfg) -> _Reference:
     model, normals = reference_cloud(robot, capture.joints_rad)
     rr, hh = roi_size(model, cfg.detection.roi_margin_m)
     off = robot.link_transforms(robot.reference_q(capture.joints_rad))["upper_arm_link"]
+    tm, tn = support_plane_model(cfg.registration.support_radius_m)
+    parts = {name: reference_cloud(robot, capture.joints_rad, links=links) for name, links in
+             (("base", ("base",)), ("base_shoulder", ("base", "shoulder_link")),
+              ("upper_arm_link", ("upper_arm_link",)))}
     return _Reference(robot, model, normals, cKDTree(model), rr, hh,
-                      np.array([off[0, 3], off[1, 3], 0.0]))
+                      np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts)
 
 
 def _rank_candidates(P, det, ref, cfg):
@@ -184,7 +205,8 @@ def _register(P, cands, housing, ref, cfg):
 
 def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     """ICP on the ROI points near the aligned model, then with the mounting surface: a
-    large, well-measured plane (base z = 0) that pins the two tilts and the height."""
+    large, well-measured plane (base z = 0) that pins the two tilts and the height; then
+    the depth model (see :func:`_depth_step`)."""
     rc = cfg.registration
     d, _ = ref.tree.query(transform_points(invert_transform(T_init), P[cand.roi_index]),
                           distance_upper_bound=rc.final_trim_m)
@@ -197,19 +219,55 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     plane_idx = np.zeros(0, np.int64)
     if rc.use_support_plane:
         plane_idx, _ = support_plane_points(P, planes, T, radius_m=rc.support_radius_m)
+    table = np.zeros((0, 3))
     if len(plane_idx) >= rc.min_support_points:
         table = P[plane_idx][stride_subsample(len(plane_idx), rc.support_max_points)]
-        tm, tn = support_plane_model(rc.support_radius_m)
-        icp = refine_icp(np.vstack([fine, table]), np.vstack([ref.model, tm]),
-                         np.vstack([ref.normals, tn]), T, schedule=rc.icp_final[-1:],
-                         max_points=len(fine) + len(table))
-        n_plane = len(table)
+        M, N, tree = ref.with_plane()
+        icp = refine_icp(np.vstack([fine, table]), M, N, T, schedule=rc.icp_final[-1:],
+                         tree=tree, max_points=len(fine) + len(table))
     else:
         icp = refine_icp(fine, ref.model, ref.normals, T, schedule=rc.icp_final[-1:],
                          tree=ref.tree, max_points=len(fine))
-        n_plane = 0
     reasons.append(icp.reason)
-    return _Fit(icp.T_cam_base, roi_idx, fine, n_plane, "; ".join(r for r in reasons if r))
+    fit = _Fit(icp.T_cam_base, roi_idx, fine, len(table), "; ".join(r for r in reasons if r))
+    return _depth_step(fit, table, ref, cfg)
+
+
+def _depth_step(fit, table, ref, cfg) -> _Fit:
+    """``depth_scale="auto"``: fit the depth scale (and offset) with the pose on the ROI and
+    the mounting surface; correct when the estimate differs from 1 (0 mm) by more than its
+    1-sigma. The quality report says what was estimated and whether it was applied."""
+    rc = cfg.registration
+    if rc.depth_scale == "fixed":
+        fit.depth = {"depth_correction": "none (depth_scale fixed)"}
+        return fit
+    if rc.depth_scale != "auto":  # applied to the cloud before detection
+        fit.depth_model = (float(rc.depth_scale), rc.depth_offset_m)
+        fit.depth = {"depth_correction": f"given: scale {float(rc.depth_scale):g}, offset "
+                                         f"{1000 * rc.depth_offset_m:g} mm"}
+        return fit
+    M, N, tree = ref.with_plane() if len(table) else (ref.model, ref.normals, ref.tree)
+    dfit = refine_icp_depth(np.vstack([fit.fine, table]), M, N, fit.T_cam_base, tree=tree,
+                            fit_offset=rc.fit_depth_offset, schedule=rc.depth_schedule,
+                            max_points=rc.depth_max_points)
+    fit.pose_covariance = dfit.pose_covariance
+    fit.depth = {"depth_scale": round(dfit.scale, 5), "depth_scale_sigma": round(dfit.scale_sigma, 5),
+                 "depth_offset_mm": round(1000 * dfit.offset_m, 2),
+                 "depth_offset_sigma_mm": round(1000 * dfit.offset_sigma_m, 2)}
+    if not dfit.ok:
+        fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
+        return fit
+    significant = abs(dfit.scale - 1.0) > dfit.scale_sigma or (
+        rc.fit_depth_offset and abs(dfit.offset_m) > dfit.offset_sigma_m)
+    if not significant:
+        fit.depth["depth_correction"] = "not applied (within its uncertainty of 1 / 0 mm)"
+        return fit
+    fit.depth["depth_correction"] = (f"applied: scale {dfit.scale:.4f}, offset "
+                                     f"{1000 * dfit.offset_m:.1f} mm")
+    fit.T_cam_base = dfit.T_cam_base
+    fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
+    fit.depth_model = (dfit.scale, dfit.offset_m)
+    return fit
 
 
 def _score(fit, ref, cfg):
@@ -242,6 +300,29 @@ def _constraint_gates(P, reg, cand, fit, det, cands, housing, ref, cfg):
             q["reported"] = cfg.registration.method
         reasons.append(f"reporting the better-fitting answer ({q['reported']})")
     return reg, cand, fit, [r for r in reasons if r], q
+
+
+def _consistency(capture, fit, X, ref, cfg):
+    """Evidence that the cloud or the joint state is not what the pipeline assumed: a
+    mirrored cloud, parts that disagree with θ1/θ2, an implausible camera pose.
+    Returns (gate reasons, quality entries)."""
+    g = cfg.gates
+    parts = part_consistency(fit.fine, ref.parts, fit.T_cam_base, max_points=g.check_max_points)
+    s_model, s_mirror = mirror_fit(fit.fine, fit.T_cam_base[:3, 3], fit.T_cam_base[:3, 2],
+                                   ref.model, ref.normals, fit.T_cam_base,
+                                   max_points=g.check_max_points)
+    handed, _ = pixel_order_handedness(capture.points_cam)
+    pred = (predicted_error(fit.pose_covariance, X, capture.mode, capture.T_base_flange())
+            if fit.pose_covariance is not None else None)
+    q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
+         "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
+         **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
+    reasons = [gates.gate_mirror(s_model, s_mirror, handed, g), *gates.gate_parts(parts, g),
+               gates.gate_camera_pose(capture.mode, X, g)]
+    if pred is not None:
+        q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
+        reasons.append(gates.gate_predicted_error(pred, g))
+    return reasons, q
 
 
 def _quality_report(reg, cand, fit, det, ref, cfg, extra_reasons, extra_q):
@@ -280,6 +361,9 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     timing, t0 = {}, time.perf_counter()
     sub = stride_subsample(len(capture.points_cam), cfg.detection.max_cloud_points)
     P = capture.points_cam[sub] if len(sub) < len(capture.points_cam) else capture.points_cam
+    if cfg.registration.depth_scale not in ("auto", "fixed"):  # a known depth model
+        P = apply_depth_model(P, float(cfg.registration.depth_scale),
+                              cfg.registration.depth_offset_m)
     ref = _reference_model(capture, cfg)
     timing["model"] = time.perf_counter() - t0
     t = time.perf_counter()
@@ -304,16 +388,23 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     if cfg.registration.method != "yaw-search":
         reg, cand, fit, reasons, extra_q = _constraint_gates(P, reg, cand, fit, det, cands,
                                                              housing, ref, cfg)
-    quality = _quality_report(reg, cand, fit, det, ref, cfg, reasons, extra_q)
-    quality["n_points_used"] = int(len(P))
-    timing["refine"] = time.perf_counter() - t
-    timing["total"] = time.perf_counter() - t0
     X = hand_eye_from_base_pose(capture.mode, fit.T_cam_base, capture.T_base_flange())
+    timing["refine"] = time.perf_counter() - t
+    t = time.perf_counter()
+    more, more_q = _consistency(capture, fit, X, ref, cfg)
+    timing["checks"] = time.perf_counter() - t
+    quality = _quality_report(reg, cand, fit, det, ref, cfg, reasons + more,
+                              {**extra_q, **more_q})
+    quality.update(fit.depth, n_points_used=int(len(P)))
+    timing["total"] = time.perf_counter() - t0
     gt = capture.ground_truth
     error = transform_errors(X, gt[next(iter(gt))]) if gt else None
+    depth = {"scale": fit.depth_model[0], "offset_m": fit.depth_model[1],
+             "estimated": cfg.registration.depth_scale == "auto"}
     return CalibrationResult(capture.mode, X, fit.T_cam_base, quality, timing, error,
                              sub[fit.roi_index], config=cfg.to_dict(),
-                             extra={"simulated": bool(capture.meta.get("simulated", False))})
+                             extra={"simulated": bool(capture.meta.get("simulated", False)),
+                                    "depth_model": depth})
 
 
 def calibrate(captures, config: CalibrationConfig | None = None,

@@ -63,7 +63,7 @@ class RegistrationConfig:
     #: ... of which the learned matcher tries this many
     learned_candidates: int = 3
     #: the ROI is registered on an even stride of at most this many points
-    max_roi_points: int = 60000
+    max_roi_points: int = 200_000
     #: final refinement: scan points within this distance of the aligned model
     final_trim_m: float = 0.01
     final_voxel_m: float = 0.002
@@ -76,6 +76,16 @@ class RegistrationConfig:
     min_support_points: int = 200
     #: inlier distance of the reported fitness / overlap / RMSE
     quality_inlier_m: float = 0.005
+    #: the camera's depth model z' = s z + o: "auto" estimates s (and o, with
+    #: fit_depth_offset) against the base geometry and corrects the cloud when the estimate
+    #: differs from 1 (0 mm) by more than its 1-sigma; "fixed" assumes a perfect camera; a
+    #: number is a known scale s (with depth_offset_m as o), applied before anything else
+    depth_scale: str | float = "auto"
+    fit_depth_offset: bool = True
+    depth_offset_m: float = 0.0
+    #: the depth fit's ICP (max correspondence distance m, iterations) and point budget
+    depth_schedule: tuple = ((0.004, 10), (0.003, 15))
+    depth_max_points: int = 8000
     device: str = "cpu"
 
 
@@ -97,6 +107,26 @@ class GateConfig:
     #: report the better fit (the result stays flagged)
     fallback: bool = True
     max_base_distance_m: float = 1.15
+    #: consistency checks (lrbo_lib.consistency) run on at most this many fit points
+    check_max_points: int = 2000
+    #: a mirrored (left-handed) cloud: the mirrored model scores at least this share of the
+    #: model's score (clean simulated captures: at most 0.36; mirrored: above 1.0), or an
+    #: organised cloud's pixel order runs right to left on more than max_reversed_order
+    mirror_score_ratio: float = 0.8
+    max_reversed_order: float = 0.9
+    #: part consistency: the base link's bolt pattern prefers another yaw by at least this
+    #: (with at least base_yaw_min_gain more of its points fitted), or the upper arm alone /
+    #: the base and shoulder alone turn by more than max_part_rotation_deg
+    max_base_yaw_deg: float = 6.0
+    base_yaw_min_gain: float = 0.02
+    max_part_rotation_deg: float = 5.0
+    #: plausible camera poses: eye-in-hand |t(T_flange_cam)| at most this; eye-to-hand: on
+    #: the robot's side of its mounting surface, outside the base, within this range
+    max_flange_cam_m: float = 0.3
+    max_camera_range_m: float = 3.0
+    #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto)
+    max_predicted_rotation_deg: float = 0.3
+    max_predicted_translation_mm: float = 2.0
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
@@ -142,6 +172,11 @@ class CalibrationConfig:
         if self.detection.detector not in DETECTORS:
             raise ValueError(f"unknown detector {self.detection.detector!r}; "
                              f"choose from {', '.join(DETECTORS)}")
+        ds = self.registration.depth_scale
+        if not (ds in ("auto", "fixed") or (isinstance(ds, (int, float))
+                                            and not isinstance(ds, bool) and 0.5 < ds < 2.0)):
+            raise ValueError(f"depth_scale must be 'auto', 'fixed' or a number in (0.5, 2), "
+                             f"got {ds!r}")
         for stage in (self.detection, self.registration):
             if stage.device not in DEVICES:
                 raise ValueError(f"unknown device {stage.device!r}; "

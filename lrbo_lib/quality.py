@@ -14,7 +14,8 @@ from .transforms import rotation_error_deg
 
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
-           "gate_spread", "gate_robust_mean", "verdict"]
+           "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_camera_pose",
+           "gate_predicted_error", "verdict"]
 
 
 def gate_roi_points(n_points: int, cfg: GateConfig) -> str:
@@ -93,6 +94,67 @@ def gate_robust_mean(weights, n_good: int) -> str:
     """The robust SE(3) mean must keep most of the trusted captures."""
     if np.sum(np.asarray(weights) > 0.5) < max(1, n_good // 2 + (n_good > 1)):
         return "robust mean rejected most captures"
+    return ""
+
+
+def gate_mirror(model_score: float, mirror_score: float, pixel_order_reversed: float,
+                cfg: GateConfig) -> str:
+    """A mirrored (left-handed) cloud: the mirror image of the model fits about as well or
+    better, or an organised cloud's pixel order runs right to left."""
+    if pixel_order_reversed > cfg.max_reversed_order:  # NaN (not organised) never trips
+        return (f"the cloud looks mirrored (left-handed): along its image rows x/z decreases "
+                f"for {100 * pixel_order_reversed:.0f}% of neighbours; lrbo expects the OpenCV "
+                "convention (x right, y down, z forward)")
+    if not mirror_score < cfg.mirror_score_ratio * model_score:
+        return (f"the cloud may be mirrored (left-handed): the mirror image of the robot fits "
+                f"as well ({mirror_score:.2f} vs {model_score:.2f}); check the camera's axes")
+    return ""
+
+
+def gate_parts(parts: dict, cfg: GateConfig) -> list:
+    """The base alone and the upper arm alone must agree with the whole model's pose (posed
+    with the capture's θ1, θ2). See :func:`lrbo_lib.consistency.part_consistency`."""
+    out = []
+    yaw, gain = parts.get("base_yaw_deg", np.nan), parts.get("base_yaw_gain", np.nan)
+    if abs(yaw) >= cfg.max_base_yaw_deg and gain >= cfg.base_yaw_min_gain:
+        out.append(f"the base's own features fit {yaw:+.0f} deg about its axis away from the "
+                   "pose the joints give: θ1 in joints_rad does not belong to this cloud?")
+    for key, part in (("arm_rotation_deg", "upper arm"), ("base_rotation_deg",
+                                                         "base and shoulder")):
+        rot = parts.get(key, np.nan)
+        if rot > cfg.max_part_rotation_deg:
+            out.append(f"the {part} alone fits {rot:.0f} deg away from the whole model: the "
+                       "joint state (θ1, θ2) does not belong to this cloud?")
+    return out
+
+
+def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
+    """A plausible camera: eye-in-hand, near the flange; eye-to-hand, on the robot's side of
+    its mounting surface, outside the base, within the scanner's range."""
+    t = np.asarray(X, dtype=np.float64)[:3, 3]
+    if mode == "eye-in-hand":
+        if np.linalg.norm(t) > cfg.max_flange_cam_m:
+            return (f"camera {np.linalg.norm(t):.2f} m from the flange (> "
+                    f"{cfg.max_flange_cam_m} m): not a plausible eye-in-hand mounting")
+        return ""
+    if t[2] <= 0:
+        return (f"camera {-t[2]:.2f} m below the robot's mounting surface: it could not see "
+                "the base from there")
+    if np.hypot(t[0], t[1]) < 0.1 and t[2] < 0.25:
+        return "camera inside the robot's base: implausible"
+    if np.linalg.norm(t) > cfg.max_camera_range_m:
+        return (f"camera {np.linalg.norm(t):.1f} m from the base (> {cfg.max_camera_range_m} "
+                "m): beyond a 3D camera's range")
+    return ""
+
+
+def gate_predicted_error(predicted: dict, cfg: GateConfig) -> str:
+    """The final fit's own 1-sigma error prediction for X (from its covariance) must stay
+    below ``max_predicted_rotation_deg`` / ``max_predicted_translation_mm``."""
+    r, t = predicted.get("rotation_deg", np.inf), predicted.get("translation_mm", np.inf)
+    if not (r <= cfg.max_predicted_rotation_deg and t <= cfg.max_predicted_translation_mm):
+        return (f"predicted error of X too large ({r:.2f} deg / {t:.1f} mm, 1 sigma; limits "
+                f"{cfg.max_predicted_rotation_deg} deg / {cfg.max_predicted_translation_mm} mm)")
     return ""
 
 

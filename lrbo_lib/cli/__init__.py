@@ -29,6 +29,7 @@ import numpy as np
 __all__ = ["main", "build_parser", "json_safe", "json_dumps"]
 
 from ..jsonio import json_dumps, json_safe  # noqa: E402  (re-exported)
+from .options import config_from_args as _config  # noqa: E402
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT, EXIT_UNTRUSTED = 0, 1, 2, 3
 MODES = ("eye-in-hand", "eye-to-hand")
@@ -95,17 +96,6 @@ def cmd_simulate(args) -> int:
 
 
 # --------------------------------------------------------------- calibrate
-def _config(args):
-    """The configuration of ``calibrate``: --config FILE (YAML/JSON, or an earlier result),
-    then --method / --detector / --device when given on the command line."""
-    from ..config import CalibrationConfig
-
-    cfg = CalibrationConfig.from_yaml(args.config) if args.config else CalibrationConfig()
-    over = {k: v for k, v in (("method", args.method), ("detector", args.detector),
-                              ("device", args.device)) if v is not None}
-    return cfg.replace(**over) if over else cfg
-
-
 def _run_calibration(folders, config):
     from ..calibration import calibrate
     from ..capture import load_captures
@@ -169,6 +159,13 @@ def _print_summary(captures, result, method) -> None:
     nums = [f"{label} {_fmt(q[k], nd)}" for k, label, nd in _QUALITY_KEYS if k in q]
     if nums:
         print("  " + ", ".join(nums))
+    if "depth_scale" in q:
+        print(f"  depth model z' = s z + o: s = {_fmt(q['depth_scale'], 4)} +- "
+              f"{_fmt(q['depth_scale_sigma'], 4)}, o = {_fmt(q['depth_offset_mm'], 1)} +- "
+              f"{_fmt(q['depth_offset_sigma_mm'], 1)} mm (1 sigma); correction "
+              f"{q.get('depth_correction', '')}")
+    elif q.get("depth_correction"):
+        print(f"  depth model: {q['depth_correction']}")
     for pc in result.extra.get("per_capture", []):
         err = pc.get("error") or {}
         e = (f", error {_fmt(err.get('rotation_deg'))} deg / "
@@ -324,6 +321,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--device", choices=DEVICES, default=None,
                    help="where the networks run (default cpu: NumPy, no torch import; "
                         "cuda/auto need torch)")
+    c.add_argument("--depth-scale", default=None, metavar="auto|fixed|S[,OFFSET_MM]|result.json",
+                   help="the camera's depth model z' = S z + offset (default auto: estimated "
+                        "against the base and corrected when significant; fixed: none; a "
+                        "number, or an earlier result.json's estimate, is applied as known)")
     c.set_defaults(func=cmd_calibrate)
 
     d = sub.add_parser("demo", help="simulate and calibrate both modes (SIMULATED)")

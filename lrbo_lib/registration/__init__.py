@@ -8,7 +8,9 @@ Methods (all return :class:`RegistrationResult`, each sets ``ok`` and ``reason``
   FPFH-attention matcher + RANSAC + ICP;
 * the classical baselines (:mod:`.baselines`): FPFH + RANSAC + ICP, FGR (+ ICP), ICP;
 * :func:`refine_icp` (:mod:`.icp`), lrbo's point-to-plane ICP, and the mounting-surface
-  helpers used by the final refinement.
+  helpers used by the final refinement;
+* :func:`refine_icp_depth` (:mod:`.depth`): the same ICP with the camera's depth scale and
+  offset as unknowns, against the known base geometry.
 
 :func:`register` runs one method on an isolated scan/model pair by name
 (:data:`PAIR_METHODS`; the pipeline-level names, ``yaw-search`` etc., are
@@ -22,12 +24,13 @@ from __future__ import annotations
 import numpy as np
 
 from .baselines import register_fgr_fpfh, register_fpfh_ransac, register_icp_centroid
+from .depth import DepthFit, apply_depth_model, refine_icp_depth
 from .icp import IcpResult, refine_icp, support_plane_model, support_plane_points
 from .learned import register_learned
 from .result import RegistrationResult, alignment_quality, coverage_score
 from .yaw_search import register_yaw_search
 
-__all__ = ["register", "PAIR_METHODS", "RegistrationResult", "IcpResult", "alignment_quality",
+__all__ = ["register", "PAIR_METHODS", "DepthFit", "apply_depth_model", "refine_icp_depth", "RegistrationResult", "IcpResult", "alignment_quality",
            "coverage_score", "refine_icp", "support_plane_points", "support_plane_model",
            "register_yaw_search", "register_learned", "register_fpfh_ransac",
            "register_fgr_fpfh", "register_icp_centroid"]

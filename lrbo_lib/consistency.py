@@ -1,0 +1,136 @@
+"""Consistency checks of a finished fit: evidence that the cloud or the joint state is
+not what the pipeline assumed. Each returns numbers; the verdicts are gates in
+:mod:`lrbo_lib.quality`.
+
+* :func:`pixel_order_handedness`: in an organised cloud (points in pixel order, as cameras
+  write them) x / z grows along each image row in the OpenCV convention; a mirrored
+  (left-handed) cloud reverses it.
+* :func:`mirror_fit`: the mirror image of the posed model, registered like the model; a
+  mirrored cloud fits the mirrored model better.
+* :func:`part_consistency`: the base alone and the upper arm alone, refined from the whole
+  model's pose; their disagreement means the joints (θ1, θ2) do not belong to the cloud.
+* :func:`predicted_error`: the 1-sigma error of X from the final fit's covariance.
+
+All points are metres; ``points_cam`` in the camera frame, models in the base frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .pointcloud import downsample_with_normals, stride_subsample
+from .registration import coverage_score, refine_icp, register_yaw_search
+from .transforms import invert_transform, rotation_error_deg, rotation_z, transform_points
+
+__all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "predicted_error"]
+
+
+def pixel_order_handedness(points_cam, min_pairs: int = 2000) -> tuple[float, int]:
+    """(share of same-row neighbours whose x / z DEcreases, number of such pairs).
+
+    Consecutive points of an organised cloud lie on one image row (same y / z) one pixel
+    apart. Near 0: right-handed OpenCV order; near 1: mirrored; NaN when the cloud is not
+    organised (fewer than ``min_pairs`` same-row neighbour pairs)."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    P = P[: 400_000]  # plenty of rows
+    z = P[:, 2]
+    ok = z > 0
+    u, v = np.where(ok, P[:, 0] / np.where(ok, z, 1), np.nan), np.where(ok, P[:, 1] / np.where(ok, z, 1), np.nan)
+    du, dv = np.diff(u), np.diff(v)
+    finite = np.isfinite(du) & np.isfinite(dv) & (du != 0)
+    if finite.sum() < min_pairs:
+        return float("nan"), 0
+    pitch = float(np.median(np.abs(du[finite])))
+    same = finite & (np.abs(dv) < 0.05 * pitch) & (np.abs(du) < 3 * pitch)
+    n = int(same.sum())
+    if n < min_pairs or n < 0.3 * len(du):
+        return float("nan"), n
+    return float(np.mean(du[same] < 0)), n
+
+
+def mirror_fit(points_cam, centre_cam, normal_cam, model_base, normals_base, T_cam_base, *,
+               tol_m: float = 0.005, voxel_m: float = 0.004,
+               max_points: int = 2500) -> tuple[float, float]:
+    """(score of the model at ``T_cam_base``, best score of the mirrored model).
+
+    The mirror image reflects the posed model through its base-frame x-z plane (any mirror
+    plane gives the same shape up to a rotation, which the yaw search finds). Scores are
+    fitness x coverage at ``tol_m`` after ICP, on at most ``max_points`` scan points and the
+    models voxel-filtered at ``voxel_m``."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    P = P[stride_subsample(len(P), max_points)]
+    model_base, normals_base = downsample_with_normals(model_base, normals_base, voxel_m)
+    flip = np.array([1.0, -1.0, 1.0])
+    mm, mn = model_base * flip, normals_base * flip
+    res = register_yaw_search([(P, centre_cam, normal_cam)], mm, mn, n_refine=1)
+    tree_o, tree_m = cKDTree(model_base), cKDTree(mm)
+
+    def score(T, M, N, tree):
+        Tbc = invert_transform(T)
+        return coverage_score(transform_points(Tbc, P), M, N, Tbc[:3, 3], tree, tol_m)[0]
+
+    return score(T_cam_base, model_base, normals_base, tree_o), score(res.T_cam_base, mm, mn,
+                                                                      tree_m)
+
+
+def _yaw_about_base(T_a, T_b) -> float:
+    """Signed rotation (deg) about the base z axis from pose T_a to pose T_b."""
+    R = T_a[:3, :3].T @ T_b[:3, :3]
+    return float(np.degrees(np.arctan2(R[1, 0], R[0, 0])))
+
+
+def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: float = 40.0,
+                     yaw_step_deg: float = 2.0, tol_m: float = 0.006,
+                     max_points: int = 2000) -> dict:
+    """How far the base alone and the upper arm alone want to move from ``T_cam_base``.
+
+    ``parts``: {"base", "base_shoulder", "upper_arm_link"}: (points, normals) of the posed
+    reference model's parts (base frame). Returns ``base_yaw_deg`` (the base link's best
+    yaw offset about its axis, searched within +-``yaw_range_deg``; the UR5e base repeats
+    every 90 deg, so offsets of multiples of 90 deg cannot be seen), ``base_yaw_gain``
+    (its fitness gain over offset 0), and ``arm_rotation_deg`` / ``base_rotation_deg``
+    (how far an ICP of the upper arm alone / of the base and shoulder alone turns away)."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    Tbc = invert_transform(T_cam_base)
+    Pb = transform_points(Tbc, P)
+    base_pts = P[(Pb[:, 2] > 0.005) & (Pb[:, 2] < float(parts["base"][0][:, 2].max()))]
+    base_pts = base_pts[stride_subsample(len(base_pts), max_points)]
+    out = {"base_yaw_deg": float("nan"), "base_yaw_gain": float("nan"),
+           "arm_rotation_deg": float("nan"), "base_rotation_deg": float("nan")}
+    bm, _ = parts["base"]
+    low = transform_points(Tbc, base_pts)
+    if len(low) >= 100:
+        tree = cKDTree(bm)
+        yaws = np.arange(-yaw_range_deg, yaw_range_deg + 1e-9, yaw_step_deg)
+        fit = [np.mean(tree.query(transform_points(rotation_z(np.radians(-y)), low),
+                                  distance_upper_bound=tol_m)[0] < np.inf) for y in yaws]
+        k = int(np.argmax(fit))
+        out["base_yaw_deg"] = float(yaws[k])
+        out["base_yaw_gain"] = float(fit[k] - fit[len(yaws) // 2])
+    for key, name, sel in (("arm_rotation_deg", "upper_arm_link", Pb[:, 2] > 0.2),
+                           ("base_rotation_deg", "base_shoulder", Pb[:, 2] < 0.25)):
+        M, N = parts[name]
+        if sel.sum() >= 100:
+            icp = refine_icp(P[sel], M, N, T_cam_base, schedule=((0.02, 12), (0.008, 12)),
+                             max_points=max_points // 2)
+            if icp.ok:
+                out[key] = float(rotation_error_deg(icp.T_cam_base, T_cam_base))
+    return out
+
+
+def predicted_error(pose_covariance, X, mode: str, T_base_flange=None) -> dict:
+    """1-sigma error of X from the covariance (6, 6) of the final pose update [rotation
+    (rad), translation (m)], applied on the left of T_base_cam (the fit's convention).
+
+    X's rotation error is the update's rotation; its translation error is the camera
+    position's: dt = w x t_base_cam + v (the lever arm of the rotation)."""
+    C = np.asarray(pose_covariance, dtype=np.float64)
+    if not np.all(np.isfinite(C)):
+        return {"rotation_deg": float("inf"), "translation_mm": float("inf")}
+    T_base_cam = X if mode == "eye-to-hand" else np.asarray(T_base_flange) @ X
+    t = T_base_cam[:3, 3]
+    skew = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+    J = np.hstack([-skew, np.eye(3)])  # dt = -[t]x w + v
+    return {"rotation_deg": float(np.degrees(np.sqrt(np.trace(C[:3, :3])))),
+            "translation_mm": float(1000 * np.sqrt(np.trace(J @ C @ J.T)))}

@@ -1,0 +1,144 @@
+"""Depth-scale (and depth-offset) estimation against the known base geometry.
+
+Structured-light and stereo cameras often measure depth with a systematic error
+``z' = s z + o`` (scale ``s`` 1-3% off is common in low-cost sensors). A point is measured
+along its pixel's ray, ``p' = d z'`` with ``d = p / z`` (unit z), so the true point is
+
+    p = d (z' - o) / s = alpha p' + beta d,    alpha = 1 / s,  beta = -o / s,
+
+which is linear in (alpha, beta). The robot base is a calibration object of known size:
+:func:`refine_icp_depth` runs lrbo's point-to-plane Gauss-Newton ICP with alpha (and
+optionally beta) as extra unknowns next to the 6-DOF pose, on the ROI and the mounting
+surface. The scale is observable through the model's size (0.65 m tall with the upper arm)
+and the plane; the offset only through the depth spread across the object, so it is off
+by default.
+
+The 1-sigma of the estimate comes from the Gauss-Newton covariance, inflated by
+:data:`SIGMA_INFLATION` for the spatially correlated depth noise (which the independent-
+residual model ignores), chosen so that on clean simulated captures |s - 1| stays within
+about 2 sigma.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from ..pointcloud import stride_subsample
+from ..transforms import invert_transform, make_transform, transform_points
+
+__all__ = ["DepthFit", "refine_icp_depth", "apply_depth_model", "SIGMA_INFLATION"]
+
+#: the Gauss-Newton 1-sigma is multiplied by this (correlated depth noise; see the docstring)
+SIGMA_INFLATION = 3.0
+
+
+@dataclass
+class DepthFit:
+    """Outcome of :func:`refine_icp_depth`: the pose for the corrected cloud and the model.
+
+    T_cam_base : (4, 4) pose in the corrected (metric) camera frame
+    scale, scale_sigma : s and its 1-sigma; offset_m, offset_sigma_m : o and its 1-sigma
+        (0 and 0 when the offset was not fitted)
+    ok, reason : False when the fit ran out of correspondences or is degenerate
+    pose_covariance : (6, 6) covariance of the pose update [rotation (rad), translation (m)]
+        in the base frame (inflated like the sigmas)
+    """
+
+    T_cam_base: np.ndarray
+    scale: float
+    scale_sigma: float
+    offset_m: float
+    offset_sigma_m: float
+    ok: bool
+    reason: str
+    pose_covariance: np.ndarray
+    n_matches: int
+
+
+def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> np.ndarray:
+    """Undo ``z' = scale * z + offset`` on measured camera-frame points (N, 3): a new array.
+
+    Points are moved along their rays (the camera centre stays fixed)."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    if scale <= 0 or not np.isfinite(scale) or not np.isfinite(offset_m):
+        raise ValueError(f"depth scale must be a finite number > 0 (got {scale}, offset "
+                         f"{offset_m})")
+    if offset_m == 0.0:
+        return P / scale
+    z = P[:, 2:3]
+    return P * ((z - offset_m) / (scale * z))
+
+
+def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
+                     schedule=((0.006, 20), (0.003, 30)), fit_offset: bool = False,
+                     tree: cKDTree | None = None, max_points: int = 12000) -> DepthFit:
+    """Point-to-plane ICP over (pose, depth scale[, depth offset]).
+
+    ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
+    that already aligns them well (the 6-DOF ICP's answer). Returns a :class:`DepthFit`.
+    """
+    src = np.asarray(points_cam, dtype=np.float64)
+    src = src[stride_subsample(len(src), max_points)]
+    if len(src) < 50 or np.any(src[:, 2] <= 0):
+        return DepthFit(np.asarray(T_cam_base_init, float), 1.0, np.inf, 0.0, np.inf, False,
+                        "depth fit: needs >= 50 points in front of the camera (z > 0)",
+                        np.full((6, 6), np.inf), len(src))
+    d = src / src[:, 2:3]
+    tree = tree or cKDTree(model_base)
+    T = invert_transform(T_cam_base_init)  # T_base_cam
+    alpha, beta = 1.0, 0.0
+    n_par = 8 if fit_offset else 7
+    H = np.eye(n_par)
+    n_match, dist = 0, schedule[-1][0]
+    for dist, iters in schedule:
+        for _ in range(iters):
+            c = alpha * src + beta * d
+            p = transform_points(T, c)
+            dd, j = tree.query(p, distance_upper_bound=dist)
+            ok = np.isfinite(dd)
+            n_match = int(ok.sum())
+            if n_match < 3 * n_par:
+                return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf,
+                                False, f"depth fit: only {n_match} matches within "
+                                f"{1000 * dist:.0f} mm", np.full((6, 6), np.inf), n_match)
+            p, q, n = p[ok], model_base[j[ok]], normals_base[j[ok]]
+            r = np.einsum("ij,ij->i", p - q, n)
+            w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
+            cols = [np.cross(p, n), n, np.einsum("ij,ij->i", src[ok] @ T[:3, :3].T, n)[:, None]]
+            if fit_offset:
+                cols.append(np.einsum("ij,ij->i", d[ok] @ T[:3, :3].T, n)[:, None])
+            J = np.hstack(cols)
+            H = (J * w[:, None]).T @ J + 1e-9 * np.eye(n_par)
+            x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
+            T = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]) @ T
+            alpha += x[6]
+            if fit_offset:
+                beta += x[7]
+            if np.linalg.norm(x[:6]) < 1e-7 and abs(x[6]) < 1e-7:
+                break
+    # covariance at the solution: robust residual variance x (J^T W J)^-1
+    c = alpha * src + beta * d
+    p = transform_points(T, c)
+    dd, j = tree.query(p, distance_upper_bound=dist)
+    ok = np.isfinite(dd)
+    r = np.einsum("ij,ij->i", p[ok] - model_base[j[ok]], normals_base[j[ok]])
+    w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2
+    dof = max(float(w.sum()) - n_par, 1.0)
+    var = float((w * r ** 2).sum() / dof)
+    try:
+        cov = np.linalg.inv(H) * var * SIGMA_INFLATION ** 2
+    except np.linalg.LinAlgError:
+        return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf, False,
+                        "depth fit: degenerate geometry", np.full((6, 6), np.inf), n_match)
+    s = 1.0 / alpha
+    s_sigma = float(np.sqrt(cov[6, 6])) / alpha ** 2  # ds = -dalpha / alpha^2
+    o = -beta / alpha
+    o_sigma = float(np.sqrt(cov[7, 7]) / alpha) if fit_offset else 0.0
+    good = np.isfinite(s_sigma) and 0.8 < s < 1.25
+    return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
+                    "" if good else f"depth fit: implausible scale {s:.3f}", cov[:6, :6],
+                    int(ok.sum()))
