@@ -172,9 +172,20 @@ def _run_all(page, url, name, token):
         }""", timeout=RUN_TIMEOUT_S * 1000, polling=1000)
 
 
-def _saved_outputs(page, url, name, token):
+def _ran(nb) -> list | None:
+    """The code cells of notebook JSON ``nb`` if every one has an execution count."""
+    code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+    return code if code and all(c.get("execution_count") for c in code) else None
+
+
+def _saved_outputs(page, url, name, token, root):
     """Save the notebook and read it back through the contents API (retrying the save:
-    a key press can land in a 3D view's iframe instead of the notebook)."""
+    a key press can land in a 3D view's iframe instead of the notebook).
+
+    The API is read only once the save has finished on disk (no intermediate ``.~NAME``
+    file, the file parses and has every execution count): jupyter_server takes an
+    intermediate file seen by a concurrent read for a failed write and "recovers" it,
+    renaming the notebook to NAME.invalid under the running save."""
     for attempt in range(4):
         save = page.locator(".jp-NotebookPanel-toolbar [data-command='docmanager:save']")
         if save.count():
@@ -184,15 +195,16 @@ def _saved_outputs(page, url, name, token):
             page.keyboard.press("Control+s")
         deadline = time.time() + 15
         while time.time() < deadline:
-            try:  # a read while the server is still writing the file can fail (400)
-                nb = _get_json(f"{url}/api/contents/{name}?content=1", token)["content"]
-            except (OSError, ValueError):
-                time.sleep(0.5)
-                continue
-            code = [c for c in nb["cells"] if c["cell_type"] == "code"]
-            if code and all(c.get("execution_count") for c in code):
-                return code
             time.sleep(0.5)
+            try:
+                if (root / f".~{name}").exists() or not _ran(json.loads((root / name).read_text())):
+                    continue
+                nb = _get_json(f"{url}/api/contents/{name}?content=1", token)["content"]
+            except (OSError, ValueError):  # a file being written, or a 400 from the server
+                continue
+            code = _ran(nb)
+            if code:
+                return code
     raise AssertionError(f"{name}: saved notebook lacks execution counts after 4 saves")
 
 
@@ -233,13 +245,13 @@ def test_server_requires_the_token(lab):
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebook_in_browser(lab, browser, name):
-    url, _, token = lab
+    url, root, token = lab
     SHOTS.mkdir(parents=True, exist_ok=True)
     stem = Path(name).stem
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
     try:
         _run_all(page, url, name, token)
-        code = _saved_outputs(page, url, name, token)
+        code = _saved_outputs(page, url, name, token, root)
         errors = [o for c in code for o in c.get("outputs", []) if o["output_type"] == "error"]
         assert not errors, f"{name}: error output {errors[0]['ename']}: {errors[0]['evalue']}"
         view, stats = _find_view(page)
