@@ -70,7 +70,7 @@ class Capture:
 
     Attributes
     ----------
-    points_cam : (N, 3) float64, metres, camera frame
+    points_cam : (N, 3) float64, metres, camera frame (OpenCV: most points at z > 0)
     robot : str
         Robot name known to :func:`lrbo_lib.robots.get_robot`, e.g. ``"ur5e"``.
     mode : str
@@ -78,7 +78,8 @@ class Capture:
     joints_rad : (6,) float64, radians
     tcp_pose : (6,) float64 or None
         ``[x, y, z, rx, ry, rz]`` (metres, rotation vector): the flange pose in the base
-        frame as the UR controller reports it with zero TCP offset. Authoritative over FK.
+        frame as the UR controller reports it with zero TCP offset. Authoritative over FK,
+        and checked against it on construction (:func:`check_tcp_pose`).
     ground_truth : dict or None
         ``{"T_flange_cam": (4, 4)}`` (eye-in-hand) or ``{"T_base_cam": (4, 4)}``
         (eye-to-hand), float64, metres.
