@@ -407,6 +407,28 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
                                     "depth_model": depth})
 
 
+def _other_mode_hint(captures, results, spread_deg, spread_mm, cfg) -> str:
+    """When the captures disagree but would agree under the other mode (a moving camera
+    labelled eye-to-hand, or a fixed one labelled eye-in-hand), say so."""
+    if not gates.gate_spread(spread_deg, spread_mm, cfg.gates):
+        return ""
+    mode = captures[0].mode
+    other = "eye-to-hand" if mode == "eye-in-hand" else "eye-in-hand"
+    alt = [hand_eye_from_base_pose(other, r.T_cam_base, c.T_base_flange())
+           for c, r in zip(captures, results) if r.ok]
+    if len(alt) < 2:
+        return ""
+    M, _ = mean_transform(alt)
+    e = [transform_errors(X, M) for X in alt]
+    r_alt = float(np.median([x["rotation_deg"] for x in e]))
+    t_alt = float(np.median([x["translation_mm"] for x in e]))
+    if gates.gate_spread(r_alt, t_alt, cfg.gates) or t_alt > spread_mm / 3:
+        return ""
+    return (f"the captures agree as {other} (spread {r_alt:.2f} deg / {t_alt:.1f} mm): is the "
+            f"mode wrong (a {'moving' if other == 'eye-in-hand' else 'fixed'} camera "
+            f"labelled {mode})?")
+
+
 def calibrate(captures, config: CalibrationConfig | None = None,
               progress: bool = False) -> CalibrationResult:
     """Calibrate from one or several captures of the same mode.
@@ -447,7 +469,8 @@ def calibrate(captures, config: CalibrationConfig | None = None,
     spread_r = float(np.median([s["rotation_deg"] for s in spread]))
     spread_t = float(np.median([s["translation_mm"] for s in spread]))
     ok, reason = gates.verdict([gates.gate_spread(spread_r, spread_t, cfg.gates),
-                                gates.gate_robust_mean(w, len(good))])
+                                gates.gate_robust_mean(w, len(good)),
+                                _other_mode_hint(captures, results, spread_r, spread_t, cfg)])
     q = {"ok": ok, "reason": reason, "n_used": len(good), "n_captures": len(results),
          "weights": [round(float(v), 3) for v in w],
          "spread_rotation_deg": round(spread_r, 4), "spread_translation_mm": round(spread_t, 3)}
