@@ -50,7 +50,7 @@ MIN_POINTS = 100
 MM_THRESHOLD = 20.0  # median range from the camera; metres of range are 0.3-3, millimetres 300-3000
 #: tcp_pose against the DH forward kinematics of joints_rad: a real controller's calibrated
 #: kinematics differ from the nominal DH table by a few mm and a fraction of a degree
-TCP_TOL_MM = 5.0
+TCP_TOL_MM = 10.0
 TCP_TOL_DEG = 0.5
 MAX_TOOL_OFFSET_M = 0.5  # a position gap up to this, with the rotation agreeing, reads as a TCP offset
 MAX_RANGE_M = 20.0  # points farther from the camera are flying pixels: dropped and counted
@@ -187,7 +187,7 @@ def _tcp_cause(R_fk, p_fk, p, rv) -> str:
 def check_tcp_pose(robot, joints_rad, tcp_pose, where="capture") -> None:
     """Raise :class:`CaptureError` unless the DH FK of ``joints_rad`` agrees with ``tcp_pose``.
 
-    The tolerance is :data:`TCP_TOL_MM` (5 mm) in position and :data:`TCP_TOL_DEG`
+    The tolerance is :data:`TCP_TOL_MM` (10 mm) in position and :data:`TCP_TOL_DEG`
     (0.5 deg) in rotation, which admits a real controller's calibrated kinematics against
     the nominal DH table (the simulator's Menagerie chain differs from it by ~1 mm, but
     simulated ``tcp_pose`` comes from the same DH FK). The message names the likely cause

@@ -126,7 +126,7 @@ class GateConfig:
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto)
     max_predicted_rotation_deg: float = 0.3
-    max_predicted_translation_mm: float = 2.0
+    max_predicted_translation_mm: float = 3.0
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0

@@ -415,7 +415,9 @@ def test_just_beyond_the_tolerance_is_refused(sim_capture, sim_folder):
     T = _flange_pose(sim_capture).copy()
     T[:3, 3] += (capture_module.TCP_TOL_MM + 1.0) / 1000.0 * np.array([1.0, 0, 0])
     _edit(sim_folder, tcp_pose=transforms.ur_pose_from_transform(T).tolist())
-    with pytest.raises(CaptureError, match=r"by 6\.0 mm / 0\.00 deg \(tolerance 5 mm / 0\.5 deg\)"):
+    tol = f"{capture_module.TCP_TOL_MM:g}"
+    with pytest.raises(CaptureError, match=rf"by {capture_module.TCP_TOL_MM + 1:.1f} mm / 0\.00 deg "
+                                           rf"\(tolerance {tol} mm / 0\.5 deg\)"):
         load_capture(sim_folder)
 
 

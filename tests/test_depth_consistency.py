@@ -1,0 +1,96 @@
+"""Depth-model estimation and the consistency gates on simulated faults (SIMULATED)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from lrbo_lib import CalibrationConfig, calibrate, calibrate_capture, simulate_capture
+from lrbo_lib.capture import Capture
+from lrbo_lib.registration import apply_depth_model
+from lrbo_lib.sim.cell import NoiseModel
+
+
+def _sim(mode, seed, **noise):
+    return simulate_capture("ur5e", mode, seed, noise=replace(NoiseModel(), **noise)).capture
+
+
+@pytest.mark.parametrize("mode,seed", [("eye-to-hand", 1002), ("eye-in-hand", 1004)])
+@pytest.mark.parametrize("scale,offset_m", [(1.03, 0.0), (0.97, 0.0), (1.0, 0.015),
+                                            (1.0, -0.015)])
+def test_depth_model_is_recovered_and_corrected(mode, seed, scale, offset_m):
+    cap = _sim(mode, seed, depth_scale=scale, depth_offset_m=offset_m)
+    r = calibrate_capture(cap)
+    q = r.quality
+    assert abs(q["depth_scale"] - scale) < 0.002  # the bar: within 0.2%
+    assert abs(q["depth_offset_mm"] - 1000 * offset_m) < 3.0
+    assert q["depth_correction"].startswith("applied")
+    assert r.error["translation_mm"] < 1.5 and r.error["rotation_deg"] < 0.3
+    # without the estimate the same capture is badly off (the fault is real)
+    fixed = calibrate_capture(cap, CalibrationConfig().replace(depth_scale="fixed"))
+    assert fixed.error["translation_mm"] > 10.0
+
+
+def test_known_depth_model_is_applied_and_reported():
+    cap = _sim("eye-to-hand", 1002, depth_scale=1.03)
+    r = calibrate_capture(cap, CalibrationConfig().replace(depth_scale=1.03))
+    assert r.error["translation_mm"] < 1.5
+    assert r.extra["depth_model"] == {"scale": 1.03, "offset_m": 0.0, "estimated": False}
+    assert r.quality["depth_correction"].startswith("given")
+
+
+def test_apply_depth_model_round_trip():
+    rng = np.random.default_rng(0)
+    P = rng.uniform([-0.3, -0.2, 0.4], [0.3, 0.2, 1.2], (100, 3))
+    z = P[:, 2:3]
+    measured = P / z * (1.02 * z + 0.01)
+    np.testing.assert_allclose(apply_depth_model(measured, 1.02, 0.01), P, atol=1e-12)
+    with pytest.raises(ValueError, match="depth scale"):
+        apply_depth_model(P, 0.0)
+
+
+@pytest.mark.parametrize("mode", ["eye-to-hand", "eye-in-hand"])
+@pytest.mark.parametrize("shuffle", [False, True])
+def test_mirrored_cloud_is_flagged(mode, shuffle):
+    cap = simulate_capture("ur5e", mode, 1002).capture
+    P = cap.points_cam * [-1.0, 1.0, 1.0]
+    if shuffle:  # an unorganised cloud: only the mirrored-model fit can tell
+        P = P[np.random.default_rng(0).permutation(len(P))]
+    r = calibrate_capture(cap.with_points(P))
+    assert not r.ok
+    assert "mirrored" in r.quality["reason"]
+
+
+@pytest.mark.parametrize("joint,deg,what", [(0, 20.0, "θ1"), (1, 20.0, "joint state")])
+def test_joint_state_from_another_moment_is_flagged(joint, deg, what):
+    cap = simulate_capture("ur5e", "eye-to-hand", 1002).capture
+    bad = cap.with_points(cap.points_cam)
+    bad.joints_rad = cap.joints_rad.copy()
+    bad.joints_rad[joint] += np.radians(deg)
+    bad.tcp_pose = None  # (with tcp_pose the capture check refuses it at load time)
+    r = calibrate_capture(bad)
+    assert not r.ok
+    assert what in r.quality["reason"]
+
+
+def test_clean_captures_pass_the_consistency_gates():
+    for mode, seed in (("eye-to-hand", 1001), ("eye-to-hand", 1005), ("eye-in-hand", 1001)):
+        r = calibrate_capture(simulate_capture("ur5e", mode, seed).capture)
+        assert r.ok, r.quality["reason"]
+        q = r.quality
+        assert q["mirror_score"] < 0.5 * q["model_score"]
+        assert q["arm_rotation_deg"] < 2.0 and q["pixel_order_reversed"] < 0.1
+        pe = q["predicted_error"]
+        assert r.error["translation_mm"] < 3 * pe["translation_mm"]  # the prediction is honest
+
+
+def test_wrong_mode_is_named():
+    caps = []
+    for i in range(3):
+        c = simulate_capture("ur5e", "eye-in-hand", 500 + i, rig_seed=500).capture
+        gt = {"T_base_cam": c.T_base_flange() @ c.ground_truth["T_flange_cam"]}
+        caps.append(Capture(c.points_cam, c.robot, "eye-to-hand", c.joints_rad, c.tcp_pose, gt,
+                            c.meta, None))
+    r = calibrate(caps)
+    assert not r.ok
+    assert "agree as eye-in-hand" in r.quality["reason"]
