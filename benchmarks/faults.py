@@ -1,0 +1,161 @@
+"""Fault-injection benchmark (issue 11, "never confidently wrong"); all numbers SIMULATED.
+
+For each mode and seed a clean capture is simulated, every applicable fault of
+``lrbo_lib.evaluation.faults.FAULTS`` is built from it, and each case is written and read
+back (``save_capture`` / ``load_capture``) and calibrated. Each case is
+
+* refused: refused at construction, at load, or by ``calibrate_capture`` (CaptureError);
+* flagged: calibrated with ``quality.ok`` False;
+* corrected: ok and within 1 deg / 5 mm of the simulated ground truth (for "clean": right);
+* WRONG-but-ok: ok and off by more than 1 deg or 5 mm — the outcome that must never happen;
+* crashed: any other exception.
+
+Prints a table per (fault, mode) and writes benchmarks/results/faults.json with one row
+per capture (outcome, errors, the full quality report, timing), so that gate thresholds
+can be fitted on it as a classifier.
+
+Usage::
+
+    python benchmarks/faults.py                      # both modes, seeds 2000-2009, all faults
+    python benchmarks/faults.py --seeds 3 --faults mirrored,opengl_convention
+    python benchmarks/faults.py --seeds 1 --seed0 2005      # one seed
+    python benchmarks/faults.py --seeds 2000,2005 --modes eye-in-hand --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from lrbo_lib.evaluation.faults import FAULTS, ROT_TOL_DEG, TRANS_TOL_MM, evaluate_case, fault_set
+from lrbo_lib.jsonio import json_safe
+
+ROOT = Path(__file__).resolve().parents[1]
+OUTCOMES = ("refused", "flagged", "corrected", "wrong", "crashed")
+
+
+def run_unit(mode, seed, names):
+    """All cases of one (mode, seed): [row, ...] (in a worker process when --jobs > 1)."""
+    rows, t0 = [], time.perf_counter()
+    for case in fault_set([mode], [seed], names):
+        t = time.perf_counter()
+        row = evaluate_case(case)
+        row["wall_s"] = time.perf_counter() - t
+        if case.name == "clean" and case.capture is not None:
+            row["base_distance_m"] = float(np.linalg.norm(case.capture.T_cam_base_gt()[:3, 3]))
+            row["base_visible_fraction"] = case.capture.meta.get("base_visible_fraction")
+        rows.append(row)
+    for row in rows:  # the true base distance (a faulty tcp_pose makes T_cam_base_gt wrong)
+        row.setdefault("base_distance_m", rows[0].get("base_distance_m"))
+        row.setdefault("base_visible_fraction", rows[0].get("base_visible_fraction"))
+    rows[0]["unit_wall_s"] = time.perf_counter() - t0
+    return rows
+
+
+def _seeds(text, seed0):
+    """``"10"``: seeds seed0..seed0+9; ``"2000,2003-2005"``: that list (a comma or a range)."""
+    if "," not in text and "-" not in text:
+        return list(range(seed0, seed0 + int(text)))
+    out = []
+    for part in filter(None, text.split(",")):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    return out
+
+
+def _num(v, w, p):
+    return f"{'-':>{w}s}" if v is None else f"{v:{w}.{p}f}"
+
+
+def summarise(rows):
+    """{(fault, mode): counts per outcome, N, median errors over calibrated cases}."""
+    groups = defaultdict(list)
+    for r in rows:
+        groups[(r["fault"], r["mode"])].append(r)
+    order = ["clean", *FAULTS]
+    out = {}
+    for key in sorted(groups, key=lambda k: (order.index(k[0]), k[1])):
+        g = groups[key]
+        rot = np.array([np.nan if r["rotation_deg"] is None else r["rotation_deg"] for r in g])
+        tr = np.array([np.nan if r["translation_mm"] is None else r["translation_mm"]
+                       for r in g])
+        s = {"n": len(g), **{o: sum(r["outcome"] == o for r in g) for o in OUTCOMES}}
+        s["median_rotation_deg"] = float(np.nanmedian(rot)) if np.isfinite(rot).any() else None
+        s["median_translation_mm"] = float(np.nanmedian(tr)) if np.isfinite(tr).any() else None
+        s["wrong_seeds"] = [r["seed"] for r in g if r["outcome"] == "wrong"]
+        out[key] = s
+    return out
+
+
+def print_table(summary):
+    print(f"\nFault injection, SIMULATED UR5e cell (corrected / right = quality ok and within "
+          f"{ROT_TOL_DEG:g} deg / {TRANS_TOL_MM:g} mm of the simulated ground truth)\n")
+    hdr = (f"{'fault':24s} {'mode':12s} {'N':>3s} {'refused':>7s} {'flagged':>7s} "
+           f"{'correct':>7s} {'WRONG-ok':>8s} {'crashed':>7s} {'med rot°':>9s} {'med mm':>9s}")
+    print(hdr)
+    print("-" * len(hdr))
+    for (fault, mode), s in summary.items():
+        print(f"{fault:24s} {mode:12s} {s['n']:3d} {s['refused']:7d} {s['flagged']:7d} "
+              f"{s['corrected']:7d} {s['wrong']:8d} {s['crashed']:7d} "
+              f"{_num(s['median_rotation_deg'], 9, 3)} {_num(s['median_translation_mm'], 9, 2)}")
+    total = sum(s["wrong"] for s in summary.values())
+    print(f"\n(SIMULATED; median errors over every calibrated case, ok or not; WRONG-ok = "
+          f"reported ok but wrong: {total} in all)")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="10",
+                    help="a count N (seeds seed0..seed0+N-1) or a list/range: 2000,2003-2005")
+    ap.add_argument("--seed0", type=int, default=2000)
+    ap.add_argument("--modes", default="eye-in-hand,eye-to-hand")
+    ap.add_argument("--faults", default="all", help=f"comma list of {list(FAULTS)} or 'all'")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes (one per mode+seed)")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "faults.json"))
+    args = ap.parse_args(argv)
+    from tqdm import tqdm
+
+    names = list(FAULTS) if args.faults == "all" else args.faults.split(",")
+    unknown = [n for n in names if n not in FAULTS]
+    if unknown:
+        ap.error(f"unknown fault(s) {unknown}; known: {list(FAULTS)}")
+    units = [(m, s) for m in args.modes.split(",") for s in _seeds(args.seeds, args.seed0)]
+    t0, rows = time.perf_counter(), []
+    bar = tqdm(total=len(units), desc="mode x seed", unit="capture set", file=sys.stderr)
+    if args.jobs > 1:
+        with ProcessPoolExecutor(args.jobs) as ex:
+            futs = [ex.submit(run_unit, m, s, names) for m, s in units]
+            for fut in as_completed(futs):
+                rows += fut.result()
+                bar.update()
+    else:
+        for m, s in units:
+            rows += run_unit(m, s, names)
+            bar.update()
+    bar.close()
+    wall = time.perf_counter() - t0
+    rows.sort(key=lambda r: (r["mode"], r["seed"], (["clean", *FAULTS]).index(r["fault"])))
+    summary = summarise(rows)
+    print_table(summary)
+    print(f"\n{len(rows)} cases in {wall:.0f} s wall ({args.jobs} job(s)); median calibration "
+          f"{np.median([r['timing_s']['total'] for r in rows if r['timing_s']]):.2f} s")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),
+           "wall_s": wall, "tolerance": {"rotation_deg": ROT_TOL_DEG, "translation_mm":
+                                         TRANS_TOL_MM},
+           "summary": [{"fault": f, "mode": m, **s} for (f, m), s in summary.items()],
+           "rows": rows}
+    out.write_text(json.dumps(json_safe(doc), indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

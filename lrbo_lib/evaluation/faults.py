@@ -1,0 +1,298 @@
+"""Fault injection (SIMULATED): the real-world mistakes of issue 11, built from clean
+simulated captures, to check that lrbo is never confidently wrong.
+
+Each fault is a pure function ``fault(source, rng, ...) -> Capture``. ``source`` is a clean
+:class:`lrbo_lib.capture.Capture` or a :class:`lrbo_lib.sim.cell.SimulatedCapture`; it is
+never modified, and a new capture is returned. A fault that does not apply to the
+capture's mode raises ValueError. Building the capture may itself raise
+:class:`lrbo_lib.capture.CaptureError` when ``Capture`` refuses the faulty values.
+
+**Ground truth stays the true X** (``T_flange_cam`` or ``T_base_cam`` of the simulated
+rig, OpenCV camera frame) whatever the fault, so that ``CalibrationResult.error`` says how
+far the answer is from the real mounting. For ``tcp_pose`` faults
+``Capture.T_cam_base_gt()`` is therefore wrong (it chains the faulty ``tcp_pose``); use the
+clean capture's. The fault and its parameters are recorded in ``meta["fault"]``.
+
+:data:`FAULTS`: name -> ``(function, modes)``; :func:`fault_set`: a labelled set;
+:func:`evaluate_case`: refused / flagged / corrected / wrong (ok but off > 1 deg or 5 mm).
+"""
+
+from __future__ import annotations
+
+import copy
+import tempfile
+from dataclasses import replace
+from functools import partial
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from ..calibration import calibrate_capture
+from ..capture import Capture, CaptureError, load_capture, save_capture
+from ..robots import get_robot
+from ..sim.cell import NoiseModel, SimulatedCapture, render, simulate_capture
+from ..sim.poses import arm_clear, random_arm_q
+from ..transforms import make_transform, ur_pose_from_transform
+
+__all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "rescale_depth",
+           "depth_bias", "opengl_convention", "mirrored", "tcp_position_mm",
+           "tcp_rotation_deg", "tcp_other_pose", "tcp_tool_offset", "joint_offset",
+           "ROT_TOL_DEG", "TRANS_TOL_MM"]
+
+ROT_TOL_DEG, TRANS_TOL_MM = 1.0, 5.0  # right = within these of the simulated truth (deg, mm)
+BOTH = ("eye-in-hand", "eye-to-hand")
+
+
+# ----------------------------------------------------------------------- helpers
+def _capture(source) -> Capture:
+    return source.capture if isinstance(source, SimulatedCapture) else source
+
+
+def _derive(source, fault: dict, **changes) -> Capture:
+    """A new validated Capture (may raise CaptureError): deep copies of ``source``'s fields,
+    ``changes`` applied, ``meta["fault"] = fault``."""
+    cap = _capture(source)
+    fields = copy.deepcopy({k: v for k, v in vars(cap).items() if k not in changes})
+    fields["meta"] = dict(fields.get("meta") or {}, fault=fault)
+    fields["source"] = None
+    return Capture(**fields, **changes)
+
+
+def _require(source, modes, name):
+    mode = _capture(source).mode
+    if mode not in modes:
+        raise ValueError(f"fault {name!r} applies to {list(modes)}, not to {mode!r}")
+
+
+# ------------------------------------------------------------------- depth faults
+def rescale_depth(source, rng=None, *, scale: float = 1.0, offset_m: float = 0.0) -> Capture:
+    """Systematic depth error applied to the points: ``p' = d (s z + o)`` with ``d = p / z``.
+
+    Parameters
+    ----------
+    source : Capture or SimulatedCapture (camera frame, metres, every z > 0)
+    rng : unused (deterministic); scale : s, dimensionless (1.03 = depths read 3% long)
+    offset_m : o, metres, added to each point's depth z along its viewing ray
+    """
+    P = _capture(source).points_cam
+    z = P[:, 2:3]
+    if np.any(z <= 0):
+        raise ValueError("rescale_depth needs every point at z > 0 (OpenCV camera frame)")
+    return _derive(source, {"name": "rescale_depth", "scale": scale, "offset_m": offset_m},
+                   points_cam=P / z * (scale * z + offset_m))
+
+
+def depth_bias(source, rng, *, scale: float = 1.0, offset_m: float = 0.0) -> Capture:
+    """Re-simulate the capture with the simulator's systematic depth error
+    (``NoiseModel(depth_scale=scale, depth_offset_m=offset_m)``), so that range clipping,
+    dropouts and random noise act on the biased depth as in a real camera.
+
+    Parameters
+    ----------
+    source : SimulatedCapture
+        Its scene is re-rendered from the same ``T_base_cam`` (same view and ground truth),
+        new noise drawn from ``rng``. A simulated Capture is re-simulated from its
+        ``meta["seed"]`` / ``meta["rig_seed"]`` (default camera and clutter), which can
+        pick another viewpoint when the bias changes which views pass the visibility check.
+    rng : numpy.random.Generator (noise realisation; ignored for a plain Capture)
+    scale, offset_m : s (dimensionless) and o (metres) in ``z' = s z + o``
+    """
+    cap = _capture(source)
+    noise = dict(cap.meta.get("noise") or NoiseModel().__dict__)
+    noise["correlated_grid"] = tuple(noise.get("correlated_grid", (12, 16)))
+    model = replace(NoiseModel(**noise), depth_scale=scale, depth_offset_m=offset_m)
+    fault = {"name": "depth_bias", "scale": scale, "offset_m": offset_m}
+    if isinstance(source, SimulatedCapture):
+        scan = render(source.scene, source.T_base_cam, None, model, rng)
+        out = _derive(source, fault, points_cam=scan.points_cam)
+    else:
+        if not cap.meta.get("simulated") or "seed" not in cap.meta:
+            raise ValueError("depth_bias re-simulates: it needs a simulated capture with "
+                             "meta['seed'] (or a SimulatedCapture)")
+        sim = simulate_capture(cap.robot, cap.mode, int(cap.meta["seed"]), noise=model,
+                               rig_seed=cap.meta.get("rig_seed"))
+        out = _derive(sim.capture, fault)
+    out.meta["noise"] = dict(model.__dict__)
+    return out
+
+
+# -------------------------------------------------------------- camera convention
+def opengl_convention(source, rng=None) -> Capture:
+    """The cloud in the OpenGL camera convention (x right, y up, z backward): y and z of
+    every point negated, so every point lies at z < 0. Ground truth stays the OpenCV X."""
+    P = _capture(source).points_cam * np.array([1.0, -1.0, -1.0])
+    return _derive(source, {"name": "opengl_convention"}, points_cam=P)
+
+
+def mirrored(source, rng=None) -> Capture:
+    """A left-handed (mirrored) cloud: x of every point negated (camera frame)."""
+    P = _capture(source).points_cam * np.array([-1.0, 1.0, 1.0])
+    return _derive(source, {"name": "mirrored"}, points_cam=P)
+
+
+# ------------------------------------------------------------ eye-in-hand tcp_pose
+def _flange(cap) -> np.ndarray:
+    return get_robot(cap.robot).fk(cap.joints_rad)
+
+
+def tcp_position_mm(source, rng=None) -> Capture:
+    """Eye-in-hand: ``tcp_pose`` position written in millimetres (x, y, z times 1000)."""
+    _require(source, ("eye-in-hand",), "tcp_position_mm")
+    pose = ur_pose_from_transform(_flange(_capture(source)))
+    pose[:3] *= 1000.0
+    return _derive(source, {"name": "tcp_position_mm"}, tcp_pose=pose)
+
+
+def tcp_rotation_deg(source, rng=None) -> Capture:
+    """Eye-in-hand: ``tcp_pose`` rotation vector written in degrees instead of radians."""
+    _require(source, ("eye-in-hand",), "tcp_rotation_deg")
+    pose = ur_pose_from_transform(_flange(_capture(source)))
+    pose[3:] = np.degrees(pose[3:])
+    return _derive(source, {"name": "tcp_rotation_deg"}, tcp_pose=pose)
+
+
+def tcp_other_pose(source, rng) -> Capture:
+    """Eye-in-hand: ``tcp_pose`` read at another moment than the joints (the DH flange pose
+    of a random arm configuration drawn from ``rng``); ``joints_rad`` unchanged."""
+    _require(source, ("eye-in-hand",), "tcp_other_pose")
+    robot = get_robot(_capture(source).robot)
+    q = random_arm_q(rng)
+    while not arm_clear(robot, q):
+        q = random_arm_q(rng)
+    return _derive(source, {"name": "tcp_other_pose", "tcp_joints_rad": q.tolist()},
+                   tcp_pose=ur_pose_from_transform(robot.fk(q)))
+
+
+def tcp_tool_offset(source, rng=None, *, offset_m=(0.0, 0.0, 0.15)) -> Capture:
+    """Eye-in-hand: a TCP (tool) offset left set on the controller, so ``tcp_pose`` is
+    ``T_base_flange @ T(offset_m)`` (offset in metres, flange frame; default 15 cm along z)."""
+    _require(source, ("eye-in-hand",), "tcp_tool_offset")
+    T = _flange(_capture(source)) @ make_transform(t=np.asarray(offset_m, dtype=np.float64))
+    return _derive(source, {"name": "tcp_tool_offset", "offset_m": list(offset_m)},
+                   tcp_pose=ur_pose_from_transform(T))
+
+
+# --------------------------------------------------------- eye-to-hand joint state
+def joint_offset(source, rng=None, *, joint: int = 0, offset_deg: float = 90.0,
+                 tcp: str = "consistent") -> Capture:
+    """Eye-to-hand: the joint state does not belong to the cloud: ``joints_rad[joint]`` off
+    by ``offset_deg`` degrees (wrapped into [-2 pi, 2 pi]). ``tcp="consistent"``: ``tcp_pose``
+    is the DH flange pose of the faulty joints (both read at another moment); ``"true"``:
+    the true ``tcp_pose`` is kept (only the joints are wrong)."""
+    _require(source, ("eye-to-hand",), "joint_offset")
+    cap = _capture(source)
+    q = cap.joints_rad.copy()
+    q[joint] += np.radians(offset_deg)
+    if abs(q[joint]) > 2 * np.pi:
+        q[joint] -= np.sign(q[joint]) * 2 * np.pi
+    pose = ur_pose_from_transform(get_robot(cap.robot).fk(q if tcp == "consistent" else
+                                                          cap.joints_rad))
+    return _derive(source, {"name": "joint_offset", "joint": joint, "offset_deg": offset_deg,
+                            "tcp": tcp}, joints_rad=q, tcp_pose=pose)
+
+
+#: name -> (function(source, rng) -> Capture, modes it applies to)
+FAULTS = {
+    "depth_scale_1.03": (partial(depth_bias, scale=1.03), BOTH),
+    "depth_scale_0.97": (partial(depth_bias, scale=0.97), BOTH),
+    "depth_offset_+15mm": (partial(depth_bias, offset_m=0.015), BOTH),
+    "depth_offset_-15mm": (partial(depth_bias, offset_m=-0.015), BOTH),
+    "depth_offset_+20mm": (partial(depth_bias, offset_m=0.020), BOTH),
+    "points_scale_1.03": (partial(rescale_depth, scale=1.03), BOTH),
+    "opengl_convention": (opengl_convention, BOTH),
+    "mirrored": (mirrored, BOTH),
+    "tcp_position_mm": (tcp_position_mm, ("eye-in-hand",)),
+    "tcp_rotation_deg": (tcp_rotation_deg, ("eye-in-hand",)),
+    "tcp_other_pose": (tcp_other_pose, ("eye-in-hand",)),
+    "tcp_tool_offset_150mm": (tcp_tool_offset, ("eye-in-hand",)),
+    "theta1_+90deg": (partial(joint_offset, joint=0, offset_deg=90.0), ("eye-to-hand",)),
+    "theta1_+90deg_true_tcp": (partial(joint_offset, offset_deg=90.0, tcp="true"),
+                               ("eye-to-hand",)),
+    "theta1_+10deg": (partial(joint_offset, joint=0, offset_deg=10.0), ("eye-to-hand",)),
+    "theta2_+20deg": (partial(joint_offset, joint=1, offset_deg=20.0), ("eye-to-hand",)),
+}
+
+
+class FaultCase(NamedTuple):
+    """One labelled case. ``capture`` is None when building it raised; ``error`` is then
+    that exception (a CaptureError/ValueError: the capture was refused at construction)."""
+
+    name: str
+    mode: str
+    seed: int
+    capture: Capture | None
+    error: Exception | None = None
+
+
+def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e"):
+    """Yield :class:`FaultCase` for every mode, seed, and fault that applies to the mode.
+
+    For each (mode, seed) the clean capture ``simulate_capture(robot, mode, seed)`` comes
+    first, named ``"clean"``, then each fault in ``faults`` (names of :data:`FAULTS`;
+    default all) built from it with ``rng = default_rng([seed, i])`` (i: its index in
+    :data:`FAULTS`), so a case is the same whatever subset is asked for.
+    """
+    names = list(FAULTS) if faults is None else list(faults)
+    unknown = [n for n in names if n not in FAULTS and n != "clean"]
+    if unknown:
+        raise ValueError(f"unknown fault(s) {unknown}; known: {list(FAULTS)}")
+    for mode in modes:
+        for seed in seeds:
+            sim = simulate_capture(robot, mode, int(seed))
+            yield FaultCase("clean", mode, int(seed), sim.capture)
+            for name in names:
+                if name == "clean" or mode not in FAULTS[name][1]:
+                    continue
+                rng = np.random.default_rng([int(seed), list(FAULTS).index(name)])
+                try:
+                    yield FaultCase(name, mode, int(seed), FAULTS[name][0](sim, rng))
+                except ValueError as exc:  # CaptureError included: refused at construction
+                    yield FaultCase(name, mode, int(seed), None, exc)
+
+
+# ---------------------------------------------------------------------- outcomes
+def classify(result) -> str:
+    """``"flagged"`` (result.ok False), ``"corrected"`` (ok and within ROT_TOL_DEG /
+    TRANS_TOL_MM of the ground truth), else ``"wrong"`` (ok but off, or no ground truth)."""
+    if not result.ok:
+        return "flagged"
+    e = result.error or {}
+    rot, tr = e.get("rotation_deg", np.nan), e.get("translation_mm", np.nan)
+    return "corrected" if (rot <= ROT_TOL_DEG and tr <= TRANS_TOL_MM) else "wrong"
+
+
+def evaluate_case(case: FaultCase, config=None, *, roundtrip: bool = True) -> dict:
+    """Calibrate one case and label it: ``"refused"`` when the capture was refused at
+    construction, by :func:`load_capture` after :func:`save_capture` (``roundtrip``), or by
+    ``calibrate_capture`` (CaptureError); else :func:`classify`; ``"crashed"`` on any other
+    exception. The in-memory capture is calibrated even when the loader refused it, so the
+    row keeps the quality report. Returns a dict: fault, mode, seed, outcome, refused_at,
+    message, ok, rotation_deg / translation_mm (vs the simulated truth), quality, timing_s.
+    """
+    row = {"fault": case.name, "mode": case.mode, "seed": case.seed, "refused_at": None,
+           "message": "", "ok": None, "rotation_deg": None, "translation_mm": None,
+           "quality": None, "timing_s": None}
+    if case.capture is None:
+        row.update(outcome="refused", refused_at="construction", message=str(case.error))
+        return row
+    if roundtrip:
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                load_capture(save_capture(case.capture, Path(tmp) / "capture"))
+            except CaptureError as exc:
+                row.update(refused_at="load", message=str(exc))
+    try:
+        res = calibrate_capture(case.capture, config)
+    except Exception as exc:  # CaptureError: refused; anything else is a bug (crashed)
+        refused = isinstance(exc, CaptureError) or row["refused_at"]
+        row.update(outcome="refused" if refused else "crashed",
+                   refused_at=row["refused_at"] or ("calibrate" if refused else None),
+                   message=row["message"] or f"{type(exc).__name__}: {exc}")
+        return row
+    err = res.error or {}
+    row.update(ok=res.ok, rotation_deg=err.get("rotation_deg"),
+               translation_mm=err.get("translation_mm"), quality=res.quality,
+               timing_s=res.timing_s)
+    row["outcome"] = "refused" if row["refused_at"] else classify(res)
+    return row

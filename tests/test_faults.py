@@ -1,0 +1,200 @@
+"""Issue 11, "never confidently wrong": each real-world mistake, built from clean SIMULATED
+captures by lrbo_lib.evaluation.faults, must be refused, flagged or corrected.
+
+* refused: ``Capture`` construction raises CaptureError/ValueError, or the capture written
+  with ``save_capture`` is refused by ``load_capture`` (CaptureError), or
+  ``calibrate_capture`` raises CaptureError;
+* flagged: ``calibrate_capture(cap).ok`` is False;
+* corrected: ok, and X within 1 deg and 5 mm of the simulated ground truth (the true X).
+
+Anything else is a wrong answer reported ok, the worst outcome this product can have.
+The second half checks the fault builders themselves (cheap, no calibration).
+"""
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+import lrbo_lib
+from lrbo_lib.capture import CaptureError
+from lrbo_lib.evaluation import faults
+from lrbo_lib.evaluation.faults import FAULTS, FaultCase
+from lrbo_lib.robots import get_robot
+from lrbo_lib.sim.cell import simulate_capture
+from lrbo_lib.transforms import invert_transform, transform_from_ur_pose
+
+MODES = ("eye-in-hand", "eye-to-hand")
+#: simulated seeds whose clean capture calibrates ok and right (checked by test_clean_*)
+SEEDS = {"eye-in-hand": (1000, 1001), "eye-to-hand": (1000, 1001)}
+CASES = [(name, mode, seed) for name, (_, modes) in FAULTS.items() for mode in modes
+         for seed in SEEDS[mode]]
+
+
+@lru_cache(maxsize=None)
+def _sim(mode, seed):
+    return simulate_capture("ur5e", mode, seed)
+
+
+def _rng(name, seed):
+    return np.random.default_rng([seed, list(FAULTS).index(name)])
+
+
+def _errors(result):
+    e = result.error or {}
+    return e.get("rotation_deg", np.nan), e.get("translation_mm", np.nan)
+
+
+def _outcome(build, tmp_path):
+    """(outcome, detail) of a fault: build() -> Capture, then load round trip, calibrate."""
+    try:
+        cap = build()
+    except ValueError as exc:  # CaptureError is a ValueError
+        return "refused", f"at construction: {exc}"
+    folder = lrbo_lib.save_capture(cap, tmp_path / "capture")
+    try:
+        lrbo_lib.load_capture(folder)
+    except CaptureError as exc:
+        return "refused", f"at load: {exc}"
+    try:
+        res = lrbo_lib.calibrate_capture(cap)
+    except CaptureError as exc:
+        return "refused", f"at calibrate: {exc}"
+    rot, tr = _errors(res)
+    detail = (f"ok={res.ok}, error {rot:.3f} deg / {tr:.2f} mm (simulated), "
+              f"reason {res.quality.get('reason')!r}")
+    if not res.ok:
+        return "flagged", detail
+    if rot <= faults.ROT_TOL_DEG and tr <= faults.TRANS_TOL_MM:
+        return "corrected", detail
+    return "WRONG but ok", detail
+
+
+# ------------------------------------------------------------------ end to end
+@pytest.mark.parametrize("mode", MODES)
+def test_clean_captures_are_right(mode, tmp_path):
+    for seed in SEEDS[mode]:
+        outcome, detail = _outcome(lambda: _sim(mode, seed).capture, tmp_path / str(seed))
+        assert outcome == "corrected", f"clean {mode} seed {seed}: {outcome}, {detail}"
+
+
+@pytest.mark.parametrize("name,mode,seed", CASES, ids=[f"{n}-{m}-{s}" for n, m, s in CASES])
+def test_fault_is_refused_flagged_or_corrected(name, mode, seed, tmp_path):
+    fn = FAULTS[name][0]
+    outcome, detail = _outcome(lambda: fn(_sim(mode, seed), _rng(name, seed)), tmp_path)
+    assert outcome in ("refused", "flagged", "corrected"), \
+        f"{name} ({mode}, seed {seed}): {outcome}, {detail}"
+
+
+def test_evaluate_case_labels():
+    sim = _sim("eye-to-hand", 1000)
+    row = faults.evaluate_case(FaultCase("clean", "eye-to-hand", 1000, sim.capture))
+    assert row["outcome"] == "corrected" and row["ok"] and row["refused_at"] is None
+    assert row["rotation_deg"] < 1 and row["translation_mm"] < 5 and "fitness" in row["quality"]
+    row = faults.evaluate_case(FaultCase("x", "eye-to-hand", 1000, None, CaptureError("no")))
+    assert row["outcome"] == "refused" and row["refused_at"] == "construction"
+
+
+# --------------------------------------------------------------- fault builders
+@pytest.fixture
+def no_capture_checks(monkeypatch):
+    """Capture's consistency checks (tcp_pose vs FK, camera convention) switched off, so
+    that the faults' values can be checked even where Capture would refuse them."""
+    import lrbo_lib.capture as capture_module
+
+    for name in ("check_tcp_pose", "check_camera_convention"):
+        monkeypatch.setattr(capture_module, name, lambda *a, **k: None, raising=False)
+
+
+def _snapshot(cap):
+    return (cap.points_cam.copy(), cap.joints_rad.copy(), None if cap.tcp_pose is None
+            else cap.tcp_pose.copy(), repr(cap.meta), {k: v.copy() for k, v in
+                                                       cap.ground_truth.items()})
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_faults_are_pure_deterministic_and_keep_the_true_x(mode, no_capture_checks):
+    sim = _sim(mode, 1000)
+    before = _snapshot(sim.capture)
+    for name, (fn, modes) in FAULTS.items():
+        if mode not in modes:
+            with pytest.raises(ValueError, match="applies to"):
+                fn(sim, _rng(name, 1000))
+            continue
+        a, b = fn(sim, _rng(name, 1000)), fn(sim, _rng(name, 1000))
+        np.testing.assert_array_equal(a.points_cam, b.points_cam, err_msg=name)
+        np.testing.assert_array_equal(a.tcp_pose, b.tcp_pose, err_msg=name)
+        key = next(iter(sim.capture.ground_truth))
+        np.testing.assert_array_equal(a.ground_truth[key], sim.capture.ground_truth[key])
+        assert a.meta["fault"]["name"] and a.mode == mode and a.source is None
+        assert a is not sim.capture and a.meta is not sim.capture.meta
+    after = _snapshot(sim.capture)
+    for x, y in zip(before, after):
+        if isinstance(x, dict):
+            for k in x:
+                np.testing.assert_array_equal(x[k], y[k])
+        elif x is not None:
+            np.testing.assert_array_equal(x, y)
+
+
+def test_point_faults_exact(no_capture_checks):
+    cap = _sim("eye-to-hand", 1000).capture
+    P = cap.points_cam
+    gl = faults.opengl_convention(cap).points_cam
+    assert np.all(gl[:, 2] < 0)
+    np.testing.assert_array_equal(gl, P * [1, -1, -1])
+    np.testing.assert_array_equal(faults.mirrored(cap).points_cam, P * [-1, 1, 1])
+    s, o = 1.03, 0.015
+    Q = faults.rescale_depth(cap, scale=s, offset_m=o).points_cam
+    np.testing.assert_allclose(Q[:, 2], s * P[:, 2] + o, rtol=1e-12)
+    np.testing.assert_allclose(Q[:, :2] / Q[:, 2:], P[:, :2] / P[:, 2:], rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="z > 0"):
+        faults.rescale_depth(faults.opengl_convention(cap), scale=1.03)
+
+
+@pytest.mark.parametrize("scale,offset_m", [(1.03, 0.0), (0.97, 0.0), (1.0, 0.02)])
+def test_depth_bias_re_renders_the_same_view(scale, offset_m):
+    sim = _sim("eye-to-hand", 1000)
+    cap = faults.depth_bias(sim, np.random.default_rng(0), scale=scale, offset_m=offset_m)
+    assert cap.meta["noise"]["depth_scale"] == scale
+    assert cap.meta["noise"]["depth_offset_m"] == offset_m
+    z0, z1 = np.median(sim.capture.points_cam[:, 2]), np.median(cap.points_cam[:, 2])
+    assert z1 == pytest.approx(scale * z0 + offset_m, rel=0.01)
+    np.testing.assert_array_equal(cap.joints_rad, sim.capture.joints_rad)
+
+
+def test_tcp_faults_exact(no_capture_checks):
+    sim = _sim("eye-in-hand", 1000)
+    cap, rng = sim.capture, np.random.default_rng(0)
+    F = get_robot("ur5e").fk(cap.joints_rad)
+    mm = faults.tcp_position_mm(cap).tcp_pose
+    np.testing.assert_allclose(mm[:3], 1000 * F[:3, 3], rtol=1e-12)
+    deg = faults.tcp_rotation_deg(cap).tcp_pose
+    np.testing.assert_allclose(deg[3:], np.degrees(cap.tcp_pose[3:]), rtol=1e-9)
+    tool = transform_from_ur_pose(faults.tcp_tool_offset(cap).tcp_pose)
+    np.testing.assert_allclose((invert_transform(F) @ tool)[:3, 3], [0, 0, 0.15], atol=1e-9)
+    other = faults.tcp_other_pose(cap, rng)
+    np.testing.assert_array_equal(other.joints_rad, cap.joints_rad)
+    assert np.linalg.norm(transform_from_ur_pose(other.tcp_pose)[:3, 3] - F[:3, 3]) > 0.01
+
+
+def test_joint_offset_exact(no_capture_checks):
+    cap = _sim("eye-to-hand", 1000).capture
+    for joint, deg in ((0, 90.0), (0, 10.0), (1, 20.0)):
+        out = faults.joint_offset(cap, joint=joint, offset_deg=deg)
+        d = out.joints_rad - cap.joints_rad
+        d[joint] = (d[joint] + np.pi) % (2 * np.pi) - np.pi
+        np.testing.assert_allclose(d, np.radians(deg) * (np.arange(6) == joint), atol=1e-12)
+        np.testing.assert_allclose(transform_from_ur_pose(out.tcp_pose),
+                                   get_robot("ur5e").fk(out.joints_rad), atol=1e-9)
+    kept = faults.joint_offset(cap, offset_deg=90.0, tcp="true")
+    np.testing.assert_allclose(kept.tcp_pose, cap.tcp_pose, atol=1e-12)
+    assert kept.joints_rad[0] != cap.joints_rad[0]
+
+
+def test_fault_set_labels_and_subsets():
+    cases = list(faults.fault_set(["eye-to-hand"], [1000], ["mirrored", "tcp_position_mm"]))
+    assert [(c.name, c.mode, c.seed) for c in cases] == [
+        ("clean", "eye-to-hand", 1000), ("mirrored", "eye-to-hand", 1000)]
+    with pytest.raises(ValueError, match="unknown fault"):
+        list(faults.fault_set(["eye-to-hand"], [1000], ["nope"]))
