@@ -124,9 +124,11 @@ class GateConfig:
     #: the robot's side of its mounting surface, outside the base, within this range
     max_flange_cam_m: float = 0.3
     max_camera_range_m: float = 3.0
-    #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto)
+    #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto).
+    #: 1.8 mm: the largest limit with no wrong answer accepted on the labelled simulated
+    #: fault set of benchmarks/faults.py (README "Gates chosen on labelled faults")
     max_predicted_rotation_deg: float = 0.3
-    max_predicted_translation_mm: float = 3.0
+    max_predicted_translation_mm: float = 1.8
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
