@@ -257,8 +257,18 @@ def _depth_step(fit, table, ref, cfg) -> _Fit:
     if not dfit.ok:
         fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
         return fit
-    significant = abs(dfit.scale - 1.0) > dfit.scale_sigma or (
-        rc.fit_depth_offset and abs(dfit.offset_m) > dfit.offset_sigma_m)
+    # the uncertainty: the covariance's 1-sigma, but at least the spread seen on clean
+    # simulated captures (0.2% / 2 mm), whose estimates the covariance alone calls significant
+    s_sig = max(dfit.scale_sigma, rc.depth_scale_floor)
+    o_sig = max(dfit.offset_sigma_m, rc.depth_offset_floor_m)
+    significant = abs(dfit.scale - 1.0) > 2 * s_sig or (
+        rc.fit_depth_offset and abs(dfit.offset_m) > 2 * o_sig)
+    if abs(dfit.scale - 1.0) > rc.max_depth_scale_error or abs(dfit.offset_m) > rc.max_depth_offset_m:
+        fit.depth["depth_correction"] = "not applied (implausible)"
+        fit.icp_reason = "; ".join(r for r in (fit.icp_reason, (
+            f"implausible depth model (scale {dfit.scale:.3f}, offset {1000 * dfit.offset_m:.0f} "
+            "mm): the joint state or the camera is not what the capture says")) if r)
+        return fit
     if not significant:
         fit.depth["depth_correction"] = "not applied (within its uncertainty of 1 / 0 mm)"
         return fit
@@ -317,8 +327,10 @@ def _consistency(capture, fit, X, ref, cfg):
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
-    reasons = [gates.gate_mirror(s_model, s_mirror, handed, g), *gates.gate_parts(parts, g),
-               gates.gate_camera_pose(capture.mode, X, g)]
+    reasons = gates.gate_parts(parts, g)  # a wrong joint state also fits the mirror well:
+    if not reasons or handed > 0.5:      # then only the pixel order speaks for a mirror
+        reasons.append(gates.gate_mirror(s_model, s_mirror, handed, g))
+    reasons.append(gates.gate_camera_pose(capture.mode, X, g))
     if pred is not None:
         q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
         reasons.append(gates.gate_predicted_error(pred, g))
