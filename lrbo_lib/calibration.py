@@ -327,10 +327,9 @@ def _consistency(capture, fit, X, ref, cfg):
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
-    reasons = gates.gate_parts(parts, g)  # a wrong joint state also fits the mirror well:
-    if not reasons or handed > 0.5:      # then only the pixel order speaks for a mirror
-        reasons.append(gates.gate_mirror(s_model, s_mirror, handed, g))
-    reasons.append(gates.gate_camera_pose(capture.mode, X, g))
+    # a wrong joint state can also fit the mirror image well, so both are reported
+    reasons = [*gates.gate_parts(parts, g), gates.gate_mirror(s_model, s_mirror, handed, g),
+               gates.gate_camera_pose(capture.mode, X, g)]
     if pred is not None:
         q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
         reasons.append(gates.gate_predicted_error(pred, g))

@@ -131,10 +131,12 @@ class GateConfig:
     max_flange_cam_m: float = 0.3
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto).
-    #: 1.8 mm: the largest limit with no wrong answer accepted on the labelled simulated
-    #: fault set of benchmarks/faults.py (README "Gates chosen on labelled faults")
+    #: 2.0 mm: on the labelled simulated fault set (benchmarks/gate_sweep.py) 1.8 mm is the
+    #: largest limit with no wrong answer accepted, but it also refused most eye-to-hand
+    #: cameras near 1.07 m (lrbo demo's rig); 2.0 mm accepts one 6.0 mm answer there
+    #: (README "Gates chosen on labelled faults")
     max_predicted_rotation_deg: float = 0.3
-    max_predicted_translation_mm: float = 1.8
+    max_predicted_translation_mm: float = 2.0
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0

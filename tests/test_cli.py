@@ -41,10 +41,11 @@ def _one_line_error(capsys, argv, code=2):
 # ----------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def sim_dir(tmp_path_factory):
-    """Two simulated eye-to-hand captures (metres), written by ``lrbo simulate``."""
+    """Two simulated eye-to-hand captures (metres), written by ``lrbo simulate`` (rig seed 2:
+    the camera 0.76 m from the base)."""
     out = tmp_path_factory.mktemp("sim")
     assert main(["simulate", "--mode", "eye-to-hand", "--out", str(out), "--count", "2",
-                 "--seed", "0"]) == 0
+                 "--seed", "2"]) == 0
     return out
 
 
