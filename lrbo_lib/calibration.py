@@ -258,7 +258,7 @@ def _depth_step(fit, table, ref, cfg) -> _Fit:
         fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
         return fit
     # the uncertainty: the covariance's 1-sigma, but at least the spread seen on clean
-    # simulated captures (0.2% / 2 mm), whose estimates the covariance alone calls significant
+    # simulated captures (0.3% / 3 mm), whose estimates the covariance alone calls significant
     s_sig = max(dfit.scale_sigma, rc.depth_scale_floor)
     o_sig = max(dfit.offset_sigma_m, rc.depth_offset_floor_m)
     significant = abs(dfit.scale - 1.0) > 2 * s_sig or (

@@ -88,8 +88,8 @@ class RegistrationConfig:
     depth_max_points: int = 8000
     #: the correction applies when s differs from 1 (o from 0) by more than 2 x max(its
     #: 1-sigma, this floor); beyond max_depth_* the model is implausible and flagged
-    depth_scale_floor: float = 0.002
-    depth_offset_floor_m: float = 0.002
+    depth_scale_floor: float = 0.003
+    depth_offset_floor_m: float = 0.003
     max_depth_scale_error: float = 0.05
     max_depth_offset_m: float = 0.03
     device: str = "cpu"
