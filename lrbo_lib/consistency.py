@@ -34,10 +34,8 @@ def pixel_order_handedness(points_cam, min_pairs: int = 2000) -> tuple[float, in
     organised (fewer than ``min_pairs`` same-row neighbour pairs)."""
     P = np.asarray(points_cam, dtype=np.float64)
     P = P[: 400_000]  # plenty of rows
-    z = P[:, 2]
-    ok = z > 0
-    u, v = np.where(ok, P[:, 0] / np.where(ok, z, 1), np.nan), np.where(ok, P[:, 1] / np.where(ok, z, 1), np.nan)
-    du, dv = np.diff(u), np.diff(v)
+    z = np.where(P[:, 2] > 0, P[:, 2], np.nan)  # points behind the camera give no pixel
+    du, dv = np.diff(P[:, 0] / z), np.diff(P[:, 1] / z)
     finite = np.isfinite(du) & np.isfinite(dv) & (du != 0)
     if finite.sum() < min_pairs:
         return float("nan"), 0

@@ -156,16 +156,16 @@ def detect_base_geometric(points_cam, *, radius_profile_m=UR5E_RADIUS_PROFILE,
     t0 = time.perf_counter()
     P = check_points(points_cam, "points_cam")
     rng = rng if rng is not None else np.random.default_rng(0)
-    Pd, idx_d = voxel_down(P, voxel_m)
+    Pd, _ = voxel_down(P, voxel_m)
     planes = find_planes(voxel_down(Pd, 2 * voxel_m)[0], rng)
     if not planes:
         return Detection(False, "no support plane found: is the base's table in view?",
                          time_s=time.perf_counter() - t0, detector="geometric")
     cands = []
+    hp, rp = radius_profile_m
     for pl in planes:
         n, d = pl[:3], pl[3]
         h = Pd @ n + d
-        hp, rp = radius_profile_m
         band = (h > 0.01) & (h < hp[-1])
         if band.sum() < 30:
             continue
