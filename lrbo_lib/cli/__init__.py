@@ -22,6 +22,7 @@ import math
 import os
 import sys
 import tempfile
+from importlib import import_module
 from pathlib import Path
 
 import numpy as np
@@ -276,6 +277,12 @@ def cmd_info(args) -> int:
 
 
 # ------------------------------------------------------------------ parser
+# Further commands, one module each in this package; each defines add_parser(sub), which
+# adds its sub-parser and sets func. One line per module.
+_COMMAND_MODULES: tuple[str, ...] = (
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
     from .training import cmd_dataset, cmd_dataset_detection, cmd_train, cmd_train_detection
@@ -401,6 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="library versions and known robots")
     i.set_defaults(func=cmd_info)
+    for name in _COMMAND_MODULES:
+        import_module(f".{name}", __package__).add_parser(sub)
+    p.command_names = sorted(sub.choices)
     return p
 
 
@@ -417,7 +427,7 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # --help / --version
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     if getattr(args, "func", None) is None:
-        _err("a command is required: simulate, calibrate, demo, dataset or info "
+        _err("a command is required: " + ", ".join(parser.command_names) + " "
              "(see 'lrbo --help')")
         return EXIT_BAD_INPUT
     try:
