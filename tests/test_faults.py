@@ -155,6 +155,9 @@ def test_point_faults_exact(no_capture_checks):
     assert np.all(gl[:, 2] < 0)
     np.testing.assert_array_equal(gl, P * [1, -1, -1])
     np.testing.assert_array_equal(faults.mirrored(cap).points_cam, P * [-1, 1, 1])
+    np.testing.assert_array_equal(faults.mirrored(cap, axis=1).points_cam, P * [1, -1, 1])
+    with pytest.raises(ValueError, match="axis"):
+        faults.mirrored(cap, axis=2)
     s, o = 1.03, 0.015
     Q = faults.rescale_depth(cap, scale=s, offset_m=o).points_cam
     np.testing.assert_allclose(Q[:, 2], s * P[:, 2] + o, rtol=1e-12)

@@ -125,10 +125,16 @@ def opengl_convention(source, rng=None) -> Capture:
     return _derive(source, {"name": "opengl_convention"}, points_cam=P)
 
 
-def mirrored(source, rng=None) -> Capture:
-    """A left-handed (mirrored) cloud: x of every point negated (camera frame)."""
-    P = _capture(source).points_cam * np.array([-1.0, 1.0, 1.0])
-    return _derive(source, {"name": "mirrored"}, points_cam=P)
+def mirrored(source, rng=None, axis: int = 0) -> Capture:
+    """A left-handed (mirrored) cloud: x (``axis`` 0) or y (``axis`` 1) of every point
+    negated (camera frame). The y mirror keeps the pixel order's x/z growing along the
+    rows (a y-up, z-forward camera such as a game engine's), so only the fit can see it."""
+    if axis not in (0, 1):
+        raise ValueError(f"axis must be 0 (x) or 1 (y), not {axis!r}")
+    flip = np.ones(3)
+    flip[axis] = -1.0
+    P = _capture(source).points_cam * flip
+    return _derive(source, {"name": "mirrored", "axis": "xy"[axis]}, points_cam=P)
 
 
 # ------------------------------------------------------------ eye-in-hand tcp_pose
@@ -211,6 +217,7 @@ FAULTS = {
                                ("eye-to-hand",)),
     "theta1_+10deg": (partial(joint_offset, joint=0, offset_deg=10.0), ("eye-to-hand",)),
     "theta2_+20deg": (partial(joint_offset, joint=1, offset_deg=20.0), ("eye-to-hand",)),
+    "mirrored_y": (partial(mirrored, axis=1), BOTH),
 }
 
 
