@@ -331,7 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--depth-scale", default=None, metavar="auto|fixed|S[,OFFSET_MM]|result.json",
                    help="the camera's depth model z' = S z + offset (default auto: estimated "
                         "against the base and corrected when significant; fixed: none; a "
-                        "number, or an earlier result.json's estimate, is applied as known)")
+                        "number, or a trusted earlier result.json's estimate from the SAME camera, is "
+                        "applied as known)")
     c.set_defaults(func=cmd_calibrate)
 
     d = sub.add_parser("demo", help="simulate and calibrate both modes (SIMULATED)")

@@ -29,10 +29,17 @@ def _depth_option(text: str) -> dict:
     if p.suffix == ".json" or p.is_file():
         if not p.is_file():
             raise ValueError(f"--depth-scale {text}: no such result file")
-        dm = json.loads(p.read_text()).get("depth_model")
+        doc = json.loads(p.read_text())
+        dm = doc.get("depth_model") if isinstance(doc, dict) else None
         if not isinstance(dm, dict) or "scale" not in dm:
             raise ValueError(f"--depth-scale {text}: the file holds no depth_model "
                              "(write one with lrbo calibrate --out)")
+        quality = doc.get("quality")
+        if not isinstance(quality, dict) or quality.get("ok") is not True:
+            raise ValueError(f"--depth-scale {text}: that result is not trusted (quality.ok is "
+                             f"{None if not isinstance(quality, dict) else quality.get('ok')}), "
+                             "so its depth model is not reused; use auto, or a trusted result "
+                             "of the same camera")
         return {"depth_scale": float(dm["scale"]), "depth_offset_m": float(dm["offset_m"])}
     try:
         parts = [float(v) for v in text.split(",")]
