@@ -37,6 +37,7 @@ from .registration import (
 )
 from .robots import get_robot, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
+from .uncertainty import combined_uncertainty, single_shot_uncertainty
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
            "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
@@ -330,6 +331,9 @@ def _consistency(capture, fit, X, ref, cfg):
     # a wrong joint state can also fit the mirror image well, so both are reported
     reasons = [*gates.gate_parts(parts, g), gates.gate_mirror(s_model, s_mirror, handed, g),
                gates.gate_camera_pose(capture.mode, X, g)]
+    q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
+        fit.pose_covariance, X, capture.mode, capture.T_base_flange(), points_cam=fit.fine,
+        model_base=ref.model, normals_base=ref.normals, T_cam_base=fit.T_cam_base)
     if pred is not None:
         q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
         reasons.append(gates.gate_predicted_error(pred, g))
@@ -484,7 +488,9 @@ def calibrate(captures, config: CalibrationConfig | None = None,
                                 _other_mode_hint(captures, results, spread_r, spread_t, cfg)])
     q = {"ok": ok, "reason": reason, "n_used": len(good), "n_captures": len(results),
          "weights": [round(float(v), 3) for v in w],
-         "spread_rotation_deg": round(spread_r, 4), "spread_translation_mm": round(spread_t, 3)}
+         "spread_rotation_deg": round(spread_r, 4), "spread_translation_mm": round(spread_t, 3),
+         "uncertainty": (combined_uncertainty([r.X for r in good]) if len(good) > 1
+                         else good[0].quality.get("uncertainty"))}
     gt = captures[0].ground_truth
     error = transform_errors(X, next(iter(gt.values()))) if gt else None
     return CalibrationResult(captures[0].mode, X, good[0].T_cam_base, q, timing, error,
