@@ -36,7 +36,7 @@ Solvers (every motion pair i < j is used, as in OpenCV):
   ``(I₉ - R_B ⊗ R_A) vec(R_X) = 0``, solved together with the translation rows
   ``(R_A - I) t_X = (t_Bᵀ ⊗ I₃) vec(R_X) - t_A``; R_X projected onto SO(3).
 * ``daniilidis`` (Daniilidis 1999): rotation and translation at once with dual
-  quaternions, in :mod:`lrbo_lib.handeye_dual` with the AX = YB (robot-world) solvers.
+  quaternions (the AX = YB robot-world solvers are in :mod:`lrbo_lib.handeye_dual`).
 
 Where this differs from OpenCV 5.1 ``cv2.calibrateHandEye`` (measured in
 tests/test_handeye.py and the README):
@@ -50,6 +50,9 @@ tests/test_handeye.py and the README):
   looking back at the flange, or an eye-to-hand camera looking down). When the first
   estimate of ``R_X`` exceeds 90°, lrbo solves for ``X·Q⁻¹`` instead (``Q`` that
   estimate, ``B`` conjugated by it) and turns the answer back: exact for any ``R_X``.
+* Daniilidis. OpenCV solves the quadratic ``a s² + b s + c = 0`` of the null-space
+  coefficients by dividing by ``a``; here the 2x2 quadratic form is diagonalised, which
+  has no division (and no NaN when noise leaves no exact root).
 * Tsai. OpenCV 5.1 drops motion pairs turning by less than 17.2° (|2 sin(θ/2)| < 0.3)
   and, when too few remain, logs "Not enough informative motions" and returns the
   **identity** with no exception. lrbo keeps every pair above ``MIN_ROTATION_DEG`` and
@@ -66,7 +69,8 @@ from .transforms import check_transform, invert_transform, make_transform, proje
 __all__ = ["AX_XB_METHODS", "MODES", "MIN_ROTATION_DEG", "MIN_AXIS_ANGLE_DEG",
            "MAX_TRANSLATION_M", "check_pose_lists", "relative_motions", "check_motions",
            "solve_ax_xb", "loop_residuals", "solve_tsai", "solve_park", "solve_horaud",
-           "solve_andreff", "solve_translation", "quaternion", "aligned_quaternions", "skew"]
+           "solve_andreff", "solve_daniilidis", "dual_quaternion", "solve_translation",
+           "quaternion", "aligned_quaternions", "skew"]
 
 AX_XB_METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 MODES = ("eye-in-hand", "eye-to-hand")
@@ -314,6 +318,55 @@ def _qright(q):
     return R
 
 
+def _qmul(p, q):
+    """Quaternion product p ⊗ q, (x, y, z, w) order."""
+    v = p[3] * q[:3] + q[3] * p[:3] + np.cross(p[:3], q[:3])
+    return np.append(v, p[3] * q[3] - p[:3] @ q[:3])
+
+
+def dual_quaternion(q, t):
+    """Dual part ``q' = ½ (t, 0) ⊗ q`` of the rigid motion with rotation q, translation t."""
+    return 0.5 * _qmul(np.append(np.asarray(t, float), 0.0), q)
+
+
+def solve_daniilidis(A_list, B_list, R0) -> np.ndarray:
+    """X from ``Ǎ X̌ = X̌ B̌`` (dual quaternions). Per motion, the vector parts give 6
+    linear equations in the 8 numbers (q, q') of X̌:
+
+        [ skew(a + b)    a - b    0             0     ] [q ]
+        [ skew(a' + b')  a' - b'  skew(a + b)   a - b ] [q'] = 0
+
+    The solution lies in the 2-D null space (x = λ₁ v₇ + λ₂ v₈); the constraints
+    ``|q| = 1`` and ``q·q' = 0`` pick (λ₁, λ₂). ``R0`` (a first estimate of R_X) only
+    aligns the quaternion signs of motions near 180°.
+    """
+    qa, qb = aligned_quaternions(A_list, B_list, R0)
+    rows = []
+    for A, B, a, b in zip(A_list, B_list, qa, qb):
+        da, db = dual_quaternion(a, A[:3, 3]), dual_quaternion(b, B[:3, 3])
+        top = np.hstack([skew(a[:3] + b[:3]), (a[:3] - b[:3])[:, None], np.zeros((3, 4))])
+        bottom = np.hstack([skew(da[:3] + db[:3]), (da[:3] - db[:3])[:, None],
+                            skew(a[:3] + b[:3]), (a[:3] - b[:3])[:, None]])
+        rows += [top, bottom]
+    v7, v8 = np.linalg.svd(np.vstack(rows))[2][-2:]
+    u1, w1, u2, w2 = v7[:4], v7[4:], v8[:4], v8[4:]
+    # q·q' = 0 is the quadratic form [c s] M [c s]ᵀ = 0 on directions (c, s)
+    M = np.array([[u1 @ w1, 0.5 * (u1 @ w2 + u2 @ w1)], [0.5 * (u1 @ w2 + u2 @ w1), u2 @ w2]])
+    m, V = np.linalg.eigh(M)
+    if m[0] < 0.0 < m[1]:
+        r = np.sqrt(-m[0] / m[1])
+        dirs = [V @ np.array([1.0, s * r]) for s in (1.0, -1.0)]
+    else:  # noise left no exact root: the direction closest to one
+        dirs = [V[:, int(np.argmin(np.abs(m)))]]
+    # the spurious root has a (near) zero real part; keep the other one
+    best = max(dirs, key=lambda d: np.linalg.norm(d[0] * u1 + d[1] * u2) / np.linalg.norm(d))
+    x = best[0] * v7 + best[1] * v8
+    x /= np.linalg.norm(x[:4])
+    q, qd = x[:4], x[4:]
+    t = 2.0 * _qmul(qd, q * np.array([-1.0, -1.0, -1.0, 1.0]))[:3]
+    return make_transform(Rotation.from_quat(q).as_matrix(), t)
+
+
 _ROTATION_SOLVERS = {"tsai": solve_tsai, "park": solve_park, "horaud": solve_horaud}
 
 
@@ -346,8 +399,6 @@ def solve_ax_xb(T_base_flange_list, T_cam_target_list, method: str = "tsai",
     check_motions(A, B, min_rotation_deg=min_rotation_deg,
                   min_axis_angle_deg=min_axis_angle_deg)
     if method == "daniilidis":
-        from .handeye_dual import solve_daniilidis
-
         return solve_daniilidis(A, B, solve_andreff(A, B))
     R = solve_andreff(A, B)
     if method == "andreff":

@@ -1,9 +1,8 @@
-"""Hand-eye solvers in dual-quaternion and Kronecker form (see :mod:`lrbo_lib.handeye`).
-
-* :func:`solve_daniilidis`: AX = XB, rotation and translation at once (Daniilidis 1999).
-* :func:`solve_ax_yb`: robot-world / hand-eye calibration ``A_i X = Y B_i`` with the
-  Kronecker method of Shah (2013), ``"shah"``, or the joint linear system of Li, Wang
-  and Wu (2010), ``"li"``, as OpenCV's ``calibrateRobotWorldHandEye`` names them.
+"""Robot-world / hand-eye calibration ``A_i X = Y B_i`` in Kronecker form (the AX = XB
+solvers are in :mod:`lrbo_lib.handeye`): the method of Shah (2013), ``"shah"``, and the
+joint linear system of Li, Wang and Wu (2010), ``"li"``, as OpenCV's
+``calibrateRobotWorldHandEye`` names them. Unlike AX = XB, both unknowns come out: the
+camera on the robot and the target in the cell (or the other way round).
 
 Frames of AX = YB (``F_i = T_base_flange``, ``C_i = T_cam_target``, metres):
 
@@ -16,11 +15,6 @@ Frames of AX = YB (``F_i = T_base_flange``, ``C_i = T_cam_target``, metres):
 
 Where this differs from OpenCV 5.1:
 
-* Daniilidis: OpenCV pairs the quaternions of A and B without aligning their signs
-  (wrong past 120° of relative rotation, see :mod:`lrbo_lib.handeye`) and solves the
-  quadratic ``a s² + b s + c = 0`` by dividing by ``a`` (undefined when ``a`` = 0, NaN
-  when noise makes the discriminant negative). Here the 2-D null space is searched
-  through the eigenvectors of the 2x2 quadratic form, which has no division.
 * Li: OpenCV reads both translations from the joint 24-unknown linear solve, made
   with rotations that are not yet orthonormal; here the translations are solved again
   with the projected rotations (as for Shah).
@@ -29,71 +23,13 @@ Where this differs from OpenCV 5.1:
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from .handeye import (
-    MIN_AXIS_ANGLE_DEG,
-    MIN_ROTATION_DEG,
-    aligned_quaternions,
-    check_motions,
-    relative_motions,
-    skew,
-)
+from .handeye import MIN_AXIS_ANGLE_DEG, MIN_ROTATION_DEG, check_motions, relative_motions
 from .transforms import invert_transform, make_transform, project_to_so3
 
-__all__ = ["AX_YB_METHODS", "dual_quaternion", "solve_daniilidis", "solve_ax_yb",
-           "solve_shah", "solve_li"]
+__all__ = ["AX_YB_METHODS", "solve_ax_yb", "solve_shah", "solve_li"]
 
 AX_YB_METHODS = ("shah", "li")
-
-
-def _qmul(p, q):
-    """Quaternion product p ⊗ q, (x, y, z, w) order."""
-    v = p[3] * q[:3] + q[3] * p[:3] + np.cross(p[:3], q[:3])
-    return np.append(v, p[3] * q[3] - p[:3] @ q[:3])
-
-
-def dual_quaternion(q, t):
-    """Dual part ``q' = ½ (t, 0) ⊗ q`` of the rigid motion with rotation q, translation t."""
-    return 0.5 * _qmul(np.append(np.asarray(t, float), 0.0), q)
-
-
-def solve_daniilidis(A_list, B_list, R0) -> np.ndarray:
-    """X from ``Ǎ X̌ = X̌ B̌`` (dual quaternions). Per motion, the vector parts give 6
-    linear equations in the 8 numbers (q, q') of X̌:
-
-        [ skew(a + b)    a - b    0             0     ] [q ]
-        [ skew(a' + b')  a' - b'  skew(a + b)   a - b ] [q'] = 0
-
-    The solution lies in the 2-D null space (x = λ₁ v₇ + λ₂ v₈); the constraints
-    ``|q| = 1`` and ``q·q' = 0`` pick (λ₁, λ₂). ``R0`` (a first estimate of R_X) only
-    aligns the quaternion signs of motions near 180°.
-    """
-    qa, qb = aligned_quaternions(A_list, B_list, R0)
-    rows = []
-    for A, B, a, b in zip(A_list, B_list, qa, qb):
-        da, db = dual_quaternion(a, A[:3, 3]), dual_quaternion(b, B[:3, 3])
-        top = np.hstack([skew(a[:3] + b[:3]), (a[:3] - b[:3])[:, None], np.zeros((3, 4))])
-        bottom = np.hstack([skew(da[:3] + db[:3]), (da[:3] - db[:3])[:, None],
-                            skew(a[:3] + b[:3]), (a[:3] - b[:3])[:, None]])
-        rows += [top, bottom]
-    v7, v8 = np.linalg.svd(np.vstack(rows))[2][-2:]
-    u1, w1, u2, w2 = v7[:4], v7[4:], v8[:4], v8[4:]
-    # q·q' = 0 is the quadratic form [c s] M [c s]ᵀ = 0 on directions (c, s)
-    M = np.array([[u1 @ w1, 0.5 * (u1 @ w2 + u2 @ w1)], [0.5 * (u1 @ w2 + u2 @ w1), u2 @ w2]])
-    m, V = np.linalg.eigh(M)
-    if m[0] < 0.0 < m[1]:
-        r = np.sqrt(-m[0] / m[1])
-        dirs = [V @ np.array([1.0, s * r]) for s in (1.0, -1.0)]
-    else:  # noise left no exact root: the direction closest to one
-        dirs = [V[:, int(np.argmin(np.abs(m)))]]
-    # the spurious root has a (near) zero real part; keep the other one
-    best = max(dirs, key=lambda d: np.linalg.norm(d[0] * u1 + d[1] * u2) / np.linalg.norm(d))
-    x = best[0] * v7 + best[1] * v8
-    x /= np.linalg.norm(x[:4])
-    q, qd = x[:4], x[4:]
-    t = 2.0 * _qmul(qd, q * np.array([-1.0, -1.0, -1.0, 1.0]))[:3]
-    return make_transform(Rotation.from_quat(q).as_matrix(), t)
 
 
 def _rotation(v) -> np.ndarray:
