@@ -1,0 +1,113 @@
+"""Cube-grasping experiment on the SIMULATED tabletop (all numbers are simulated).
+
+Cubes of 20, 25, 30 and 40 mm among clutter, scanned eye-in-hand, grasped with a
+2F-85-class gripper (criterion: lrbo_lib/grasp.py docstring), judged against the true
+cube pose. Every calibration plans from the SAME scans:
+
+* ``workbench``: lrbo's own eye-in-hand calibration of the rig (3 simulated captures);
+* ``true``: the simulated ground-truth mount;
+* ``rot_1deg``, ``trans_3mm``, ``trans_5mm`` (and a wider sweep with ``--sweep``):
+  the true mount with an error of that size, a new random direction per trial.
+
+Writes benchmarks/results/grasp.json (``success_by_size`` per calibration) and
+figures/grasp_success.png. Usage::
+
+    python benchmarks/grasp.py            # 20 trials per size
+    python benchmarks/grasp.py --n 3      # quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lrbo_lib.grasp import ROBOTIQ_2F85
+from lrbo_lib.sim.tabletop import (
+    run_grasp_experiment,
+    simulate_trials,
+    summarise_grasps,
+    workbench_calibration,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+PERTURBED = {"rot_1deg": {"rotation_deg": 1.0}, "trans_3mm": {"translation_mm": 3.0},
+             "trans_5mm": {"translation_mm": 5.0}}
+SWEEP = {"rot_0.5deg": {"rotation_deg": 0.5}, "rot_2deg": {"rotation_deg": 2.0},
+         "trans_8mm": {"translation_mm": 8.0}, "trans_12mm": {"translation_mm": 12.0}}
+
+
+def _progress(it, total, desc):
+    from tqdm import tqdm
+
+    return tqdm(it, total=total, desc=desc, file=sys.stderr)
+
+
+def figure(summary, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from lrbo_lib.viz_demos import success_rate_figure
+
+    fig = success_rate_figure(summary)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=20, help="trials per cube size")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rig-seed", type=int, default=7)
+    ap.add_argument("--no-sweep", action="store_true", help="skip the wider error sweep")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/grasp.json"))
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    wb = workbench_calibration(args.rig_seed)
+    X_true = wb["X_true"]
+    trials = simulate_trials(X_true, n_per_size=args.n, seed=args.seed, progress=_progress)
+    cal = {"workbench": wb["X"], "true": X_true, **PERTURBED}
+    if not args.no_sweep:
+        cal.update(SWEEP)
+    rows = run_grasp_experiment(trials, cal, X_true, seed=args.seed, progress=_progress)
+    summary = summarise_grasps(rows)
+    table = pd.DataFrame({name: s["success_by_size"] for name, s in summary.items()}).T
+    table.columns = [f"{c} mm" for c in table.columns]
+    table["breaks down at (mm)"] = [s["breaks_down_at_mm"] for s in summary.values()]
+    table["median centre error (mm)"] = [s["median_centre_error_mm"] for s in summary.values()]
+    print(f"grasp success by cube size (SIMULATED, {args.n} trials per size, 2F-85-class "
+          "gripper)")
+    print(table.round(3).to_string())
+    print(f"workbench calibration vs truth (simulated): {wb['error']}, ok={wb['ok']}")
+    failures = [r for r in rows if not r["success"]]
+    reasons = pd.Series([r["reasons"][0].split(" (")[0].split(":")[0] for r in failures])
+    print("\nfirst reason of each miss:\n" + reasons.value_counts().to_string())
+    out = {"simulated": True, "n_per_size": args.n, "seed": args.seed,
+           "rig_seed": args.rig_seed, "gripper": ROBOTIQ_2F85.__dict__,
+           "criterion": "lrbo_lib.grasp module docstring (yaw <= 15 deg; landing clearance "
+                        "on the closing axis; lateral <= pad width/2 - 3 mm; fingertips in "
+                        "[0, min(s - 8 mm, s/2)] above the table)",
+           "perturbations": {**PERTURBED, **({} if args.no_sweep else SWEEP)},
+           "perturbation_note": "each trial draws its own random direction of the error",
+           "workbench_calibration": {"ok": wb["ok"], "reason": wb["reason"],
+                                     "error_vs_truth": wb["error"],
+                                     "n_captures": wb["n_captures"]},
+           "calibrations": summary,
+           "success_by_size": {k: v["success_by_size"] for k, v in summary.items()},
+           "rows": [{k: v for k, v in r.items() if k != "T_base_tcp"} for r in rows],
+           "elapsed_s": round(time.perf_counter() - t0, 1)}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1, default=float))
+    figure(summary, ROOT / "figures/grasp_success.png")
+    print(f"\nwrote {args.out} and figures/grasp_success.png ({out['elapsed_s']} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    np.set_printoptions(suppress=True)
+    sys.exit(main())
