@@ -478,6 +478,10 @@ def load_capture(folder, *, max_points: int | None = None) -> Capture:
     cap = _point_cap(max_points)
     if not folder.exists():
         raise CaptureError(f"capture folder {folder} does not exist")
+    if folder.name.endswith(".partial"):  # lrbo_lib.session writes captures under this name
+        raise CaptureError(f"{folder} is an incomplete capture left by an interrupted capture "
+                           "session (a temporary folder); finish the session with 'lrbo "
+                           "capture --resume --out SESSION_DIR' or delete it")
     if not folder.is_dir():
         raise CaptureError(f"capture folder {folder} is not a folder")
     jpath, ppath = folder / "capture.json", folder / "cloud.ply"
