@@ -281,6 +281,7 @@ def cmd_info(args) -> int:
 # adds its sub-parser and sets func. One line per module.
 _COMMAND_MODULES: tuple[str, ...] = (
     "capture_cmd",
+    "export_cmd",
 )
 
 
