@@ -39,7 +39,8 @@ from .accuracy import camera_in_frame, extract_object, fit_plane, fit_sphere, no
 from .pointcloud import stride_subsample
 from .transforms import check_transform, transform_points
 
-__all__ = ["VerifyResult", "verify_captures", "load_calibration", "parse_object"]
+__all__ = ["VerifyResult", "verify_captures", "load_calibration", "parse_object",
+           "calibration_robot", "FLOOR_MM", "FLOOR_DEG", "ALPHA"]
 
 FLOOR_MM, FLOOR_DEG, ALPHA = 0.25, 0.2, 1e-3
 _FIT_POINTS = 4000
@@ -84,7 +85,7 @@ def load_calibration(path) -> tuple:
     return mode, X, doc
 
 
-def _doc_robot(doc):
+def calibration_robot(doc: dict):
     """The robot the calibration was made for (from the result's own capture folders)."""
     if isinstance(doc.get("robot"), str):
         return doc["robot"]
@@ -154,7 +155,7 @@ def _chi2_p(chi2, dof):
 
 def verify_captures(captures, X, mode: str, kind: str, *, radius_m=None, crop=None,
                     floor_mm: float = FLOOR_MM, floor_deg: float = FLOOR_DEG,
-                    alpha: float = ALPHA) -> VerifyResult:
+                    alpha: float = ALPHA, object_index=None) -> VerifyResult:
     """Check X on captures of one object (see the module docstring).
 
     Parameters
@@ -163,6 +164,9 @@ def verify_captures(captures, X, mode: str, kind: str, *, radius_m=None, crop=No
     X : (4, 4) T_flange_cam (eye-in-hand) or T_base_cam (eye-to-hand), metres
     kind : "sphere" or "plane"; ``radius_m`` the sphere's nominal radius (reported only)
     crop : optional ``(box_min, box_max)`` in the camera frame, metres (manual object crop)
+    object_index : optional list (one per capture) of indices of the object's points, to
+        skip :func:`lrbo_lib.accuracy.extract_object` (e.g. when checking several X on the
+        same captures)
     """
     import pandas as pd
 
@@ -179,7 +183,8 @@ def verify_captures(captures, X, mode: str, kind: str, *, radius_m=None, crop=No
     for i, cap in enumerate(captures):
         where = cap.source or f"capture {i}"
         try:
-            idx = extract_object(cap.points_cam, kind, crop=crop)
+            idx = (extract_object(cap.points_cam, kind, crop=crop) if object_index is None
+                   else np.asarray(object_index[i]))
         except ValueError as exc:
             raise ValueError(f"{where}: {exc}") from None
         T = camera_in_frame(mode, X, cap.T_base_flange())

@@ -280,6 +280,7 @@ def cmd_info(args) -> int:
 # Further commands, one module each in this package; each defines add_parser(sub), which
 # adds its sub-parser and sets func. One line per module.
 _COMMAND_MODULES: tuple[str, ...] = (
+    "verify",
     "capture_cmd",
     "export_cmd",
 )

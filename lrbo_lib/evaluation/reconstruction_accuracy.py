@@ -53,11 +53,17 @@ from ..pointcloud import stride_subsample
 from ..registration.depth import apply_depth_model
 from ..registration.icp import refine_icp
 from ..robots import get_robot
-from ..sim.objects import ObjectSpec, object_rig, plan_views, scan_view
+from ..sim.objects import ObjectSpec, object_capture, object_rig, plan_views, scan_view
 from ..transforms import invert_transform, make_transform, transform_errors, transform_points
 
 __all__ = ["ScanSet", "ProtocolResult", "acquire", "run_protocol", "perturb",
-           "PERTURBATIONS", "DEFAULT_COUNTS"]
+           "PERTURBATIONS", "DEFAULT_COUNTS", "calibrate_rig", "depth_calibrations",
+           "DEPTH_BIASES"]
+
+#: depth biases of the study (scale s, offset o in metres of z' = s z + o); 0.966 is the
+#: camera the seed code's hand-tuned 1/0.966 factor was for
+DEPTH_BIASES = ((1.003, 0.0), (1.005, 0.0), (1.01, 0.0), (1.03, 0.0), (1.0, 0.001),
+                (1.0, 0.003), (1.01, 0.002), (0.966, 0.0))
 
 #: the paper's counts: (static clouds, dynamic views)
 DEFAULT_COUNTS = {"plane": (40, 25), "sphere": (40, 40)}
@@ -79,7 +85,9 @@ class ScanSet:
     dynamic_T_base_flange: list
     fits_static: list = field(default_factory=list)   # camera-frame fits
     fits_dynamic: list = field(default_factory=list)
-    full_points_cam: list = field(default_factory=list)  # whole scans (for views)
+    captures: list = field(default_factory=list)  # dynamic scans as Captures (keep_full)
+    object_index: list = field(default_factory=list)  # their object points
+    views: list = field(default_factory=list)  # joint vectors of the dynamic views
 
 
 def _fit(kind, P):
@@ -89,31 +97,36 @@ def _fit(kind, P):
 
 def acquire(spec: ObjectSpec, T_flange_cam, *, n_static=None, n_dynamic=None, seed: int = 0,
             noise=None, robot: str = "ur5e", keep_full: bool = False, progress=None,
-            view_kw=None) -> ScanSet:
+            view_kw=None, views=None) -> ScanSet:
     """Simulate the static and dynamic scans of ``spec``.
 
     The static pose is the dynamic view whose optical axis is the most horizontal (lowest
     elevation): an error along the optical axis then has its largest horizontal part in
     the static cloud, which the ring of dynamic views averages out, so the offset sees it
-    (from the highest view a 3 mm error along the axis showed as 1.45 mm).
+    (from the highest view a 3 mm error along the axis showed as 1.45 mm). ``views``:
+    joint vectors from an earlier :func:`plan_views` (planning is the slow part).
     """
     ns, nd = DEFAULT_COUNTS[spec.kind]
     ns, nd = ns if n_static is None else n_static, nd if n_dynamic is None else n_dynamic
     rig = object_rig(spec, T_flange_cam, robot=robot, noise=noise)
     rng = np.random.default_rng(seed)
-    views = plan_views(rig, nd, rng, **(view_kw or {}))
+    views = list(views) if views is not None else plan_views(rig, nd, rng, **(view_kw or {}))
+    out_views = views
     robot_model = get_robot(robot)
     down = [-(robot_model.fk(q) @ rig.T_flange_cam)[2, 2] for q in views]  # sin(elevation)
     static = scan_view(rig, views[int(np.argmin(down))], rng, repeats=ns)
     it = views if progress is None else progress(views, len(views), f"scanning {spec.kind}")
     dynamic = [scan_view(rig, q, rng)[0] for q in it]
-    obj = [s.points_cam[extract_object(s.points_cam, spec.kind)] for s in static + dynamic]
+    index = [extract_object(s.points_cam, spec.kind) for s in static + dynamic]
+    obj = [s.points_cam[i] for s, i in zip(static + dynamic, index)]
     out = ScanSet(spec, rig.T_flange_cam, obj[:ns], [s.T_base_flange for s in static],
                   obj[ns:], [s.T_base_flange for s in dynamic])
     out.fits_static = [_fit(spec.kind, P) for P in out.static_points_cam]
     out.fits_dynamic = [_fit(spec.kind, P) for P in out.dynamic_points_cam]
-    if keep_full:
-        out.full_points_cam = [s.points_cam for s in static[:1] + dynamic]
+    if keep_full:  # whole dynamic scans as captures (for lrbo verify) and their object index
+        out.captures = [object_capture(rig, s) for s in dynamic]
+        out.object_index = index[ns:]
+    out.views = out_views
     return out
 
 
@@ -271,3 +284,58 @@ def run_protocol(scans: ScanSet, X, *, icp: bool = True, depth_model=None,
     summary.update(x_rotation_error_deg=err["rotation_deg"],
                    x_translation_error_mm=err["translation_mm"])
     return ProtocolResult(kind, st, dy, ic, summary, fused if keep_fused else None)
+
+
+# ------------------------------------------------------------- calibrations of the rig
+def calibrate_rig(rig_seed: int, seeds, *, noise=None, config=None, robot: str = "ur5e"):
+    """Single-shot eye-in-hand calibrations of one simulated rig (one true X), one per
+    seed: [(seed, CalibrationResult, Capture)]; the true X is each capture's ground truth."""
+    from ..calibration import calibrate_capture
+    from ..sim.cell import simulate_capture
+
+    out = []
+    for sd in seeds:
+        cap = simulate_capture(robot, "eye-in-hand", int(sd), rig_seed=rig_seed,
+                               noise=noise).capture
+        out.append((int(sd), calibrate_capture(cap, config), cap))
+    return out
+
+
+def _row(res, variant, scale, offset_m):
+    err = res.error or {"rotation_deg": np.nan, "translation_mm": np.nan}
+    dm = res.extra.get("depth_model", {})
+    return {"variant": variant, "camera_scale": scale, "camera_offset_mm": 1e3 * offset_m,
+            "ok": res.ok, "rotation_error_deg": err["rotation_deg"],
+            "translation_error_mm": err["translation_mm"],
+            "estimated_scale": res.quality.get("depth_scale", np.nan),
+            "estimated_offset_mm": res.quality.get("depth_offset_mm", np.nan),
+            "applied_scale": dm.get("scale", 1.0), "applied_offset_mm": 1e3 * dm.get(
+                "offset_m", 0.0), "correction": res.quality.get("depth_correction", "")}
+
+
+def depth_calibrations(scale: float, offset_m: float, rig_seed: int, seeds, *,
+                       progress=None) -> tuple:
+    """Calibrations of a camera with the depth bias ``z' = scale z + offset_m``:
+
+    ``off``: depth_scale "fixed" (a perfect camera assumed); ``auto``: the default
+    estimation against the base (corrects only beyond 2 x max(1-sigma, 0.3% / 3 mm));
+    ``known``: the mean of the ``auto`` estimates over ``seeds`` applied as a known depth
+    model to every capture (``lrbo calibrate --depth-scale result.json``'s workflow).
+    Returns (rows (list of dicts), {variant: [CalibrationResult per seed]}).
+    """
+    from ..calibration import calibrate_capture
+    from ..config import CalibrationConfig
+    from ..sim.cell import NoiseModel, simulate_capture
+
+    noise = NoiseModel(depth_scale=scale, depth_offset_m=offset_m)
+    caps = [simulate_capture("ur5e", "eye-in-hand", int(sd), rig_seed=rig_seed,
+                             noise=noise).capture for sd in seeds]
+    base = CalibrationConfig()
+    res = {"off": [calibrate_capture(c, base.replace(depth_scale="fixed")) for c in caps],
+           "auto": [calibrate_capture(c, base) for c in caps]}
+    est_s = np.nanmean([r.quality.get("depth_scale", np.nan) for r in res["auto"]])
+    est_o = np.nanmean([r.quality.get("depth_offset_mm", np.nan) for r in res["auto"]]) / 1e3
+    known = base.replace(depth_scale=float(est_s), depth_offset_m=float(est_o))
+    res["known"] = [calibrate_capture(c, known) for c in caps]
+    rows = [_row(r, v, scale, offset_m) for v, rs in res.items() for r in rs]
+    return rows, res
