@@ -10,8 +10,8 @@
 
 Clouds are in the camera's optical frame in the OpenCV convention (+z forward, x right,
 y down). :func:`fuse_clouds` combines several shots of one pose (the paper takes 25) into
-one cloud: a voxel-wise mean that keeps only voxels seen in most of the shots, which
-averages the random depth noise and drops flying pixels. :func:`capture_fused` takes and
+one cloud: per viewing ray the median depth, kept only for rays seen in most of the shots,
+which averages the random depth noise and drops flying pixels. :func:`capture_fused` takes and
 fuses them. Adding a vendor SDK: README, *Capture with a real cell*.
 """
 
@@ -280,36 +280,43 @@ class RealSenseCamera:
         self.pipeline.stop()
 
 
-def fuse_clouds(clouds, *, voxel_m: float = 0.002, min_fraction: float = 0.5) -> np.ndarray:
+def fuse_clouds(clouds, *, ray_bin_rad: float = 0.002, min_fraction: float = 0.5) -> np.ndarray:
     """Several shots of one pose fused into one cloud (metres, camera frame).
 
-    Points are binned in a ``voxel_m`` grid; a voxel is kept when at least
-    ``min_fraction`` of the shots have a point in it (flying pixels and dropouts rarely
-    repeat), and it contributes the mean of its points (random depth noise averages out).
-    One shot is returned unchanged (a copy).
+    Points are grouped by their viewing ray (bins of ``ray_bin_rad`` in x/z and y/z, about
+    one pixel of a 640-pixel, 74-degree camera). A ray is kept when at least
+    ``min_fraction`` of the shots have a point on it (flying pixels and dropouts rarely
+    repeat), and gives one point at the median depth of its points (random depth noise
+    averages out, a stray depth does not pull it). One shot is returned unchanged (a copy).
     """
     clouds = [check_points(c, f"clouds[{i}]") for i, c in enumerate(clouds)]
     if not clouds:
         raise ValueError("fuse_clouds needs at least one cloud")
     if len(clouds) == 1:
         return clouds[0].copy()
-    if not (voxel_m > 0 and 0 < min_fraction <= 1):
-        raise ValueError(f"voxel_m must be > 0 and min_fraction in (0, 1], got {voxel_m}, "
-                         f"{min_fraction}")
+    if not (ray_bin_rad > 0 and 0 < min_fraction <= 1):
+        raise ValueError(f"ray_bin_rad must be > 0 and min_fraction in (0, 1], got "
+                         f"{ray_bin_rad}, {min_fraction}")
     P = np.concatenate(clouds)
     shot = np.repeat(np.arange(len(clouds)), [len(c) for c in clouds])
-    ijk = np.floor(P / voxel_m).astype(np.int64)
-    ijk -= ijk.min(0)
-    dims = ijk.max(0) + 1
-    _, vox = np.unique((ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2],
-                       return_inverse=True)
-    vox = vox.reshape(-1)
-    n_vox = int(vox.max()) + 1
-    seen = np.bincount(np.unique(vox * len(clouds) + shot) // len(clouds), minlength=n_vox)
-    counts = np.bincount(vox, minlength=n_vox).astype(np.float64)
-    mean = np.stack([np.bincount(vox, weights=P[:, k], minlength=n_vox) for k in range(3)],
-                    axis=1) / counts[:, None]
-    return mean[seen >= min_fraction * len(clouds)]
+    front = P[:, 2] > 0
+    P, shot = P[front], shot[front]
+    d = P[:, :2] / P[:, 2:3]  # the ray (x/z, y/z)
+    ij = np.floor(d / ray_bin_rad).astype(np.int64)
+    ij -= ij.min(0)
+    key = ij[:, 0] * (ij[:, 1].max() + 1) + ij[:, 1]
+    order = np.lexsort((P[:, 2], key))  # by ray, then depth
+    key, P, shot, d = key[order], P[order], shot[order], d[order]
+    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    counts = np.diff(np.r_[starts, len(key)])
+    ray = np.repeat(np.arange(len(starts)), counts)
+    seen = np.bincount(np.unique(ray * len(clouds) + shot) // len(clouds),
+                       minlength=len(starts))
+    z = P[starts + (counts - 1) // 2, 2]  # median depth (the lower one for even counts)
+    mean_d = np.stack([np.bincount(ray, weights=d[:, k]) for k in range(2)], axis=1)
+    mean_d /= counts[:, None]
+    fused = np.column_stack([mean_d * z[:, None], z])
+    return fused[seen >= min_fraction * len(clouds)]
 
 
 def capture_fused(camera: Camera, n: int = 25, *, progress=None, **fuse_kwargs) -> np.ndarray:

@@ -164,7 +164,7 @@ def suggest_configurations(mode: str, n: int = 6, *, robot="ur5e", T_base_cam=No
     out = []
     if mode == "eye-to-hand":
         for k, t1 in enumerate(np.radians(np.linspace(-60, 60, max(int(n), 1) * 2))):
-            t2, t3 = ((-1.2, 0.9), (-1.9, -0.6))[k % 2]  # upper arm 20 deg off upright
+            t2, t3 = ((-1.2, 0.9), (-1.9, -0.6))[(k // 2) % 2]  # upper arm ~20 deg off upright
             q = np.array([t1, t2, t3, -1.2, -np.pi / 2, 0.0])
             if T_base_cam is None or view_check(model, q, T_base_cam)["ok"]:
                 out.append(q)
