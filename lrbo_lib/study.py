@@ -194,14 +194,20 @@ def run_cloud(task: CloudTask) -> dict:
     ``fitness``, ``X`` (4x4 list), ``error_vector`` (6, see :mod:`lrbo_lib.uncertainty`),
     ``rotation_error_deg``, ``translation_error_mm``, ``covariance`` (6x6 list or None),
     ``time_s``. Simulated."""
-    cap = _simulate(task)
-    cfg = CalibrationConfig().replace(method=task.method, **task.gates)
-    res = calibrate_capture(cap, cfg)
     rec = {"seed": task.seed, "config": task.config, "group": task.group, "cloud": task.cloud,
-           "method": task.method, "ok": res.ok, "reason": res.quality.get("reason", ""),
-           "overlap": float(res.quality.get("overlap", np.nan)),
-           "fitness": float(res.quality.get("fitness", np.nan)),
-           "time_s": float(res.timing_s.get("total", np.nan)), "simulated": True}
+           "method": task.method, "simulated": True}
+    cfg = CalibrationConfig().replace(method=task.method, **task.gates)
+    try:  # one unusable cloud (e.g. an empty view) must not end a sweep
+        res = calibrate_capture(_simulate(task), cfg)
+    except ValueError as exc:
+        return {**rec, "ok": False, "reason": f"no usable cloud: {exc}", "overlap": np.nan,
+                "fitness": np.nan, "time_s": np.nan, "X": None, "error_vector": None,
+                "rotation_error_deg": np.nan, "translation_error_mm": np.nan,
+                "covariance": None}
+    rec |= {"ok": res.ok, "reason": res.quality.get("reason", ""),
+            "overlap": float(res.quality.get("overlap", np.nan)),
+            "fitness": float(res.quality.get("fitness", np.nan)),
+            "time_s": float(res.timing_s.get("total", np.nan))}
     finite = bool(np.all(np.isfinite(res.X)))
     rec["X"] = res.X.tolist() if finite else None
     T_true = np.array(task.T_flange_cam, dtype=np.float64)

@@ -22,16 +22,16 @@ Sources
   ``SIGMA_INFLATION`` for spatially correlated depth noise) is a left perturbation of
   ``T_base_cam`` in the base frame. It is carried through the kinematics
   ``X = inv(T_base_flange) @ T_base_cam`` (eye-in-hand) by :func:`covariance_of_x`, and
-  multiplied by :data:`COVARIANCE_INFLATION` ** 2, measured on the simulated cell (below).
+  multiplied by the mode's :data:`COVARIANCE_INFLATION` ** 2, measured on the simulated
+  cell (see its comment).
 * Several captures or clouds (:func:`bootstrap_covariance`): the spread of the robust SE(3)
   mean (:func:`lrbo_lib.transforms.mean_transform`) over bootstrap resamples of the inputs,
   a covariance of the *combined* estimate. It sees the noise that varies between inputs;
   an error common to all of them (the same viewpoint, the same bias) it cannot see.
 
-:data:`COVARIANCE_INFLATION` is measured by ``benchmarks/calibration_study.py`` (the
-``coverage_95`` key of ``benchmarks/results/calibration_study.json``): the factor that makes
-the single-shot 95% intervals cover the simulated ground truth; see that file and the
-README section *Calibration study* for the run.
+:data:`COVARIANCE_INFLATION` makes the single-shot 95% intervals cover the simulated ground
+truth on seeded single shots of both modes; ``benchmarks/calibration_study.py`` checks it on
+held-out data (the ``coverage_95`` key of ``benchmarks/results/calibration_study.json``).
 """
 
 from __future__ import annotations
@@ -46,9 +46,14 @@ __all__ = ["COVARIANCE_INFLATION", "FRAME_NOTE", "covariance_of_x", "single_shot
            "sigmas", "point_to_plane_covariance", "single_shot_uncertainty",
            "combined_uncertainty"]
 
-#: single-shot covariance multiplier (on sigma), measured on the simulated eye-in-hand cell
-#: by benchmarks/calibration_study.py (see the module docstring)
-COVARIANCE_INFLATION = 1.0
+#: single-shot multiplier on sigma, per mode, measured on the simulated cell by
+#: ``benchmarks/calibration_study.py --measure-inflation 40`` (seeds 5000-5039 eye-in-hand,
+#: 6000-6039 eye-to-hand; default noise): at factor 1 the 95% quantile of |error / sigma|
+#: over the trusted shots' 6 components was 0.58 x 1.96 (eye-in-hand, 40 shots) and
+#: 0.84 x 1.96 (eye-to-hand, 33 shots): the depth fit's covariance (already x3 in
+#: lrbo_lib.registration.depth for correlated noise, and marginalised over the depth scale)
+#: over-states the error, more so for the near eye-in-hand cameras. Rounded up.
+COVARIANCE_INFLATION = {"eye-in-hand": 0.6, "eye-to-hand": 0.85}
 
 #: one line stored with every covariance, so a JSON reader knows the frame and units
 FRAME_NOTE = ("e = (rotation vector of R_est R_true^T [rad], t_est - t_true [m]) in the frame X "
@@ -102,12 +107,12 @@ def covariance_of_x(pose_covariance_base, X, mode: str, T_base_flange=None) -> n
 
 def single_shot_covariance(pose_covariance_base, X, mode: str, T_base_flange=None,
                            inflation: float | None = None) -> np.ndarray:
-    """:func:`covariance_of_x` times ``inflation ** 2`` (default :data:`COVARIANCE_INFLATION`).
-    Non-finite input gives an all-inf covariance (no information)."""
+    """:func:`covariance_of_x` times ``inflation ** 2`` (default: the mode's
+    :data:`COVARIANCE_INFLATION`). Non-finite input gives an all-inf covariance."""
     C = _check_cov(pose_covariance_base, "pose_covariance_base")
     if not np.all(np.isfinite(C)):
         return np.full((6, 6), np.inf)
-    f = COVARIANCE_INFLATION if inflation is None else float(inflation)
+    f = COVARIANCE_INFLATION.get(mode, 1.0) if inflation is None else float(inflation)
     return covariance_of_x(C, X, mode, T_base_flange) * f ** 2
 
 
@@ -214,13 +219,14 @@ def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
     did not run (``depth_scale`` fixed or given); then it is computed from the final fit's
     points (``points_cam`` at ``T_cam_base`` on the model) by
     :func:`point_to_plane_covariance`."""
-    src = "information matrix (depth fit)"
+    src, f = "information matrix (depth fit)", COVARIANCE_INFLATION.get(mode, 1.0)
     if fit_covariance is None:
         fit_covariance = point_to_plane_covariance(points_cam, model_base, normals_base,
                                                    T_cam_base)
-        src = "information matrix (point-to-plane at the final pose)"
-    C = single_shot_covariance(fit_covariance, X, mode, T_base_flange)
-    return uncertainty_report(C, src, inflation=COVARIANCE_INFLATION)
+        src, f = ("information matrix (point-to-plane at the final pose; its coverage was "
+                  "not measured)"), 1.0
+    C = single_shot_covariance(fit_covariance, X, mode, T_base_flange, inflation=f)
+    return uncertainty_report(C, src, inflation=f)
 
 
 def combined_uncertainty(transforms, *, n_boot: int = 200, seed: int = 0) -> dict:

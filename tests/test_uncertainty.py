@@ -1,0 +1,147 @@
+"""The 6-DoF uncertainty of X (lrbo_lib.uncertainty; all data SIMULATED or synthetic)."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from lrbo_lib import uncertainty as U
+from lrbo_lib.transforms import make_transform, random_transform
+
+
+def _random_spd(rng, scale_r=1e-3, scale_t=1e-3):
+    A = rng.normal(size=(6, 6))
+    C = A @ A.T + 6 * np.eye(6)
+    D = np.diag([scale_r] * 3 + [scale_t] * 3)
+    return D @ C @ D / 10
+
+
+def _exp(xi):
+    return make_transform(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
+
+
+@pytest.mark.parametrize("mode", ["eye-in-hand", "eye-to-hand"])
+def test_covariance_of_x_matches_monte_carlo_through_the_kinematics(mode):
+    """A left update of T_base_cam drawn from C, carried through X = inv(F) T_base_cam: the
+    sampled errors of X have the covariance the function reports (a wrong frame, a missing
+    lever arm or a sign error in the rotation part would all show)."""
+    rng = np.random.default_rng(3)
+    C = _random_spd(rng)
+    F = random_transform(rng, max_angle_rad=np.pi, max_translation_m=0.6)
+    X_mount = make_transform(Rotation.from_rotvec([0.1, -0.2, 0.05]).as_matrix(), [0.01, 0.08, 0.05])
+    T_base_cam = F @ X_mount if mode == "eye-in-hand" else \
+        random_transform(rng, max_angle_rad=np.pi, max_translation_m=1.0)
+    X = X_mount if mode == "eye-in-hand" else T_base_cam
+    L = np.linalg.cholesky(C)
+    E = []
+    for _ in range(4000):
+        xi = L @ rng.normal(size=6)
+        Tp = _exp(xi) @ T_base_cam
+        Xp = np.linalg.inv(F) @ Tp if mode == "eye-in-hand" else Tp
+        E.append(U.error_vector(Xp, X))
+    emp = np.cov(np.array(E), rowvar=False)
+    pred = U.covariance_of_x(C, X, mode, F if mode == "eye-in-hand" else None)
+    sd_e, sd_p = np.sqrt(np.diag(emp)), np.sqrt(np.diag(pred))
+    np.testing.assert_allclose(sd_e[:3], sd_p[:3], rtol=0.08)  # rotation (rad)
+    np.testing.assert_allclose(sd_e[3:], sd_p[3:], rtol=0.08)  # translation (m)
+    corr = lambda M: M / np.outer(np.sqrt(np.diag(M)), np.sqrt(np.diag(M)))  # noqa: E731
+    assert np.max(np.abs(corr(emp) - corr(pred))) < 0.08
+
+
+def test_bootstrap_covariance_of_a_mean_shrinks_with_sqrt_n():
+    """n transforms with 1 mm / 0.1 deg noise per component: the bootstrap 1-sigma of their
+    robust mean is about sigma / sqrt(n)."""
+    rng = np.random.default_rng(5)
+    T0 = random_transform(rng)
+    n, s_t, s_r = 20, 1e-3, np.radians(0.1)
+    Ts = [make_transform(Rotation.from_rotvec(s_r * rng.normal(size=3)).as_matrix() @ T0[:3, :3],
+                         T0[:3, 3] + s_t * rng.normal(size=3)) for _ in range(n)]
+    s_rot, s_tr = U.sigmas(U.bootstrap_covariance(Ts, n_boot=120, seed=1))
+    np.testing.assert_allclose(s_tr, 1000 * s_t / np.sqrt(n), rtol=0.35)
+    np.testing.assert_allclose(s_rot, 0.1 / np.sqrt(n), rtol=0.35)
+
+
+def test_coverage_of_draws_from_their_own_covariance_is_nominal():
+    rng = np.random.default_rng(0)
+    C = _random_spd(rng)
+    L = np.linalg.cholesky(C)
+    E = (L @ rng.normal(size=(6, 3000))).T
+    cov = U.coverage(E, np.repeat(C[None], len(E), 0))
+    assert abs(cov["all"] - 0.95) < 0.015 and abs(cov["joint"] - 0.95) < 0.015
+    half = U.coverage(E, np.repeat(C[None] / 4, len(E), 0))  # over-confident by 2x
+    assert half["all"] < 0.7
+
+
+def test_bad_input_is_refused_with_a_clear_message():
+    with pytest.raises(ValueError, match=r"\(6, 6\)"):
+        U.covariance_of_x(np.eye(3), np.eye(4), "eye-to-hand")
+    with pytest.raises(ValueError, match="mode"):
+        U.covariance_of_x(np.eye(6), np.eye(4), "hand-in-eye")
+    with pytest.raises(ValueError, match="T_base_flange"):
+        U.covariance_of_x(np.eye(6), np.eye(4), "eye-in-hand")
+    with pytest.raises(ValueError, match="at least 2"):
+        U.bootstrap_covariance([np.eye(4)])
+    with pytest.raises(ValueError, match="as many"):
+        U.coverage(np.zeros((3, 6)), np.zeros((2, 6, 6)))
+    assert np.all(np.isinf(U.single_shot_covariance(np.full((6, 6), np.inf), np.eye(4),
+                                                    "eye-to-hand")))
+
+
+def test_calibration_reports_its_covariance_in_quality_and_json(eye_to_hand_sim):
+    """A single shot: quality["uncertainty"] is a finite 6x6 covariance in the documented
+    frame, JSON-safe, consistent with the older predicted_error (same fit) and the old keys
+    are still there; several captures: a bootstrap of the robust mean."""
+    from lrbo_lib.calibration import calibrate, calibrate_capture
+
+    res = calibrate_capture(eye_to_hand_sim.capture)
+    assert res.ok
+    u = res.quality["uncertainty"]
+    C = np.array(u["covariance"], dtype=float)
+    assert C.shape == (6, 6) and np.all(np.isfinite(C)) and np.allclose(C, C.T)
+    assert np.all(np.linalg.eigvalsh(C) > 0)
+    assert u["method"].startswith("information matrix") and "base for eye-to-hand" in u["frame"]
+    pe = res.quality["predicted_error"]  # sqrt(trace) of the un-inflated rotation block
+    f = u["inflation"]
+    assert np.degrees(np.sqrt(np.trace(C[:3, :3]))) == pytest.approx(f * pe["rotation_deg"],
+                                                                     rel=0.01)
+    assert 1000 * np.sqrt(np.trace(C[3:, 3:])) == pytest.approx(f * pe["translation_mm"],
+                                                                rel=0.01)
+    doc = json.loads(json.dumps(res.to_dict()))
+    for key in ("mode", "T_base_cam", "T_cam_base", "quality", "timing_s", "config",
+                "error_vs_ground_truth"):
+        assert key in doc
+    assert len(doc["quality"]["uncertainty"]["sigma_translation_mm"]) == 3
+    # the same capture twice (the same rig) gives a combined result with a bootstrap spread
+    two = calibrate([eye_to_hand_sim.capture, eye_to_hand_sim.capture])
+    assert two.quality["uncertainty"]["method"].startswith("bootstrap")
+    assert np.allclose(np.array(two.quality["uncertainty"]["covariance"]), 0, atol=1e-12)
+
+
+def test_fixed_depth_scale_still_reports_a_covariance(eye_to_hand_sim):
+    """Without the depth fit (depth_scale fixed) the covariance comes from the final
+    point-to-plane fit instead of being missing."""
+    from lrbo_lib.calibration import calibrate_capture
+    from lrbo_lib.config import CalibrationConfig
+
+    res = calibrate_capture(eye_to_hand_sim.capture,
+                            CalibrationConfig().replace(depth_scale="fixed"))
+    u = res.quality["uncertainty"]
+    C = np.array(u["covariance"], dtype=float)
+    assert "point-to-plane" in u["method"] and np.all(np.isfinite(C))
+    assert 0.005 < max(u["sigma_translation_mm"]) < 5.0
+
+
+def test_reported_one_sigma_is_honest_over_seeded_runs():
+    """The empirical coverage of the single-shot 95% intervals over seeded simulated
+    eye-in-hand clouds (six configurations x two camera mounts x two noise draws, study
+    seed 11, not a seed the inflation factor was measured on) lies in 85-99%: the
+    covariance is neither over- nor under-confident."""
+    from lrbo_lib.study import StudyConfig, make_tasks, run_tasks
+    from lrbo_lib.study_tables import study_coverage
+
+    cfg = StudyConfig(n_groups=2, n_clouds=2, seeds=(11,))
+    records = run_tasks(make_tasks(cfg))
+    cov = study_coverage(records)
+    assert cov["n"] >= 20
+    assert 0.85 <= cov["all"] <= 0.99, cov
