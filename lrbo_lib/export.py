@@ -50,7 +50,8 @@ from scipy.spatial.transform import Rotation
 from .jsonio import json_dumps
 from .transforms import check_transform, make_transform, transform_from_ur_pose
 
-__all__ = ["FORMATS", "HandEye", "load_result", "export_text", "read_export", "FRAMES"]
+__all__ = ["FORMATS", "HandEye", "load_result", "hand_eye_from_result", "export_text",
+           "read_export", "FRAMES"]
 
 FORMATS = ("json", "yaml", "opencv-yaml", "ros2-tf", "urdf", "ur-pose")
 #: mode -> (X's name, parent frame, child frame)
@@ -115,6 +116,18 @@ def load_result(path, *, force: bool = False, parent_frame=None, child_frame=Non
                          "calibrate again, or pass --force to export it marked UNTRUSTED")
     return HandEye(mode, T, parent_frame or parent, child_frame or child, trusted, reason,
                    bool(doc.get("simulated", False)), str(path))
+
+
+def hand_eye_from_result(result, *, simulated: bool = False, force: bool = False) -> HandEye:
+    """:class:`HandEye` of an in-memory :class:`~lrbo_lib.CalibrationResult` (same rules as
+    :func:`load_result`: an untrusted result needs ``force``)."""
+    _, parent, child = FRAMES[result.mode]
+    reason = str(result.quality.get("reason") or ("" if result.ok else "quality checks failed"))
+    if not result.ok and not force:
+        raise ValueError(f"the result is UNTRUSTED ({reason}); pass force=True to export it "
+                         "marked UNTRUSTED")
+    T = check_transform(result.X, result.x_name)
+    return HandEye(result.mode, T, parent, child, result.ok, reason, bool(simulated), "")
 
 
 def _r(v) -> str:

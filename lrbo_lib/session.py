@@ -292,15 +292,16 @@ class CaptureSession:
                         f"the robot is not at configuration {e['index']} (largest joint gap "
                         f"{gap:.3f} rad); move it there on the pendant, or let lrbo move it "
                         "(confirm_moves=True, lrbo capture --confirm-moves)")
+        n_clouds = int(e.get("clouds") or self.doc["clouds_per_pose"])
         before = robot.snapshot()
-        points = capture_fused(camera, self.doc["clouds_per_pose"], progress=progress)
+        points = capture_fused(camera, n_clouds, progress=progress)
         after = robot.snapshot()
         if np.max(np.abs(before.joints_rad - after.joints_rad)) > 1e-3:
             raise SessionError(f"the robot moved while configuration {e['index']} was being "
                                "captured; nothing was saved for it")
         sim = bool(after.meta.get("simulated")) or type(camera).__name__ == "SimCamera"
         meta = {**after.meta, "session": self.folder.name, "session_index": e["index"],
-                "n_clouds_fused": self.doc["clouds_per_pose"], "simulated": sim,
+                "n_clouds_fused": n_clouds, "simulated": sim,
                 "camera_source": type(camera).__name__}
         gt = camera.ground_truth() if hasattr(camera, "ground_truth") else None
         cap = Capture(points, self.doc["robot"], self.mode, after.joints_rad,
@@ -336,8 +337,11 @@ class CaptureSession:
                 progress(k + 1, len(todo))
         return written
 
-    def capture_here(self, robot, camera, *, progress=None) -> Path:
-        """Add a configuration at the robot's current joints and capture it (no motion)."""
+    def capture_here(self, robot, camera, *, n_clouds: int | None = None, progress=None) -> Path:
+        """Add a configuration at the robot's current joints and capture it (no motion);
+        ``n_clouds`` shots are fused (default: the session's ``clouds_per_pose``)."""
         e = self._add(None)
+        if n_clouds is not None:
+            e["clouds"] = int(n_clouds)
         self.save()
         return self._run([e], robot, camera, False, 0.0, 0.0, None, progress)[-1]
