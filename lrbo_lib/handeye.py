@@ -41,11 +41,12 @@ Solvers (every motion pair i < j is used, as in OpenCV):
 Where this differs from OpenCV 5.1 ``cv2.calibrateHandEye`` (measured in
 tests/test_handeye.py and the README):
 
-* Quaternion signs. OpenCV's ``rot2quat`` picks a quaternion's sign from the largest
-  diagonal entry once a relative rotation exceeds 120° (trace < 0), independently for A
-  and B, so Tsai, Horaud and Daniilidis can pair ``q_A`` with ``-q_B`` and break. Here
-  every quaternion has ``w >= 0`` and, near 180°, its sign is aligned with a first
-  Kronecker (``andreff``) estimate of ``R_X``.
+* Motions near 180°. A half turn has no sign for its axis (quaternion w = 0, rotation
+  vector ±π·axis), and A and B are converted independently. With relative motions within
+  1e-9 rad of a half turn, OpenCV's Tsai, Park and Daniilidis miss X by 0.1-1.7 (in
+  matrix entries), Park already at 1e-4 rad; Horaud and Andreff are unaffected. Here every
+  quaternion has w >= 0 and, near 180°, its sign is aligned with a first Kronecker
+  (``andreff``) estimate of ``R_X``, which has no sign to choose.
 * Tsai's ``tan(θ/2)`` parameter is infinite when ``R_X`` itself turns by 180° (a camera
   looking back at the flange, or an eye-to-hand camera looking down). When the first
   estimate of ``R_X`` exceeds 90°, lrbo solves for ``X·Q⁻¹`` instead (``Q`` that
@@ -228,8 +229,9 @@ def solve_andreff(A_list, B_list, *, with_translation: bool = False):
     Rotation only (the default, used as a first estimate by the other solvers): the
     null vector of the first block, scaled to det +1, projected onto SO(3). With
     ``with_translation`` the 12 unknowns are solved together in one least-squares
-    system (the translation rows carry rotation information too: half the rotation
-    error of the rotation-only form in the tests), R_X is projected; returns
+    system (the translation rows carry rotation information too: median 0.014° against
+    0.028° for the rotation-only form over 30 probes at 0.2 mm / 0.03° target noise),
+    R_X is projected; returns
     ``(R_X, t_X)`` with t_X from that joint solve, as in the paper and in OpenCV.
     """
     K = np.zeros((9, 9))

@@ -163,17 +163,41 @@ def test_hand_eye_rotation_of_180_deg_is_exact(method, angle):
         assert max_diff(solve_ax_xb(F, C, method, mode), X) < 1e-9
 
 
-@pytest.mark.parametrize("method", AX_XB_METHODS)
-def test_motions_of_exactly_180_deg_are_exact(method):
-    """Every relative motion a half turn (quaternion w = 0: its sign is ambiguous)."""
-    rng = np.random.default_rng(15)
+def half_turns(eps, seed=15):
+    """Poses whose motions from the first are (almost) half turns about 4 axes."""
+    rng = np.random.default_rng(seed)
     axes = [[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0]]
-    F = [np.eye(4)] + [make_transform(Rotation.from_rotvec(np.pi * np.array(a) / np.linalg.norm(a))
-                                      .as_matrix(), rng.uniform(-0.5, 0.5, 3)) for a in axes]
+    F = [np.eye(4)] + [make_transform(Rotation.from_rotvec(
+        (np.pi - eps) * np.array(a) / np.linalg.norm(a)).as_matrix(), rng.uniform(-0.5, 0.5, 3))
+        for a in axes]
     X = random_transform(rng, 2.5, 0.1)
     W = random_transform(rng, np.pi, 0.5)
-    C = [invert_transform(f @ X) @ W for f in F]
+    return F, [invert_transform(f @ X) @ W for f in F], X
+
+
+@pytest.mark.parametrize("method", AX_XB_METHODS)
+@pytest.mark.parametrize("eps", [0.0, 1e-9, 1e-4])
+def test_motions_of_180_deg_are_exact(method, eps):
+    """Relative motions of (almost) a half turn: quaternion w = 0, the sign is free."""
+    F, C, X = half_turns(eps)
     assert max_diff(solve_ax_xb(F, C, method), X) < 1e-9
+
+
+def test_opencv_breaks_on_half_turn_motions():
+    """The same kind of data on 5 cells: OpenCV 5.1's Tsai, Park and Daniilidis are
+    wrong on some (Park already 1e-4 rad from the half turn), Horaud and Andreff on none
+    (see lrbo_lib.handeye's docstring)."""
+    worst = {m: 0.0 for m in AX_XB_METHODS}
+    park_1e4 = 0.0
+    for seed in range(5):
+        F, C, X = half_turns(1e-9, seed)
+        for m in AX_XB_METHODS:
+            worst[m] = max(worst[m], max_diff(cv_ax_xb(F, C, m, "eye-in-hand"), X))
+        F, C, X = half_turns(1e-4, seed)
+        park_1e4 = max(park_1e4, max_diff(cv_ax_xb(F, C, "park", "eye-in-hand"), X))
+    assert worst["tsai"] > 0.05 and worst["park"] > 0.05 and worst["daniilidis"] > 0.05
+    assert worst["horaud"] < 1e-9 and worst["andreff"] < 1e-9
+    assert park_1e4 > 0.05
 
 
 def test_opencv_tsai_breaks_at_180_deg_but_ours_does_not():
