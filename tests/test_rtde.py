@@ -208,3 +208,78 @@ def test_remote_control_not_enabled(stand):
         assert r.joints().shape == (6,)
         with pytest.raises(MotionRefused, match="control=False"):
             r.move_joints(Q0, 0.3, 0.5, confirm=True)
+
+
+def _clouds(folder, n):
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        P = np.column_stack([rng.uniform(-0.3, 0.3, 400), rng.uniform(-0.2, 0.2, 400),
+                             rng.uniform(0.5, 1.0, 400)])
+        np.save(folder / f"cloud_{i:02d}.npy", P)
+    return folder
+
+
+CONFIGS = [[0.1, -1.2, 0.9, -1.2, -1.57, 0.0], [0.5, -1.9, -0.6, -1.2, -1.57, 0.0],
+           [-0.3, -1.2, 0.9, -1.2, -1.57, 0.3]]
+
+
+def test_lrbo_capture_over_rtde(stand, tmp_path):
+    from lrbo_lib.capture import load_capture
+    from lrbo_lib.cli import main
+
+    s = stand("127.0.0.20", "--tcp-offset", "0,0,0.12,0,0,0")
+    cfg = tmp_path / "configs.json"
+    cfg.write_text(json.dumps(CONFIGS))
+    out = tmp_path / "session"
+    args = ["capture", "--out", str(out), "--robot-host", "127.0.0.20", "--camera",
+            f"file:{_clouds(tmp_path / 'clouds', 3)}", "--configs", str(cfg)]
+    assert main(args) == 2  # without --confirm-moves the robot is not at configuration 0
+    assert s.seen("movej") == []
+    assert main(["capture", "--resume", "--out", str(out), "--confirm-moves"]) == 0
+    moves = s.seen("movej")
+    assert np.allclose([m["q"] for m in moves], CONFIGS, atol=1e-12, rtol=0)
+    for i, q in enumerate(CONFIGS):
+        cap = load_capture(out / f"capture_{i:03d}")  # tcp_pose passed the FK check
+        assert np.allclose(cap.joints_rad, q)
+        assert cap.meta["controller_tcp_offset"] == pytest.approx([0, 0, 0.12, 0, 0, 0])
+        err = transform_errors(cap.T_base_flange(), get_robot("ur5e").fk(q))
+        assert err["translation_mm"] < 1e-6  # the flange, not the 12 cm TCP
+
+
+def test_drop_mid_session_keeps_captures(stand, tmp_path):
+    from lrbo_lib.cameras import CallableCamera, FileCamera
+    from lrbo_lib.capture import load_capture
+    from lrbo_lib.cli import main
+    from lrbo_lib.session import CaptureSession
+
+    s = stand("127.0.0.21")
+    files = FileCamera(_clouds(tmp_path / "clouds", 3))
+    calls = []
+
+    def shot():
+        calls.append(1)
+        if len(calls) == 2:  # the controller goes away while the second pose is captured
+            s.send("drop")
+            s.wait("dropped")
+            time.sleep(0.3)
+        return files.capture()
+
+    out = tmp_path / "session"
+    session = CaptureSession.create(out, mode="eye-to-hand", configs=CONFIGS,
+                                    settings={"robot_host": "127.0.0.21",
+                                              "camera": f"file:{files.folder}", "seed": 0,
+                                              "receive_only": False, "tcp_offset": None,
+                                              "speed": 0.25, "acc": 0.5, "max_speed": 0.5,
+                                              "max_acc": 1.0, "timeout_s": 5.0})
+    robot = URRobot("127.0.0.21")
+    with pytest.raises(RobotConnectionLost, match="lost"):
+        session.run(robot, CallableCamera(shot), confirm_moves=True)
+    robot.close()
+    doc = json.loads((out / "session.json").read_text())
+    assert [e["status"] for e in doc["captures"]] == ["done", "failed", "pending"]
+    load_capture(out / "capture_000")  # kept and readable
+    assert not (out / "capture_001").exists()
+    stand("127.0.0.21")  # the controller is back
+    assert main(["capture", "--resume", "--out", str(out), "--confirm-moves"]) == 0
+    assert len(CaptureSession.open(out).done_folders()) == 3

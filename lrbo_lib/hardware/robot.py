@@ -39,6 +39,7 @@ SAFETY_MODES = {1: "NORMAL", 2: "REDUCED", 3: "PROTECTIVE_STOP", 4: "RECOVERY",
                 12: "AUTOMATIC_MODE_SAFEGUARD_STOP", 13: "SYSTEM_THREE_POSITION_ENABLING_STOP"}
 ROBOT_RUNNING = 7  # UR robot_mode RUNNING
 STILL_RAD = 1e-3  # joints read twice for a capture must agree this well (robot standing still)
+SETTLE_S = 2.0  # after a move, the joints must reach the target within this
 
 
 class RobotError(RuntimeError):
@@ -402,6 +403,14 @@ class URRobot:
                     "Clear it on the pendant before moving again")
             raise RobotError(f"{self.host}: the controller did not complete the move (is the "
                              "rtde_control script running? another program started?)")
+        end = time.monotonic() + SETTLE_S  # the receive stream catches up with the move
+        while np.max(np.abs(np.asarray(s["q"]) - q)) > STILL_RAD:
+            if time.monotonic() > end:
+                raise RobotError(f"{self.host}: the move was reported done, but the joints "
+                                 f"{np.round(s['q'], 4).tolist()} are not at the target "
+                                 f"{np.round(q, 4).tolist()} rad")
+            time.sleep(0.01)
+            s = self.state()
         return np.asarray(s["q"], dtype=np.float64)
 
     def close(self) -> None:
