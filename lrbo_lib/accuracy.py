@@ -394,8 +394,9 @@ def extract_object(points, kind: str, *, crop=None, viewpoint=(0.0, 0.0, 0.0),
     ``points``); (2) planes are found by seeded RANSAC (``plane_dist_m``), each kept as
     one connected patch. ``kind="sphere"``: the largest plane is the support surface; it
     and everything on its far side from ``viewpoint`` (the camera: the origin of a
-    camera-frame cloud) are removed, and the largest connected cluster (``link_m``) left
-    is the object. ``kind="plane"`` (a box's top face): the support is the plane farthest
+    camera-frame cloud) are removed, and of the four largest connected clusters
+    (``link_m``) left the roundest (plane RMS / sphere RMS, so a box beside the sphere is
+    not taken for it) is the object. ``kind="plane"`` (a box's top face): the support is the plane farthest
     from ``viewpoint`` among those parallel to it (5 deg), and the top face is the nearest
     parallel patch at least 1 cm above it; with a ``crop`` and a single plane in it, that
     plane is taken as the face.
@@ -442,10 +443,20 @@ def extract_object(points, kind: str, *, crop=None, viewpoint=(0.0, 0.0, 0.0),
         raise ValueError(f"only {len(idx)} points left above the support plane "
                          f"(< {min_points}): is the object in view?")
     lab = _components(P[idx], link_m)
-    idx = idx[lab == np.bincount(lab).argmax()]
-    if len(idx) < min_points:
-        raise ValueError(f"only {len(idx)} object points found (< {min_points})")
-    return idx
+    counts = np.bincount(lab)
+    big = [k for k in np.argsort(counts)[::-1][:4] if counts[k] >= min_points]
+    if not big:
+        raise ValueError(f"only {counts.max()} object points found (< {min_points})")
+    return idx[lab == big[int(np.argmax([_roundness(P[idx[lab == k]]) for k in big]))]]
+
+
+def _roundness(P) -> float:
+    """How much better a sphere fits than a plane (plane RMS / sphere RMS): ~1 for a flat
+    patch (a box top, a stray board), large for a cap; 0 when no sphere fits."""
+    try:
+        return fit_plane(P).rms_m / max(fit_sphere(P).rms_m, 1e-12)
+    except ValueError:
+        return 0.0
 
 
 def camera_in_frame(mode: str, X, T_base_flange) -> np.ndarray:

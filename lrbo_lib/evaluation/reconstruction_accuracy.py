@@ -57,7 +57,7 @@ from ..sim.objects import ObjectSpec, object_capture, object_rig, plan_views, sc
 from ..transforms import invert_transform, make_transform, transform_errors, transform_points
 
 __all__ = ["ScanSet", "ProtocolResult", "acquire", "run_protocol", "perturb",
-           "PERTURBATIONS", "DEFAULT_COUNTS", "calibrate_rig", "depth_calibrations",
+           "PERTURBATIONS", "DEFAULT_COUNTS", "calibrate_rig", "offset_gains", "depth_calibrations",
            "DEPTH_BIASES"]
 
 #: depth biases of the study (scale s, offset o in metres of z' = s z + o); 0.966 is the
@@ -88,6 +88,7 @@ class ScanSet:
     captures: list = field(default_factory=list)  # dynamic scans as Captures (keep_full)
     object_index: list = field(default_factory=list)  # their object points
     views: list = field(default_factory=list)  # joint vectors of the dynamic views
+    gains: np.ndarray | None = None  # offset_gains of the chosen static pose
 
 
 def _fit(kind, P):
@@ -100,11 +101,14 @@ def acquire(spec: ObjectSpec, T_flange_cam, *, n_static=None, n_dynamic=None, se
             view_kw=None, views=None) -> ScanSet:
     """Simulate the static and dynamic scans of ``spec``.
 
-    The static pose is the dynamic view whose optical axis is the most horizontal (lowest
-    elevation): an error along the optical axis then has its largest horizontal part in
-    the static cloud, which the ring of dynamic views averages out, so the offset sees it
-    (from the highest view a 3 mm error along the axis showed as 1.45 mm). ``views``:
-    joint vectors from an earlier :func:`plan_views` (planning is the slow part).
+    The static pose is the dynamic view that makes the offset most sensitive in its worst
+    direction (:func:`offset_gains`): an error ``d`` at the object (camera frame) moves the
+    mean dynamic centre by ``mean_i R_i d`` and the static one by ``R_0 d``, so the
+    hemisphere offset is ``|(mean R_i - R_0) d|``; a plane normal sees the horizontal part
+    of ``(mean R_i - R_0) w`` for a rotation error ``w``. The view maximising the smallest
+    singular value of that gain is chosen (from a fixed view a 3 mm error along the optical
+    axis showed as 1.24-1.45 mm). ``views``: joint vectors from an earlier
+    :func:`plan_views` (planning is the slow part).
     """
     ns, nd = DEFAULT_COUNTS[spec.kind]
     ns, nd = ns if n_static is None else n_static, nd if n_dynamic is None else n_dynamic
@@ -113,8 +117,10 @@ def acquire(spec: ObjectSpec, T_flange_cam, *, n_static=None, n_dynamic=None, se
     views = list(views) if views is not None else plan_views(rig, nd, rng, **(view_kw or {}))
     out_views = views
     robot_model = get_robot(robot)
-    down = [-(robot_model.fk(q) @ rig.T_flange_cam)[2, 2] for q in views]  # sin(elevation)
-    static = scan_view(rig, views[int(np.argmin(down))], rng, repeats=ns)
+    R = [(robot_model.fk(q) @ rig.T_flange_cam)[:3, :3] for q in views]
+    gains = [offset_gains(spec.kind, R, i) for i in range(len(R))]
+    i_static = int(np.argmax([g[-1] for g in gains]))
+    static = scan_view(rig, views[i_static], rng, repeats=ns)
     it = views if progress is None else progress(views, len(views), f"scanning {spec.kind}")
     dynamic = [scan_view(rig, q, rng)[0] for q in it]
     index = [extract_object(s.points_cam, spec.kind) for s in static + dynamic]
@@ -127,7 +133,19 @@ def acquire(spec: ObjectSpec, T_flange_cam, *, n_static=None, n_dynamic=None, se
         out.captures = [object_capture(rig, s) for s in dynamic]
         out.object_index = index[ns:]
     out.views = out_views
+    out.gains = gains[i_static]
     return out
+
+
+def offset_gains(kind: str, R_list, i_static: int) -> np.ndarray:
+    """Singular values of the map from a camera-frame error to the dynamic - static offset.
+
+    sphere: ``mean_i R_i - R_static`` (3 values, mm of offset per mm of error at the
+    object); plane: its horizontal rows (2 values, deg of normal offset per deg of
+    rotation error; the third direction of rotation is never seen by the offset)."""
+    R = np.asarray(R_list, float)
+    G = R.mean(0) - R[i_static]
+    return np.linalg.svd(G[:2] if kind == "plane" else G, compute_uv=False)
 
 
 def perturb(X, name: str) -> np.ndarray:
@@ -283,6 +301,9 @@ def run_protocol(scans: ScanSet, X, *, icp: bool = True, depth_model=None,
     err = transform_errors(X, scans.T_flange_cam)
     summary.update(x_rotation_error_deg=err["rotation_deg"],
                    x_translation_error_mm=err["translation_mm"])
+    if scans.gains is not None:
+        summary.update(offset_gain_min=float(scans.gains[-1]),
+                       offset_gain_max=float(scans.gains[0]))
     return ProtocolResult(kind, st, dy, ic, summary, fused if keep_fused else None)
 
 

@@ -139,11 +139,14 @@ def object_rig(spec: ObjectSpec, T_flange_cam, *, robot: str = "ur5e",
 
 def plan_views(rig: ObjectRig, n: int, rng: np.random.Generator, *,
                dist_range=(0.5, 0.6), elev_range_deg=(35.0, 65.0), roll_deg: float = 40.0,
-               az_range_deg=(0.0, 360.0), min_object_points: int = 1500,
+               az_exclude_deg: float = 35.0, min_object_points: int = 1500,
                max_tries: int = 400) -> list:
     """``n`` reachable joint vectors whose camera looks at the object (see module doc).
 
-    Azimuths are spread evenly over ``az_range_deg`` (jittered); a view the arm cannot
+    Azimuths (about the object, from +x) are spread evenly over two arcs, the azimuths
+    within ``az_exclude_deg`` of the robot's direction (the camera over the base: the arm
+    folds into itself) and of the opposite one (beyond the arm's reach) left out; a UR5e
+    with the object 0.46 m from its base reaches neither. A view the arm cannot
     reach (IK fails or the arm hits the table), or in which a noise-free render shows
     fewer than ``min_object_points`` object points (the arm in front of the object), is
     re-drawn at another random azimuth.
@@ -152,12 +155,23 @@ def plan_views(rig: ObjectRig, n: int, rng: np.random.Generator, *,
     T_cam_flange = invert_transform(rig.T_flange_cam)
     target = rig.spec.target
     out, q_prev = [], None
-    az_even = np.linspace(*az_range_deg, n, endpoint=az_range_deg[1] - az_range_deg[0] < 360)
-    for k in range(max_tries):
+    beta = np.degrees(np.arctan2(-target[1], -target[0]))  # towards the robot base
+    width = 180.0 - 2 * az_exclude_deg
+    if width <= 0:
+        raise ValueError(f"az_exclude_deg must be below 90, got {az_exclude_deg}")
+    u = (np.arange(n) + 0.5) / n * 2 * width  # even over both arcs
+    az_even = beta + az_exclude_deg + np.where(u < width, u, u - width + 180.0)
+    fails = 0
+    for _ in range(max_tries):
         if len(out) == n:
             break
-        az = np.radians(az_even[len(out)] + rng.uniform(-5, 5) if k < 3 * n
-                        else rng.uniform(*az_range_deg))
+        if fails < 2:  # the slot's even azimuth, jittered; then anywhere on the arcs
+            a = az_even[len(out)] + rng.uniform(-8, 8)
+        else:
+            v = rng.uniform(0, 2 * width)
+            a = beta + az_exclude_deg + (v if v < width else v - width + 180.0)
+        az = np.radians(a)
+        fails += 1
         el = np.radians(rng.uniform(*elev_range_deg))
         dist = rng.uniform(*dist_range)
         eye = target + dist * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az),
@@ -174,7 +188,7 @@ def plan_views(rig: ObjectRig, n: int, rng: np.random.Generator, *,
         if np.sum(clean.labels == OBJECT_LABEL) < min_object_points:  # the arm in the way
             continue
         out.append(q)
-        q_prev = q
+        q_prev, fails = q, 0
     if len(out) < n:
         raise RuntimeError(f"only {len(out)} of {n} views reachable around the object")
     return out
