@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -85,7 +86,7 @@ def main(argv=None):
     print(table.round(3).to_string())
     print(f"workbench calibration vs truth (simulated): {wb['error']}, ok={wb['ok']}")
     failures = [r for r in rows if not r["success"]]
-    reasons = pd.Series([r["reasons"][0].split(" (")[0].split(":")[0] for r in failures])
+    reasons = pd.Series([re.split(r"[-\d(:]", r["reasons"][0])[0].strip() for r in failures])
     print("\nfirst reason of each miss:\n" + reasons.value_counts().to_string())
     out = {"simulated": True, "n_per_size": args.n, "seed": args.seed,
            "rig_seed": args.rig_seed, "gripper": ROBOTIQ_2F85.__dict__,

@@ -45,6 +45,22 @@ def _progress(it, total, desc):
     return tqdm(it, total=total, desc=desc, file=sys.stderr)
 
 
+def fusion_figure(views, mounts):
+    from lrbo_lib.viz import screenshot, set_backend
+    from lrbo_lib.viz_demos import fusion_plotter
+
+    set_backend("static")
+    fus = {name: fuse_views(views.points_cam, views.T_base_flange, mounts[name])
+           for name in ("uncalibrated", "workbench")}
+    panels = {"uncalibrated (CAD mount guess)": fus["uncalibrated"],
+              "calibrated (workbench)": fus["workbench"]}
+    for view, name in (("oblique", "reconstruction_fusion.png"),
+                       ("top", "reconstruction_fusion_top.png")):
+        pl = fusion_plotter(panels, window_size=(1400, 600), view=view)
+        screenshot(pl, ROOT / "figures" / name)
+        pl.close()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--views", type=int, default=8)
@@ -52,7 +68,14 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--rig-seed", type=int, default=7)
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/reconstruction.json"))
+    ap.add_argument("--fusion-figure-only", action="store_true",
+                    help="only redraw figures/reconstruction_fusion.png (same seeds)")
     args = ap.parse_args(argv)
+    if args.fusion_figure_only:
+        wb = workbench_calibration(args.rig_seed)
+        views = simulate_room_views(wb["X_true"], args.views, seed=args.seed)
+        fusion_figure(views, {"uncalibrated": nominal_camera_mount(), "workbench": wb["X"]})
+        return 0
     t0 = time.perf_counter()
     wb = workbench_calibration(args.rig_seed)
     X_true = wb["X_true"]
@@ -95,18 +118,11 @@ def main(argv=None):
     import matplotlib
 
     matplotlib.use("Agg")
-    from lrbo_lib.viz import screenshot, set_backend
-    from lrbo_lib.viz_demos import fusion_plotter, sharpness_figure
+    from lrbo_lib.viz_demos import sharpness_figure
 
     fig = sharpness_figure(sweep, {"workbench": res["workbench"]["mean"]})
     fig.savefig(ROOT / "figures/reconstruction_sharpness.png", dpi=110)
-    set_backend("static")
-    fus = {name: fuse_views(views.points_cam, views.T_base_flange, mounts[name])
-           for name in ("uncalibrated", "workbench")}
-    pl = fusion_plotter({"uncalibrated (CAD mount guess)": fus["uncalibrated"],
-                         "calibrated (workbench)": fus["workbench"]})
-    screenshot(pl, ROOT / "figures/reconstruction_fusion.png")
-    pl.close()
+    fusion_figure(views, mounts)
     print(f"wrote {args.out}, figures/reconstruction_sharpness.png, "
           f"figures/reconstruction_fusion.png ({out['elapsed_s']} s)")
     return 0

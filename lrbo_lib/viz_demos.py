@@ -106,11 +106,15 @@ def success_rate_figure(summary: dict, *, title="grasp success by cube size (sim
 
 
 def fusion_plotter(fusions: dict, *, window_size=(1200, 480), max_points: int = 60000,
-                   point_size: float = 2.0) -> pv.Plotter:
+                   point_size: float = 2.0, view: str = "oblique") -> pv.Plotter:
     """Fused clouds side by side, each view in its own colour (as in the paper's figure).
 
     fusions : {title: (points_base (N, 3), view_index (N,))}
+    view : "oblique", or "top" (straight down, parallel projection: walls become lines,
+        doubled where the views disagree)
     """
+    if view not in ("oblique", "top"):
+        raise ValueError(f"view must be 'oblique' or 'top', got {view!r}")
     pl = pv.Plotter(shape=(1, len(fusions)), window_size=window_size, border=False)
     for j, (title, (P, v)) in enumerate(fusions.items()):
         pl.subplot(0, j)
@@ -120,9 +124,14 @@ def fusion_plotter(fusions: dict, *, window_size=(1200, 480), max_points: int = 
             pl.add_points(P[v == k], color=_VIEW_COLOURS[int(k) % len(_VIEW_COLOURS)],
                           point_size=point_size)
         pl.add_text(title, font_size=10)
-        pl.camera.focal_point = (0.6, 0.5, 0.0)
-        pl.camera.position = (-1.2, -1.3, 1.4)
-        pl.camera.up = (0, 0, 1)
+        if view == "top":
+            pl.enable_parallel_projection()
+            pl.camera.focal_point, pl.camera.position = (0.5, 0.4, 0.0), (0.5, 0.4, 3.0)
+            pl.camera.up = (-1, 0, 0)
+        else:
+            pl.camera.focal_point, pl.camera.position = (0.6, 0.5, 0.0), (-1.2, -1.3, 1.4)
+            pl.camera.up = (0, 0, 1)
+        pl.reset_camera()
     pl.link_views()
     return pl
 
