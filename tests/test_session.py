@@ -197,3 +197,42 @@ def test_sigkill_mid_session_then_resume(tmp_path, where):
     text = _resume(out)
     if where == "between write and rename":
         assert "discarded the incomplete capture_001.partial" in text
+
+
+def test_capture_panel_confirms_moves_and_shows_faults(tmp_path):
+    pytest.importorskip("ipywidgets")
+    from lrbo_lib.hardware import MotionRefused
+    from lrbo_lib.widgets_capture import CapturePanel
+
+    rng = np.random.default_rng(0)
+    cloud = np.column_stack([rng.uniform(-0.3, 0.3, 300), rng.uniform(-0.2, 0.2, 300),
+                             rng.uniform(0.5, 1.0, 300)])
+    state = {"fail": False}
+
+    def shot():
+        if state["fail"]:
+            raise OSError("camera unplugged")
+        return cloud
+
+    robot = SimRobot()
+    panel = CapturePanel(robot, CallableCamera(shot), tmp_path / "s", clouds_per_pose=1)
+    assert panel.controls["speed"].max <= robot.limits.max_speed_rad_s
+    panel.suggest(2)
+    panel.controls["configs"].value = 1
+    start = robot.joints()
+    panel.press("move")  # the box is not ticked
+    assert isinstance(panel.last_error, MotionRefused) and np.allclose(robot.joints(), start)
+    assert "confirm" in panel.message.value
+    panel.controls["confirm"].value = True
+    panel.press("move")
+    assert panel.last_error is None and np.allclose(robot.joints(), panel.configs[1])
+    assert panel.controls["confirm"].value is False  # one confirmation, one move
+    panel.press("capture")
+    assert panel.last_error is None
+    load_capture(panel.written[-1])
+    state["fail"] = True
+    panel.press("capture")
+    assert "camera unplugged" in panel.message.value
+    doc = json.loads((tmp_path / "s" / MANIFEST).read_text())
+    assert [e["status"] for e in doc["captures"]] == ["done", "failed"]
+    load_capture(panel.written[0])  # kept
