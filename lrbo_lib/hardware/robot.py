@@ -276,8 +276,8 @@ class URRobot:
             self._worker = None
             raise RobotTimeoutError(
                 f"no answer from the UR controller at {self.host} within {t:g} s while {what}: "
-                "the peer accepted the connection but sent no RTDE reply (is it a UR "
-                "controller, powered on, not busy with another client?)")
+                "the host does not answer, or it accepted the connection and sent no RTDE "
+                "reply (check the IP address; is it a UR controller, booted, powered on?)")
         if reply.get("ok"):
             return reply
         kind, msg = reply.get("error", ""), reply.get("message", "")
