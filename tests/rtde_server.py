@@ -15,7 +15,8 @@ It speaks enough of three controller services for the real ur_rtde 1.6.5 client:
   emulated control script answers commands through output_int_register_0 (1 ready for a
   command, 2 done) as rtde_control.script does.
 
-``--silent`` accepts connections and never answers (the hang the client cannot time out).
+``--silent`` accepts connections and never answers (the hang the client cannot time out);
+``--hang-up`` accepts and closes them at once.
 Commands on stdin, one per line: ``protective_stop``, ``clear_stop``, ``drop`` (close every
 connection and stop listening), ``quit``. Events go to stdout as JSON lines: ``ready``,
 ``script``, ``movej`` (with q, speed, acc), ``command`` (other command numbers), ``dropped``.
@@ -180,6 +181,7 @@ class Server:
         self.host, self.robot, self.silent = host, robot, silent
         self.version, self.remote = version, remote
         self.conns: list[socket.socket] = []
+        self.close_at_once = False
         self.listeners: list[socket.socket] = []
         self.stopped = threading.Event()
 
@@ -199,6 +201,9 @@ class Server:
                     return
                 c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 self.conns.append(c)
+                if self.close_at_once:  # accept, then hang up at once
+                    c.close()
+                    continue
                 target = (lambda c=c: self.hold(c)) if self.silent else (lambda c=c: handler(c))
                 threading.Thread(target=target, daemon=True).start()
 
@@ -358,6 +363,7 @@ def main(argv=None):
     p = argparse.ArgumentParser()
     p.add_argument("--host", default="127.0.0.2")
     p.add_argument("--silent", action="store_true")
+    p.add_argument("--hang-up", action="store_true", help="accept and close at once")
     p.add_argument("--remote", default="true", choices=("true", "false"))
     p.add_argument("--version", default="5.11.1.108318")
     p.add_argument("--q", default="0.3,-1.4,1.2,-1.3,-1.57,0.2")
@@ -371,6 +377,7 @@ def main(argv=None):
         robot.safety_mode = 3
     srv = Server(a.host, robot, a.silent, tuple(int(v) for v in a.version.split(".")),
                  a.remote == "true")
+    srv.close_at_once = a.hang_up
     srv.listen(RTDE_PORT, srv.rtde)
     srv.listen(DASHBOARD_PORT, srv.dashboard)
     srv.listen(SCRIPT_PORT, srv.script)

@@ -195,6 +195,12 @@ def test_silent_peer_times_out(stand):
     assert time.monotonic() - t0 < 10
 
 
+def test_peer_that_hangs_up(stand):
+    stand("127.0.0.22", "--hang-up")
+    with pytest.raises(RobotConnectionError, match="closed the connection .*UR controller"):
+        URRobot("127.0.0.22", control=False, timeout_s=3)
+
+
 def test_unreachable_host():
     with pytest.raises(RobotConnectionError, match="cannot reach a UR controller at 127.0.0.19"):
         URRobot("127.0.0.19", control=False, timeout_s=3)

@@ -296,6 +296,12 @@ class URRobot:
                 f"{self.host}: remote control is not enabled on the pendant; switch the "
                 "pendant to Remote Control (top right) to move the robot over RTDE, or connect "
                 f"with control=False to capture only ({msg})")
+        if any(k in low for k in ("end of file", "reset by peer", "broken pipe")):
+            self._worker.close()
+            self._worker = None
+            raise RobotConnectionError(
+                f"{self.host} closed the connection while {what} ({msg}); is it a UR "
+                "controller? (another RTDE client, a firewall or a proxy can also do this)")
         if any(k in low for k in ("could not connect", "connection refused", "timeout connecting",
                                   "no route", "unreachable", "resolve")):
             self._worker.close()
