@@ -164,3 +164,19 @@ def test_bad_results_are_refused(tmp_path):
         export_text(load_result(good), "json", units="mm")
     with pytest.raises(FileNotFoundError):
         load_result(tmp_path / "missing.json")
+
+
+def test_a_real_calibrate_result_exports(tmp_path):
+    """The layout `lrbo calibrate --out` writes (simulated sample capture)."""
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parents[1] / "data" / "samples" / "eye_to_hand"
+    res = tmp_path / "result.json"
+    assert main(["calibrate", str(sample), "--out", str(res)]) == 0
+    T = np.array(json.loads(res.read_text())["T_base_cam"])
+    he = load_result(res)
+    assert he.simulated and he.parent_frame == "base"
+    for fmt in FORMATS:
+        out = tmp_path / f"x.{fmt}"
+        assert main(["export", str(res), "--format", fmt, "--out", str(out)]) == 0
+        assert np.max(np.abs(read_export(out.read_text(), fmt) - T)) < TOL
