@@ -236,3 +236,20 @@ def test_capture_panel_confirms_moves_and_shows_faults(tmp_path):
     doc = json.loads((tmp_path / "s" / MANIFEST).read_text())
     assert [e["status"] for e in doc["captures"]] == ["done", "failed"]
     load_capture(panel.written[0])  # kept
+
+
+def test_crash_after_rename_before_manifest(tmp_path):
+    rng = np.random.default_rng(0)
+    cloud = np.column_stack([rng.uniform(-0.3, 0.3, 300), rng.uniform(-0.2, 0.2, 300),
+                             rng.uniform(0.5, 1.0, 300)])
+    robot = SimRobot()
+    s = CaptureSession.create(tmp_path / "s", mode="eye-to-hand", configs=_configs(2))
+    s.run(robot, CallableCamera(lambda: cloud), confirm_moves=True)
+    doc = json.loads((tmp_path / "s" / MANIFEST).read_text())
+    doc["captures"][1]["status"] = "pending"  # the manifest write was lost in the crash
+    (tmp_path / "s" / MANIFEST).write_text(json.dumps(doc))
+    s2 = CaptureSession.open(tmp_path / "s")
+    assert s2.complete and len(s2.done_folders()) == 2  # the renamed folder counts as done
+    (tmp_path / "s" / "capture_000" / "capture.json").unlink()
+    with pytest.raises(SessionError, match="capture_000 as done, but .* missing"):
+        CaptureSession.open(tmp_path / "s")
