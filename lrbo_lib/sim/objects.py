@@ -148,7 +148,8 @@ def plan_views(rig: ObjectRig, n: int, rng: np.random.Generator, *,
     folds into itself) and of the opposite one (beyond the arm's reach) left out; a UR5e
     with the object 0.46 m from its base reaches neither. A view the arm cannot
     reach (IK fails or the arm hits the table), or in which a noise-free render shows
-    fewer than ``min_object_points`` object points (the arm in front of the object), is
+    fewer than ``min_object_points`` object points (the top face for a plane: the arm in
+    front of the object, or a view of the box's sides), is
     re-drawn at another random azimuth.
     """
     robot = get_robot(rig.robot)
@@ -183,9 +184,13 @@ def plan_views(rig: ObjectRig, n: int, rng: np.random.Generator, *,
         q = q if q is not None else solve_ik(robot, T_target, rng, n_starts=6)
         if q is None or not arm_clear(robot, q):
             continue
-        clean = render(_scene(rig, q), robot.fk(q) @ rig.T_flange_cam, rig.camera,
-                       NoiseModel.ideal())
-        if np.sum(clean.labels == OBJECT_LABEL) < min_object_points:  # the arm in the way
+        T_bc = robot.fk(q) @ rig.T_flange_cam
+        clean = render(_scene(rig, q), T_bc, rig.camera, NoiseModel.ideal())
+        seen = clean.labels == OBJECT_LABEL
+        if rig.spec.kind == "plane":  # the top face itself, not the box's sides
+            z = clean.points_cam @ T_bc[2, :3] + T_bc[2, 3]
+            seen &= np.abs(z - rig.spec.size_m[2]) < 0.002
+        if np.sum(seen) < min_object_points:  # the arm in the way, or a side view
             continue
         out.append(q)
         q_prev, fails = q, 0
