@@ -190,23 +190,28 @@ def compare_by_moves(*, seed: int = 0, quick: bool = False, n_repeats: int | Non
 
 
 def moves_figure(table):
-    """Two panels, median translation error (solid, left axis) and rotation error
-    (dashed, right axis) against robot moves and against total time, log x."""
+    """Two panels, error against robot moves and against total time (log x), each error
+    divided by the single shot's median: translation solid, rotation dashed, so the
+    single shot sits at 1 and a curve below 1 in both is at least as accurate."""
     from matplotlib.figure import Figure
 
+    one = table[table["method"] == "single-shot"].iloc[0]
     fig = Figure(figsize=(13, 4.6), layout="constrained")
-    axes = fig.subplots(1, 2)
+    axes = fig.subplots(1, 2, sharey=True)
     for ax, x, lab in zip(axes, ("moves", "time_s"), ("robot moves", "total time (s)")):
-        twin = ax.twinx()
         for i, (name, sub) in enumerate(table.groupby("method", sort=False)):
             sub = sub.sort_values(x)
-            color = f"C{i}"
-            mark = "*" if name == "single-shot" else "o"
-            ax.plot(sub[x], sub["translation_error_mm"], marker=mark, ms=8 if mark == "*" else 3,
-                    color=color, label=name)
-            twin.plot(sub[x], sub["rotation_error_deg"], ls="--", lw=0.8, color=color)
-        ax.set(xscale="log", yscale="log", xlabel=lab, ylabel="translation error (mm, solid)")
-        twin.set(yscale="log", ylabel="rotation error (deg, dashed)")
-        ax.set_title(f"median error of X against {lab} (simulated)")
-    axes[0].legend(fontsize=8)
+            style = {"color": f"C{i}", "marker": "*" if name == "single-shot" else "o",
+                     "ms": 12 if name == "single-shot" else 3}
+            ax.plot(sub[x], sub["translation_error_mm"] / one["translation_error_mm"],
+                    label=f"{name}: translation", **style)
+            ax.plot(sub[x], sub["rotation_error_deg"] / one["rotation_error_deg"], ls="--",
+                    lw=0.9, label=f"{name}: rotation", **style)
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set(xscale="log", yscale="log", xlabel=lab,
+               title=f"median error of X against {lab} (simulated)")
+    axes[0].set_ylabel("error / single-shot median error\n(translation solid, rotation dashed)")
+    axes[1].legend(fontsize=7, ncol=2)
+    fig.suptitle(f"single shot (1 move, simulated): {one['rotation_error_deg']:.3f} deg, "
+                 f"{one['translation_error_mm']:.2f} mm")
     return fig
