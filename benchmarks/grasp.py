@@ -9,8 +9,9 @@ cube pose. Every calibration plans from the SAME scans:
 * ``rot_1deg``, ``trans_3mm``, ``trans_5mm`` (and a wider sweep with ``--sweep``):
   the true mount with an error of that size, a new random direction per trial.
 
-Writes benchmarks/results/grasp.json (``success_by_size`` per calibration) and
-figures/grasp_success.png. Usage::
+Writes benchmarks/results/grasp.json (``success_by_size`` per calibration),
+figures/grasp_success.png and figures/grasp_examples.png (the first trial of each size
+with the workbench's and the 12 mm calibration; green grasped, red missed). Usage::
 
     python benchmarks/grasp.py            # 20 trials per size
     python benchmarks/grasp.py --n 3      # quick look
@@ -60,6 +61,21 @@ def figure(summary, path):
     fig.savefig(path, dpi=110)
 
 
+def examples_figure(trials, rows, path):
+    """The first trial of each size under the workbench's and the 12 mm calibration."""
+    from lrbo_lib.viz import screenshot, set_backend
+    from lrbo_lib.viz_demos import grasp_plotter
+
+    set_backend("static")
+    first = [t for t in trials if t.seed[2] == 0]
+    pick = [next(r for r in rows if r["calibration"] == name and r["size_mm"] ==
+                 round(t.size_m * 1e3, 1) and r["trial"] == 0)
+            for name in ("workbench", "trans_12mm") for t in first]
+    pl = grasp_plotter(first + first, pick, ncols=len(first), window_size=(1200, 600))
+    screenshot(pl, path)
+    pl.close()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=20, help="trials per cube size")
@@ -67,8 +83,18 @@ def main(argv=None):
     ap.add_argument("--rig-seed", type=int, default=7)
     ap.add_argument("--no-sweep", action="store_true", help="skip the wider error sweep")
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/grasp.json"))
+    ap.add_argument("--examples-figure-only", action="store_true",
+                    help="only redraw figures/grasp_examples.png (first trial of each size)")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
+    if args.examples_figure_only:
+        wb = workbench_calibration(args.rig_seed)
+        trials = simulate_trials(wb["X_true"], n_per_size=1, seed=args.seed)
+        rows = run_grasp_experiment(trials, {"workbench": wb["X"],
+                                             "trans_12mm": SWEEP["trans_12mm"]},
+                                    wb["X_true"], seed=args.seed)
+        examples_figure(trials, rows, ROOT / "figures/grasp_examples.png")
+        return 0
     wb = workbench_calibration(args.rig_seed)
     X_true = wb["X_true"]
     trials = simulate_trials(X_true, n_per_size=args.n, seed=args.seed, progress=_progress)
@@ -105,7 +131,10 @@ def main(argv=None):
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=float))
     figure(summary, ROOT / "figures/grasp_success.png")
-    print(f"\nwrote {args.out} and figures/grasp_success.png ({out['elapsed_s']} s)")
+    if not args.no_sweep:
+        examples_figure(trials, rows, ROOT / "figures/grasp_examples.png")
+    print(f"\nwrote {args.out}, figures/grasp_success.png and grasp_examples.png "
+          f"({out['elapsed_s']} s)")
     return 0
 
 

@@ -45,11 +45,17 @@ def gripper_meshes(T_base_tcp, opening_m: float, gripper: GripperSpec = ROBOTIQ_
     if body is None:
         body = [pv.Cube(center=(0, 0, 0.05), x_length=0.075, y_length=0.085, z_length=0.1)]
     out = [m.transform(T_base_flange, inplace=False) for m in body]
+    # the finger linkage is drawn as a plain bar from the body's end (101 mm from the
+    # flange) to the pad's top, at the pad's opening
+    body_end = 0.0108 + 0.090 - gripper.tcp_offset_m
+    pad_top = -gripper.pad_length_m / 2
     for sgn in (-1, 1):
-        c = [sgn * (opening_m / 2 + gripper.pad_thickness_m / 2), 0.0, 0.0]
-        pad = pv.Cube(center=c, x_length=gripper.pad_thickness_m, y_length=gripper.pad_width_m,
-                      z_length=gripper.pad_length_m)
-        out.append(pad.transform(np.asarray(T_base_tcp, float), inplace=False))
+        x = sgn * (opening_m / 2 + gripper.pad_thickness_m / 2)
+        pad = pv.Cube(center=(x, 0.0, 0.0), x_length=gripper.pad_thickness_m,
+                      y_length=gripper.pad_width_m, z_length=gripper.pad_length_m)
+        bar = pv.Cube(center=(x, 0.0, (body_end + pad_top) / 2), x_length=gripper.pad_thickness_m,
+                      y_length=0.8 * gripper.pad_width_m, z_length=abs(pad_top - body_end))
+        out += [m.transform(np.asarray(T_base_tcp, float), inplace=False) for m in (pad, bar)]
     return out
 
 
@@ -80,7 +86,8 @@ def grasp_plotter(trials, rows, *, calibration: str | None = None, ncols: int = 
         if "T_base_tcp" in r:
             for m in gripper_meshes(np.asarray(r["T_base_tcp"]), r["opening_mm"] / 1e3):
                 pl.add_mesh(m, color=colour, opacity=0.6)
-        label = f"{r['size_mm']:.0f} mm: {'grasped' if r['success'] else 'miss'}"
+        label = f"{r.get('calibration', '')} {r['size_mm']:.0f} mm: " + \
+            ('grasped' if r['success'] else 'miss')
         pl.add_text(label, font_size=9, color=colour)
         c = t.cube_centre_base
         pl.camera.focal_point = c + [0, 0, 0.04]

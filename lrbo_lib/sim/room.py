@@ -22,10 +22,10 @@ import numpy as np
 
 from ..reconstruction import fuse_views, surface_sharpness
 from ..robots import get_robot
-from ..transforms import invert_transform, make_transform
+from ..transforms import invert_transform, make_transform, rotation_z
 from .cell import CameraModel, NoiseModel, Scene, render
 from .poses import arm_clear, look_at, solve_ik
-from .tabletop import perturb_calibration
+from .tabletop import box_mesh, perturb_calibration
 
 __all__ = ["ROOM_LABELS", "WALLS", "RoomViews", "build_room", "simulate_room_views",
            "room_sharpness", "run_sharpness_sweep"]
@@ -36,12 +36,7 @@ WALLS = {"wall_a": np.array([-1.0, 0.0, 0.0, 1.0]), "wall_b": np.array([0.0, -1.
 
 
 def _box(extents, centre, yaw=0.0):
-    import trimesh
-
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = make_transform([[c, -s, 0], [s, c, 0], [0, 0, 1]], centre)
-    m = trimesh.creation.box(extents=extents, transform=T)
-    return m.vertices, m.faces
+    return box_mesh(extents, make_transform(rotation_z(yaw)[:3, :3], centre))
 
 
 def build_room() -> Scene:

@@ -29,6 +29,7 @@ from ..grasp import (
     execute_grasp,
     grasp_outcome,
     plan_grasp,
+    wrap_cube_yaw,
 )
 from ..robots import get_robot
 from ..transforms import invert_transform, make_transform, rotation_z, transform_points
@@ -37,16 +38,17 @@ from .poses import arm_clear, look_at, solve_ik
 
 __all__ = ["CUBE_LABEL", "TabletopTrial", "build_tabletop", "simulate_trials",
            "perturb_calibration", "workbench_calibration", "run_trial", "run_grasp_experiment",
-           "summarise_grasps", "KinematicArm", "nominal_camera_mount"]
+           "summarise_grasps", "KinematicArm", "nominal_camera_mount", "box_mesh"]
 
 CUBE_LABEL = 6
 SIZES_M = (0.020, 0.025, 0.030, 0.040)
 
 
-def _box(extents, T):
+def box_mesh(extents, T):
+    """(vertices, faces) of a box of ``extents`` (m) posed by ``T`` (4, 4), for Scene.add."""
     import trimesh
 
-    m = trimesh.creation.box(extents=extents, transform=T)
+    m = trimesh.creation.box(extents=extents, transform=np.asarray(T, dtype=np.float64))
     return m.vertices, m.faces
 
 
@@ -68,11 +70,11 @@ class TabletopTrial:
 def build_tabletop(rng: np.random.Generator, size_m: float, *, n_clutter: int | None = None):
     """(scene, cube centre (3,), cube yaw) for a cube of edge ``size_m`` among clutter."""
     scene = Scene()
-    scene.add(*_box([1.6, 1.6, 0.05], make_transform(t=[0.4, 0.0, -0.025])), 0, name="table")
+    scene.add(*box_mesh([1.6, 1.6, 0.05], make_transform(t=[0.4, 0.0, -0.025])), 0, name="table")
     r, phi = rng.uniform(0.40, 0.60), rng.uniform(-0.7, 0.7)
     centre = np.array([r * np.cos(phi), r * np.sin(phi), size_m / 2])
     yaw = float(rng.uniform(-np.pi, np.pi))
-    scene.add(*_box([size_m] * 3, make_transform(rotation_z(yaw)[:3, :3], centre)), CUBE_LABEL,
+    scene.add(*box_mesh([size_m] * 3, make_transform(rotation_z(yaw)[:3, :3], centre)), CUBE_LABEL,
               name="cube")
     n = int(rng.integers(4, 7)) if n_clutter is None else int(n_clutter)
     for _ in range(n):
@@ -88,7 +90,7 @@ def build_tabletop(rng: np.random.Generator, size_m: float, *, n_clutter: int | 
         else:            # long box (bar, book)
             ext = [rng.uniform(0.08, 0.16), rng.uniform(0.02, 0.05), rng.uniform(0.015, 0.05)]
             T = make_transform(rotation_z(rng.uniform(0, np.pi))[:3, :3], [*xy, ext[2] / 2])
-            scene.add(*_box(ext, T), 4, name="bar")
+            scene.add(*box_mesh(ext, T), 4, name="bar")
     return scene, centre, yaw
 
 
@@ -203,8 +205,8 @@ def run_trial(trial: TabletopTrial, X, *, robot: str = "ur5e", gripper=ROBOTIQ_2
     except (CubeNotFoundError, ValueError) as e:
         return {**row, "success": False, "stage": "detection", "reasons": [str(e)]}
     row.update(centre_error_mm=float(1e3 * np.linalg.norm(cube.centre_base - trial.cube_centre_base)),
-               yaw_error_deg=float(np.degrees(abs(float(
-                   (cube.yaw_rad - trial.cube_yaw_rad + np.pi / 4) % (np.pi / 2) - np.pi / 4)))),
+               yaw_error_deg=float(np.degrees(abs(wrap_cube_yaw(
+                   cube.yaw_rad - trial.cube_yaw_rad)))),
                size_error_mm=float(1e3 * (cube.size_m - trial.size_m)))
     plan = plan_grasp(cube, model, rng=rng, q_seed=trial.q_scan, gripper=gripper)
     if not plan.reachable:
