@@ -235,7 +235,8 @@ def detect_cube(points_base, rng: np.random.Generator, *, plane_dist_m: float = 
 
     Returns
     -------
-    CubeEstimate. Raises :class:`CubeNotFoundError` (a ValueError) naming what was
+    CubeEstimate; of several cube-like clusters, the squarest (no preference by place).
+    Raises :class:`CubeNotFoundError` (a ValueError) naming what was
     seen when no cluster passes the cube test (square top with points in its corners,
     height equal to the side), and ValueError when no support plane is found.
     """
