@@ -46,7 +46,10 @@ tests/test_handeye.py and the README):
   1e-9 rad of a half turn, OpenCV's Tsai, Park and Daniilidis miss X by 0.1-1.7 (in
   matrix entries), Park already at 1e-4 rad; Horaud and Andreff are unaffected. Here every
   quaternion has w >= 0 and, near 180°, its sign is aligned with a first Kronecker
-  (``andreff``) estimate of ``R_X``, which has no sign to choose.
+  (``andreff``, with the translation rows) estimate of ``R_X``, which has no sign to
+  choose. That estimate also settles a true ambiguity of the rotations alone: two half
+  turns about different axes fit ``R_X`` and ``R_X`` turned by 180° about the normal of
+  the two axes equally well; only the translations tell them apart.
 * Tsai's ``tan(θ/2)`` parameter is infinite when ``R_X`` itself turns by 180° (a camera
   looking back at the flange, or an eye-to-hand camera looking down). When the first
   estimate of ``R_X`` exceeds 90°, lrbo solves for ``X·Q⁻¹`` instead (``Q`` that
@@ -257,7 +260,7 @@ def solve_andreff(A_list, B_list, *, with_translation: bool = False):
 def solve_park(A_list, B_list, R0=None) -> np.ndarray:
     """R_X from rotation logarithms: ``α_k = R_X β_k``, so R_X is the orthogonal polar
     factor of ``Σ α_k β_kᵀ`` (Park & Martin's ``(MᵀM)^(-1/2) Mᵀ``)."""
-    R0 = solve_andreff(A_list, B_list) if R0 is None else R0
+    R0 = solve_andreff(A_list, B_list, with_translation=True)[0] if R0 is None else R0
     qa, qb = aligned_quaternions(A_list, B_list, R0)
     alpha = np.array([_log(q) for q in qa])
     beta = np.array([_log(q) for q in qb])
@@ -276,7 +279,7 @@ def _log(q) -> np.ndarray:
 def solve_horaud(A_list, B_list, R0=None) -> np.ndarray:
     """R_X from ``q_A ⊗ q_X - q_X ⊗ q_B = (L(q_A) - R(q_B)) q_X = 0``: the eigenvector of
     the smallest eigenvalue of ``Σ (L - R)ᵀ (L - R)``."""
-    R0 = solve_andreff(A_list, B_list) if R0 is None else R0
+    R0 = solve_andreff(A_list, B_list, with_translation=True)[0] if R0 is None else R0
     qa, qb = aligned_quaternions(A_list, B_list, R0)
     K = np.zeros((4, 4))
     for a, b in zip(qa, qb):
@@ -292,7 +295,7 @@ def solve_tsai(A_list, B_list, R0=None) -> np.ndarray:
     ``c`` is infinite at θ_X = 180°, so when the first estimate ``R0`` turns by more
     than 90° the problem is solved for ``X·inv(R0)`` (B conjugated by R0) and turned back.
     """
-    R0 = solve_andreff(A_list, B_list) if R0 is None else R0
+    R0 = solve_andreff(A_list, B_list, with_translation=True)[0] if R0 is None else R0
     Q = R0 if _angle_deg(R0) > 90.0 else np.eye(3)
     Bq = [make_transform(Q @ B[:3, :3] @ Q.T) for B in B_list]
     qa, qb = aligned_quaternions(A_list, Bq, R0 @ Q.T)
@@ -400,12 +403,15 @@ def solve_ax_xb(T_base_flange_list, T_cam_target_list, method: str = "tsai",
     A, B = relative_motions(T_base_flange_list, T_cam_target_list, mode)
     check_motions(A, B, min_rotation_deg=min_rotation_deg,
                   min_axis_angle_deg=min_axis_angle_deg)
-    if method == "daniilidis":
-        return solve_daniilidis(A, B, solve_andreff(A, B))
-    R = solve_andreff(A, B)
+    # a first estimate of R_X that needs no sign choice; with the translation rows it is
+    # unique even where the rotations alone are not (two half turns about different axes
+    # also fit R_X turned by 180° about their common normal)
+    R0, t0 = solve_andreff(A, B, with_translation=True)
     if method == "andreff":
-        return make_transform(*solve_andreff(A, B, with_translation=True))
-    R = _ROTATION_SOLVERS[method](A, B, R)
+        return make_transform(R0, t0)
+    if method == "daniilidis":
+        return solve_daniilidis(A, B, R0)
+    R = _ROTATION_SOLVERS[method](A, B, R0)
     return make_transform(R, solve_translation(A, B, R))
 
 

@@ -48,8 +48,14 @@ def _translations(As, Bs, R_Y):
 
 def solve_shah(As, Bs):
     """Shah: ``vec(R_Y) = (R_B ⊗ R_A) vec(R_X)`` for every pose, so vec(R_X) and
-    vec(R_Y) are the top right and left singular vectors of ``Σ R_B ⊗ R_A``."""
-    U, _, Vt = np.linalg.svd(sum(np.kron(B[:3, :3], A[:3, :3]) for A, B in zip(As, Bs)))
+    vec(R_Y) are the top right and left singular vectors of ``Σ R_B ⊗ R_A``.
+
+    When the top singular value is double, the rotations alone fit two answers (all
+    relative motions half turns about axes in one plane, or products of them); the
+    translations then decide, through :func:`solve_li`."""
+    U, S, Vt = np.linalg.svd(sum(np.kron(B[:3, :3], A[:3, :3]) for A, B in zip(As, Bs)))
+    if S[1] > S[0] * (1.0 - 1e-6):
+        return solve_li(As, Bs)
     R_X, R_Y = _rotation(Vt[0]), _rotation(U[:, 0])
     t_X, t_Y = _translations(As, Bs, R_Y)
     return make_transform(R_X, t_X), make_transform(R_Y, t_Y)

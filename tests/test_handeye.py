@@ -183,6 +183,30 @@ def test_motions_of_180_deg_are_exact(method, eps):
     assert max_diff(solve_ax_xb(F, C, method), X) < 1e-9
 
 
+@pytest.mark.parametrize("mode", MODES)
+def test_two_half_turns_resolved_by_translations(mode):
+    """3 poses, both motions from the first a half turn (different axes): the rotation
+    equations alone also fit R_X turned by 180° about the axes' normal; every solver
+    must still return the true X (the translations decide)."""
+    rng = np.random.default_rng(24)
+    for _ in range(10):
+        F = [np.eye(4)] + [make_transform(Rotation.from_rotvec(
+            (np.pi - 10 ** rng.uniform(-12, -3)) * a / np.linalg.norm(a)).as_matrix(),
+            rng.uniform(-0.5, 0.5, 3)) for a in rng.normal(size=(2, 3))]
+        X, W = random_transform(rng, np.pi, 0.3), random_transform(rng, np.pi, 0.5)
+        if mode == "eye-in-hand":
+            C = [invert_transform(f @ X) @ W for f in F]
+            X_yb, Y_yb = X, W
+        else:
+            C = [invert_transform(X) @ f @ W for f in F]
+            X_yb, Y_yb = W, X
+        for m in AX_XB_METHODS:
+            assert max_diff(solve_ax_xb(F, C, m, mode), X) < 1e-8, m
+        for m in AX_YB_METHODS:
+            Xo, Yo = solve_ax_yb(F, C, m, mode)
+            assert max_diff(Xo, X_yb) < 1e-8 and max_diff(Yo, Y_yb) < 1e-8, m
+
+
 def test_opencv_breaks_on_half_turn_motions():
     """The same kind of data on 5 cells: OpenCV 5.1's Tsai, Park and Daniilidis are
     wrong on some (Park already 1e-4 rad from the half turn), Horaud and Andreff on none
