@@ -183,6 +183,13 @@ def test_motions_of_180_deg_are_exact(method, eps):
     assert max_diff(solve_ax_xb(F, C, method), X) < 1e-9
 
 
+def two_half_turns(rng):
+    """3 poses whose motions from the first are half turns (within 1e-12..1e-3 rad)."""
+    return [np.eye(4)] + [make_transform(Rotation.from_rotvec(
+        (np.pi - 10 ** rng.uniform(-12, -3)) * a / np.linalg.norm(a)).as_matrix(),
+        rng.uniform(-0.5, 0.5, 3)) for a in rng.normal(size=(2, 3))]
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_two_half_turns_resolved_by_translations(mode):
     """3 poses, both motions from the first a half turn (different axes): the rotation
@@ -190,9 +197,7 @@ def test_two_half_turns_resolved_by_translations(mode):
     must still return the true X (the translations decide)."""
     rng = np.random.default_rng(24)
     for _ in range(10):
-        F = [np.eye(4)] + [make_transform(Rotation.from_rotvec(
-            (np.pi - 10 ** rng.uniform(-12, -3)) * a / np.linalg.norm(a)).as_matrix(),
-            rng.uniform(-0.5, 0.5, 3)) for a in rng.normal(size=(2, 3))]
+        F = two_half_turns(rng)
         X, W = random_transform(rng, np.pi, 0.3), random_transform(rng, np.pi, 0.5)
         if mode == "eye-in-hand":
             C = [invert_transform(f @ X) @ W for f in F]
@@ -205,6 +210,25 @@ def test_two_half_turns_resolved_by_translations(mode):
         for m in AX_YB_METHODS:
             Xo, Yo = solve_ax_yb(F, C, m, mode)
             assert max_diff(Xo, X_yb) < 1e-8 and max_diff(Yo, Y_yb) < 1e-8, m
+
+
+def test_opencv_on_two_half_turns():
+    """The same 10 eye-in-hand cells through OpenCV 5.1: Tsai wrong on all, Park on
+    most; Horaud, Andreff, Daniilidis and Li right (Shah was wrong on 2 of 10 other such
+    cells in a probe, on none of these)."""
+    rng = np.random.default_rng(24)
+    wrong = {m: 0 for m in (*AX_XB_METHODS, *AX_YB_METHODS)}
+    for _ in range(10):
+        F = two_half_turns(rng)
+        X, W = random_transform(rng, np.pi, 0.3), random_transform(rng, np.pi, 0.5)
+        C = [invert_transform(f @ X) @ W for f in F]
+        for m in AX_XB_METHODS:
+            wrong[m] += max_diff(cv_ax_xb(F, C, m, "eye-in-hand"), X) > 1e-3
+        for m in AX_YB_METHODS:
+            Xc, Yc = cv_ax_yb(F, C, m, "eye-in-hand")
+            wrong[m] += max(max_diff(Xc, X), max_diff(Yc, W)) > 1e-3
+    assert wrong["tsai"] == 10 and wrong["park"] >= 5
+    assert wrong["horaud"] == wrong["andreff"] == wrong["daniilidis"] == wrong["li"] == 0
 
 
 def test_opencv_breaks_on_half_turn_motions():
