@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lrbo_lib import calibrate, calibrate_capture, simulate_capture
+from lrbo_lib import calibrate, simulate_capture
 from lrbo_lib.evaluation.moves import MOVE_S, combine_results, compare_by_moves, poses_to_match
 from lrbo_lib.handeye import AX_XB_METHODS
 
@@ -62,7 +62,8 @@ def test_poses_to_match_rule():
 def test_combine_results_is_what_calibrate_does():
     caps = [simulate_capture("ur5e", "eye-in-hand", 40 + i, rig_seed=7).capture
             for i in range(2)]
-    res = [calibrate_capture(c) for c in caps]
+    out = calibrate(caps)
+    res = out.extra["per_capture_results"]  # calibrate_capture of each capture
     X, n_used = combine_results(res)
-    assert n_used == sum(r.ok for r in res)
-    assert np.abs(X - calibrate(caps).X).max() < 1e-12
+    assert n_used == sum(r.ok for r in res) == out.quality["n_used"]
+    assert np.abs(X - out.X).max() < 1e-12
