@@ -23,6 +23,7 @@ import argparse
 import json
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -166,7 +167,20 @@ def main(argv=None):
     for name, fig in (("configurations", configuration_figure(res)),
                       ("mean_sd", mean_sd_figure(res))):
         fig.savefig(ROOT / "figures" / f"calibration_study_{name}{tag}.png", dpi=110)
-    moves = None if args.no_moves else _moves(args)
+    reasons = Counter(r["reason"].split(";")[0][:90] for r in res.records if not r["ok"])
+    if reasons:
+        print("\nwhy clouds were not trusted (simulated; first reason):")
+        for why, n in reasons.most_common():
+            print(f"  {n:4d}  {why}")
+    moves = None
+    if not args.no_moves:
+        try:
+            moves = _moves(args)
+        except Exception as exc:  # part A's comparison must not cost the study's results
+            print(f"\nNOTE: compare_by_moves failed ({type(exc).__name__}: {exc}); "
+                  "axxb_poses_to_match_single_shot stays null")
+            moves = {"error": f"{type(exc).__name__}: {exc}",
+                     "axxb_poses_to_match_single_shot": None}
     s = res.summary
     doc = {"simulated": True,
            "note": "all numbers come from the simulated cell (SIMULATED), one run",
@@ -187,6 +201,13 @@ def main(argv=None):
                      "mount_sigma_deg": cfg.mount_sigma_deg, "noise_scale": cfg.noise_scale,
                      "methods": cfg.methods, "seeds": cfg.seeds},
            "n_clouds_total": len(res.records), "n_trusted": int(n_ok),
+           "untrusted_reasons": dict(reasons.most_common()),
+           "records": [{k: r[k] for k in ("seed", "method", "group", "config", "cloud", "ok",
+                                          "reason", "overlap", "rotation_error_deg",
+                                          "translation_error_mm", "error_vector", "time_s")}
+                       | {"sigma": None if r["covariance"] is None else
+                          np.sqrt(np.diag(np.array(r["covariance"], float))).tolist()}
+                       for r in res.records],
            "tables": res.tables.reset_index().to_dict(orient="records"),
            "fused": res.fused.reset_index().to_dict(orient="records"),
            "per_configuration": res.per_configuration().reset_index().to_dict(orient="records"),

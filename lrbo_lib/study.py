@@ -58,12 +58,13 @@ PAPER_CONFIGURATIONS_DEG = (
 NOMINAL_T_FLANGE_CAM = make_transform(Rotation.from_rotvec([0.05, -0.04, 0.03]).as_matrix(),
                                       [0.0, 0.07, 0.04])
 
-#: At theta2 = -90 deg the posed base + shoulder + upright upper arm is nearly mirror
-#: symmetric: on clean simulated clouds of these configurations the mirrored model scores
-#: 0.9-0.95 of the model (elsewhere at most 0.36), so the default mirror gate (0.8) flags
-#: every capture. The study runs the mirror-fit gate at 1.0 (a mirrored cloud scores above
-#: 1.0); the pixel-order test is unchanged.
-STUDY_MIRROR_SCORE_RATIO = 1.0
+#: At theta2 = -90 deg the posed base + shoulder + upright upper arm is (nearly) mirror
+#: symmetric: on simulated clouds of these configurations the mirrored model scores 0.9-1.0
+#: of the model (elsewhere at most 0.36), so the default mirror-fit gate (0.8) flags every
+#: capture, and a ratio of 1.0 still flagged 143 of 450 correct clouds (configurations 4 and
+#: 6: 0.43 vs 0.43). The test cannot tell a mirrored cloud at this joint state, so the study
+#: turns it off; the pixel-order test still runs.
+STUDY_MIRROR_SCORE_RATIO = float("inf")
 
 _TARGET_BASE = np.array([0.0, 0.0, 0.12])  # where the configurations' cameras look (base frame)
 

@@ -3,9 +3,10 @@ never shown. matplotlib figures use ``matplotlib.figure.Figure`` (no pyplot stat
 are ``pyvista.Plotter`` s that follow :func:`lrbo_lib.viz.set_backend`.
 
 * :func:`configuration_figure`: the paper's Fig. (a): each axis of X against the
-  configuration, one line per group, the group's true mount dashed;
-* :func:`mean_sd_figure`: the paper's Fig. (b): mean +- SD per group and axis, beside the
-  truth, with the error of the mean;
+  configuration, one line per group, drawn relative to the group's true mount (the paper had
+  none; the absolute values differ by the re-mounting, which would hide the spread);
+* :func:`mean_sd_figure`: the paper's Fig. (b): mean +- SD per group and axis, relative to
+  the truth, with SD and RV written beside each;
 * :func:`frames_plotter`: the estimated camera frames against the true ones, in the flange
   frame, with the estimation error magnified so that sub-millimetre errors can be seen.
 """
@@ -44,12 +45,15 @@ def configuration_figure(result, *, seed=None, method=None):
         truth = axis_values(result.truths[(seed, g)])
         col = _GROUP_COLOURS[g % len(_GROUP_COLOURS)]
         for i, ax in enumerate(axes):
-            ax.plot(np.arange(1, n_conf + 1), vals[:, i], "o-", color=col, label=f"group {g + 1}")
-            ax.axhline(truth[i], color=col, ls="--", lw=1)
+            ax.plot(np.arange(1, n_conf + 1), vals[:, i] - truth[i], "o-", color=col,
+                    label=f"group {g + 1} (truth {truth[i]:.2f})")
     for i, ax in enumerate(axes):
-        ax.set(xlabel="joint configuration", ylabel=AXES[i], xticks=range(1, n_conf + 1))
-    axes[0].legend(fontsize=8, title="dashed: true mount")
-    fig.suptitle(f"X = T_flange_cam per configuration, filtered ({method}; SIMULATED)")
+        ax.axhline(0.0, color="k", ls="--", lw=1)
+        ax.set(xlabel="joint configuration", ylabel=f"estimate - truth, {AXES[i]}",
+               xticks=range(1, n_conf + 1))
+        ax.legend(fontsize=7)
+    fig.suptitle(f"X = T_flange_cam per configuration after the filter, relative to each "
+                 f"group's true mount (dashed) ({method}; SIMULATED)")
     return fig
 
 
@@ -65,15 +69,17 @@ def mean_sd_figure(result, *, seed=None, method=None):
     for i, ax in enumerate(axes):
         rows = t[t["axis"] == AXES[i]]
         g = rows["group"].to_numpy()
-        ax.errorbar(g, rows["mean"], yerr=rows["SD"], fmt="o", capsize=5, label="mean +- SD")
-        ax.plot(g + 0.15, rows["truth"], "kx", label="truth")
-        for gg, m, e in zip(g, rows["mean"], rows["mean error"]):
-            ax.annotate(f"{e:+.3f}", (gg, m), textcoords="offset points", xytext=(8, -12),
-                        fontsize=7)
-        ax.set(xlabel="group", ylabel=AXES[i], xticks=list(g))
+        ax.errorbar(g, rows["mean error"], yerr=rows["SD"], fmt="o", capsize=5,
+                    label="mean +- SD")
+        ax.axhline(0.0, color="k", ls="--", lw=1, label="truth")
+        for gg, m, sd, rv in zip(g, rows["mean error"], rows["SD"], rows["RV"]):
+            ax.annotate(f"SD {sd:.3f}\nRV {rv:.3f}", (gg, m), textcoords="offset points",
+                        xytext=(8, -4), fontsize=7)
+        ax.set(xlabel="group", ylabel=f"estimate - truth, {AXES[i]}", xticks=list(g),
+               xlim=(0.5, max(g) + 0.8))
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"mean +- SD over the configurations, error of the mean annotated ({method}; "
-                 "SIMULATED)")
+    fig.suptitle(f"mean +- SD over the configurations, relative to each group's true mount "
+                 f"({method}; SIMULATED)")
     return fig
 
 

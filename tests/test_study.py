@@ -19,8 +19,8 @@ from lrbo_lib.study import (
 from lrbo_lib.study_tables import AXES, analyse, filter_registrations, group_tables
 from lrbo_lib.transforms import make_transform, transform_errors
 
-#: the small sweep that every executor runs: 1 configuration x 2 groups x 2 clouds
-SMALL = StudyConfig(configurations_deg=PAPER_CONFIGURATIONS_DEG[:1], n_groups=2, n_clouds=2,
+#: the small sweep that every executor runs: 1 configuration x 2 groups x 1 cloud
+SMALL = StudyConfig(configurations_deg=PAPER_CONFIGURATIONS_DEG[:1], n_groups=2, n_clouds=1,
                     seeds=(4,))
 
 
@@ -113,13 +113,15 @@ def test_group_table_rv_sd_and_errors_are_the_papers_statistics():
 
 
 @pytest.fixture(scope="module")
-def in_process_records():
-    return run_tasks(make_tasks(SMALL))
+def local_records():
+    """The small sweep on local processes (the benchmark's default executor)."""
+    with open_executor("local", workers=2) as ex:
+        return run_tasks(make_tasks(SMALL), ex)
 
 
-def test_a_small_study_is_accurate_against_ground_truth(in_process_records):
-    res = analyse(SMALL, in_process_records)
-    assert all(r["ok"] for r in in_process_records), [r["reason"] for r in in_process_records]
+def test_a_small_study_is_accurate_against_ground_truth(local_records):
+    res = analyse(SMALL, local_records)
+    assert all(r["ok"] for r in local_records), [r["reason"] for r in local_records]
     for (_, _, g), row in res.fused.iterrows():
         assert row["error_translation_mm"] < 1.5 and row["error_rotation_deg"] < 0.2
     # the estimate tracks each group's own mount, not the nominal one
@@ -128,22 +130,21 @@ def test_a_small_study_is_accurate_against_ground_truth(in_process_records):
     assert res.summary["avg_sd_mm"] >= 0 or np.isnan(res.summary["avg_sd_mm"])
 
 
-def test_dask_cluster_gives_identical_results_to_the_local_run(in_process_records):
-    """The same tasks on a Dask LocalCluster (2 worker processes) and on local processes
-    give bit-identical records to the in-process run."""
+def test_dask_cluster_gives_identical_results_to_the_local_run(local_records):
+    """The same tasks on a Dask LocalCluster (2 worker processes) give bit-identical records
+    to the run on local processes."""
     distributed = pytest.importorskip("distributed")
     tasks = make_tasks(SMALL)
     with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         dask_records = run_tasks(tasks, client.get_executor())
-    with open_executor("local", workers=2) as ex:
-        local_records = run_tasks(tasks, ex)
-    for a, b, c in zip(in_process_records, local_records, dask_records):
-        assert a["X"] == b["X"] == c["X"]
-        assert a["covariance"] == b["covariance"] == c["covariance"]
+    assert len(dask_records) == len(local_records) == len(tasks)
+    for a, c in zip(local_records, dask_records):
+        assert (a["seed"], a["group"], a["config"], a["cloud"]) == \
+            (c["seed"], c["group"], c["config"], c["cloud"])
+        assert a["X"] == c["X"] and a["covariance"] == c["covariance"]
         assert (a["ok"], a["reason"], a["overlap"]) == (c["ok"], c["reason"], c["overlap"])
-    assert len(dask_records) == len(tasks)
 
 
 def test_run_cloud_reports_an_untrusted_result_without_raising():

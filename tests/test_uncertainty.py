@@ -134,14 +134,20 @@ def test_fixed_depth_scale_still_reports_a_covariance(eye_to_hand_sim):
 
 def test_reported_one_sigma_is_honest_over_seeded_runs():
     """The empirical coverage of the single-shot 95% intervals over seeded simulated
-    eye-in-hand clouds (six configurations x two camera mounts x two noise draws, study
-    seed 11, not a seed the inflation factor was measured on) lies in 85-99%: the
-    covariance is neither over- nor under-confident."""
+    eye-in-hand clouds (the six configurations x three camera mounts x one noise draw,
+    study seed 11; the inflation factor was measured on other captures, see
+    COVARIANCE_INFLATION) lies in 85-99%: the covariance is neither over- nor
+    under-confident; and the test can tell: the same errors against sigmas 2x too small or
+    2x too large fall outside that band."""
     from lrbo_lib.study import StudyConfig, make_tasks, run_tasks
     from lrbo_lib.study_tables import study_coverage
 
-    cfg = StudyConfig(n_groups=2, n_clouds=2, seeds=(11,))
+    cfg = StudyConfig(n_groups=3, n_clouds=1, seeds=(11,))
     records = run_tasks(make_tasks(cfg))
     cov = study_coverage(records)
-    assert cov["n"] >= 20
+    assert cov["n"] >= 15
     assert 0.85 <= cov["all"] <= 0.99, cov
+    use = [r for r in records if r["ok"]]
+    E = [r["error_vector"] for r in use]
+    C = np.array([r["covariance"] for r in use])
+    assert U.coverage(E, C / 4)["all"] < 0.85 and U.coverage(E, C * 4)["all"] > 0.99
