@@ -69,12 +69,15 @@ def protocols(X_true, workbench, sizes, seed, out_txt):
         variants = {"true": X_true, **{f"workbench_{k}": X for k, X in workbench.items()},
                     **{p: perturb(X_true, p) for p in PERTURBATIONS}}
         per, ver = {}, {}
-        n_ver = min(10, len(S.captures))
+        # lrbo verify on 10 views spread over both arcs (the views are ordered by azimuth)
+        pick = np.unique(np.linspace(0, len(S.captures) - 1, min(10, len(S.captures))).round()
+                         .astype(int))
+        caps, obj_idx = [S.captures[i] for i in pick], [S.object_index[i] for i in pick]
         for name, X in variants.items():
             r = run_protocol(S, X, icp=True)
             per[name] = r.summary
-            v = verify_captures(S.captures[:n_ver], X, "eye-in-hand", spec.kind, radius_m=0.075,
-                                object_index=S.object_index[:n_ver])
+            v = verify_captures(caps, X, "eye-in-hand", spec.kind, radius_m=0.075,
+                                object_index=obj_idx)
             ver[name] = {"ok": v.ok, "chi2": v.chi2, "dof": v.dof, "p_value": v.p_value,
                          **v.spread, **{k: x for k, x in v.implied.items()
                                         if isinstance(x, float)}}
