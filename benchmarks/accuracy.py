@@ -242,6 +242,9 @@ def main(argv=None) -> int:
             met=all(ver["plane"][k] and ver["sphere"][k] for k in ["true"] + wb)),
         "0.5% depth scale, estimation on (auto): translation error <= 1 mm": _bar(
             value=by_var.get("auto"), met=by_var.get("auto", 99) <= 1.0),
+        "0.5% depth scale, auto with floors 0.1% / 1 mm: translation error <= 1 mm": _bar(
+            value=by_var.get("auto_floor_0.1pct"),
+            met=by_var.get("auto_floor_0.1pct", 99) <= 1.0),
         "0.5% depth scale, estimate applied as known: translation error <= 1 mm": _bar(
             value=by_var.get("known"), met=by_var.get("known", 99) <= 1.0),
     }

@@ -340,6 +340,7 @@ def depth_calibrations(scale: float, offset_m: float, rig_seed: int, seeds, *,
 
     ``off``: depth_scale "fixed" (a perfect camera assumed); ``auto``: the default
     estimation against the base (corrects only beyond 2 x max(1-sigma, 0.3% / 3 mm));
+    ``auto_floor_0.1pct``: the same with floors of 0.1% / 1 mm;
     ``known``: the mean of the ``auto`` estimates over ``seeds`` applied as a known depth
     model to every capture (``lrbo calibrate --depth-scale result.json``'s workflow).
     Returns (rows (list of dicts), {variant: [CalibrationResult per seed]}).
@@ -352,8 +353,10 @@ def depth_calibrations(scale: float, offset_m: float, rig_seed: int, seeds, *,
     caps = [simulate_capture("ur5e", "eye-in-hand", int(sd), rig_seed=rig_seed,
                              noise=noise).capture for sd in seeds]
     base = CalibrationConfig()
+    low = base.replace(depth_scale_floor=0.001, depth_offset_floor_m=0.001)
     res = {"off": [calibrate_capture(c, base.replace(depth_scale="fixed")) for c in caps],
-           "auto": [calibrate_capture(c, base) for c in caps]}
+           "auto": [calibrate_capture(c, base) for c in caps],
+           "auto_floor_0.1pct": [calibrate_capture(c, low) for c in caps]}
     est_s = np.nanmean([r.quality.get("depth_scale", np.nan) for r in res["auto"]])
     est_o = np.nanmean([r.quality.get("depth_offset_mm", np.nan) for r in res["auto"]]) / 1e3
     known = base.replace(depth_scale=float(est_s), depth_offset_m=float(est_o))
