@@ -120,6 +120,11 @@ class GateConfig:
     #: organised cloud's pixel order runs right to left on more than max_reversed_order
     mirror_score_ratio: float = 0.8
     max_reversed_order: float = 0.9
+    #: a mirror-symmetric pose (the mirror image fits within this factor of the model) is
+    #: accepted only when the organised cloud's pixel order is right-handed: at most this
+    #: share reversed (see lrbo_lib.quality.gate_mirror)
+    mirror_ambiguous_ratio: float = 1.1
+    max_righthanded_order: float = 0.05
     #: part consistency: the base link's bolt pattern prefers another yaw by at least this
     #: (with at least base_yaw_min_gain more of its points fitted), or the upper arm alone /
     #: the base and shoulder alone turn by more than max_part_rotation_deg

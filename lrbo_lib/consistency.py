@@ -27,11 +27,17 @@ __all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "predicte
 
 
 def pixel_order_handedness(points_cam, min_pairs: int = 2000) -> tuple[float, int]:
-    """(share of same-row neighbours whose x / z DEcreases, number of such pairs).
+    """(share of evidence that the cloud is mirrored, number of same-row neighbour pairs).
 
-    Consecutive points of an organised cloud lie on one image row (same y / z) one pixel
-    apart. Near 0: right-handed OpenCV order; near 1: mirrored; NaN when the cloud is not
-    organised (fewer than ``min_pairs`` same-row neighbour pairs)."""
+    An organised cloud (points in pixel order, as cameras write them, rows top to bottom)
+    in the OpenCV convention has x / z growing along each row and y / z growing from one
+    row to the next. Negating x reverses the first, negating y the second; negating both is
+    a half turn about z, still right-handed. The result is the share of same-row pairs
+    whose x / z decreases, or its complement when most row changes run upwards: near 0
+    right-handed, near 1 mirrored, NaN when the cloud is not organised (fewer than
+    ``min_pairs`` same-row neighbour pairs). A left-handed cloud that is also written
+    bottom row first cannot be told from a right-handed one: only the shape fit
+    (:func:`mirror_fit`) can see that."""
     P = np.asarray(points_cam, dtype=np.float64)
     P = P[: 400_000]  # plenty of rows
     z = np.where(P[:, 2] > 0, P[:, 2], np.nan)  # points behind the camera give no pixel
@@ -44,7 +50,11 @@ def pixel_order_handedness(points_cam, min_pairs: int = 2000) -> tuple[float, in
     n = int(same.sum())
     if n < min_pairs or n < 0.3 * len(du):
         return float("nan"), n
-    return float(np.mean(du[same] < 0)), n
+    reversed_cols = float(np.mean(du[same] < 0))
+    rows = finite & (np.abs(dv) > 0.5 * pitch)  # the jump to a later row
+    if rows.sum() >= 10 and np.mean(dv[rows] < 0) > 0.5:  # rows run upwards: y negated
+        return 1.0 - reversed_cols, n
+    return reversed_cols, n
 
 
 def mirror_fit(points_cam, centre_cam, normal_cam, model_base, normals_base, T_cam_base, *,

@@ -99,16 +99,32 @@ def gate_robust_mean(weights, n_good: int) -> str:
 
 def gate_mirror(model_score: float, mirror_score: float, pixel_order_reversed: float,
                 cfg: GateConfig) -> str:
-    """A mirrored (left-handed) cloud: the mirror image of the model fits about as well or
-    better, or an organised cloud's pixel order runs right to left."""
+    """A mirrored (left-handed) cloud: an organised cloud's pixel order runs the wrong way
+    (see :func:`lrbo_lib.consistency.pixel_order_handedness`), or the mirror image of the
+    model fits about as well or better.
+
+    In a mirror-symmetric pose (a UR with θ2 near -90°, the upper arm upright over the
+    base) the mirror image fits as well as the model whatever the cloud's handedness.
+    There, and only while the mirror image fits no more than ``mirror_ambiguous_ratio``
+    times better, a pixel order that is clearly right-handed (at most
+    ``max_righthanded_order`` reversed) decides; without one the answer is refused."""
     if pixel_order_reversed > cfg.max_reversed_order:  # NaN (not organised) never trips
-        return (f"the cloud looks mirrored (left-handed): along its image rows x/z decreases "
+        return (f"the cloud looks mirrored (left-handed): its pixel order runs the wrong way "
                 f"for {100 * pixel_order_reversed:.0f}% of neighbours; lrbo expects the OpenCV "
                 "convention (x right, y down, z forward)")
-    if not mirror_score < cfg.mirror_score_ratio * model_score:
-        return (f"the cloud may be mirrored (left-handed): the mirror image of the robot fits "
-                f"as well ({mirror_score:.2f} vs {model_score:.2f}); check the camera's axes")
-    return ""
+    if mirror_score < cfg.mirror_score_ratio * model_score:
+        return ""
+    if (mirror_score <= cfg.mirror_ambiguous_ratio * model_score
+            and pixel_order_reversed <= cfg.max_righthanded_order):
+        return ""  # a symmetric pose; the organised cloud's pixel order is right-handed
+    if mirror_score <= cfg.mirror_ambiguous_ratio * model_score:
+        return (f"the cloud's handedness cannot be checked: the mirror image of the robot fits "
+                f"as well ({mirror_score:.2f} vs {model_score:.2f}), as it does in a "
+                "mirror-symmetric pose (θ2 near -90°). Capture with the upper arm tilted about "
+                "20° from upright, or keep the cloud organised (points in pixel order) so "
+                "that its pixel order shows the handedness")
+    return (f"the cloud may be mirrored (left-handed): the mirror image of the robot fits "
+            f"better ({mirror_score:.2f} vs {model_score:.2f}); check the camera's axes")
 
 
 def gate_parts(parts: dict, cfg: GateConfig) -> list:
