@@ -21,7 +21,8 @@ from .transforms import mean_transform, transform_errors
 from .uncertainty import bootstrap_covariance, coverage, error_vector, sigmas
 
 __all__ = ["AXES", "PAPER_AVERAGES", "filter_registrations", "axis_values", "group_tables",
-           "fused_estimates", "study_coverage", "summarise", "StudyResult", "run_study"]
+           "fused_estimates", "study_coverage", "summarise", "StudyResult", "run_study",
+           "analyse", "paper_comparison", "fused_error_vectors"]
 
 AXES = ("x (mm)", "y (mm)", "z (mm)", "rx (deg)", "ry (deg)", "rz (deg)")
 
