@@ -10,10 +10,28 @@ metres and radians inside. Stages: :mod:`lrbo_lib.detection`, :mod:`lrbo_lib.reg
 :mod:`lrbo_lib.calibration` (with :mod:`lrbo_lib.quality` and :mod:`lrbo_lib.config`);
 the simulated cell in :mod:`lrbo_lib.sim`, trainers in :mod:`lrbo_lib.train`, the
 evaluation harness in :mod:`lrbo_lib.evaluation`.
+
+Around the pipeline: classical target-based solvers (:mod:`lrbo_lib.handeye`,
+:mod:`lrbo_lib.handeye_dual`), per-result uncertainty (:mod:`lrbo_lib.uncertainty`), the
+paper's robustness protocol (:mod:`lrbo_lib.study`), accuracy by reconstruction and
+``lrbo verify`` (:mod:`lrbo_lib.accuracy`, :mod:`lrbo_lib.verify`), the real-cell path
+(:mod:`lrbo_lib.hardware`, :mod:`lrbo_lib.cameras`, :mod:`lrbo_lib.session`,
+:mod:`lrbo_lib.export`) and the demonstrations (:mod:`lrbo_lib.grasp`,
+:mod:`lrbo_lib.reconstruction`).
 """
 
+from .accuracy import extract_object, fit_plane, fit_sphere, plane_angle_deg
 from .boxes import OrientedBox, base_box, box_iou_3d
 from .calibration import CalibrationResult, calibrate, calibrate_capture, hand_eye_from_base_pose
+from .cameras import (
+                     CallableCamera,
+                     Camera,
+                     FileCamera,
+                     RealSenseCamera,
+                     SimCamera,
+                     capture_fused,
+                     fuse_clouds,
+)
 from .capture import Capture, CaptureError, load_capture, load_captures, save_capture
 from .config import (
                      DETECTORS,
@@ -32,8 +50,37 @@ from .detection import (
                      detect_base_learned,
                      detect_box_geometric,
 )
+from .export import FORMATS as EXPORT_FORMATS
+from .export import export_text, hand_eye_from_result, load_result, read_export
+from .grasp import (
+                     ROBOTIQ_2F85,
+                     CubeNotFoundError,
+                     GripperSpec,
+                     detect_cube,
+                     execute_grasp,
+                     grasp_outcome,
+                     plan_grasp,
+)
+from .handeye import AX_XB_METHODS, loop_residuals, solve_ax_xb
+from .handeye_dual import AX_YB_METHODS, solve_ax_yb
+from .hardware import (
+                     MotionLimits,
+                     MotionRefused,
+                     Robot,
+                     RobotConnectionError,
+                     RobotConnectionLost,
+                     RobotError,
+                     RobotRemoteControlError,
+                     RobotSafetyError,
+                     RobotTcpOffsetError,
+                     RobotTimeoutError,
+                     SimRobot,
+                     URRobot,
+)
+from .reconstruction import fuse_views, plane_thickness, surface_sharpness, voxel_fuse
 from .registration import RegistrationResult, register
 from .robots import RobotModel, available_robots, get_robot, load_robot_yaml, reference_cloud
+from .session import CaptureSession, load_configs, suggest_configurations, view_check
 from .sim import (
                      CameraModel,
                      NoiseModel,
@@ -59,6 +106,7 @@ from .transforms import (
                      translation_error_mm,
                      ur_pose_from_transform,
 )
+from .verify import VerifyResult, load_calibration, verify_captures
 from .version import __version__
 
 __all__ = [
@@ -74,4 +122,20 @@ __all__ = [
     "transform_errors", "transform_from_ur_pose", "transform_points", "translation_error_mm",
     "ur_pose_from_transform", "__version__", "OrientedBox", "base_box", "box_iou_3d",
     "export_kitti", "generate_detection_dataset", "load_detection_dataset",
+    # classical solvers
+    "solve_ax_xb", "solve_ax_yb", "loop_residuals", "AX_XB_METHODS", "AX_YB_METHODS",
+    # accuracy by reconstruction, lrbo verify
+    "fit_plane", "fit_sphere", "extract_object", "plane_angle_deg", "verify_captures",
+    "load_calibration", "VerifyResult",
+    # the real cell: robot, cameras, capture sessions, export
+    "Robot", "SimRobot", "URRobot", "MotionLimits", "MotionRefused", "RobotError",
+    "RobotConnectionError", "RobotTimeoutError", "RobotConnectionLost", "RobotSafetyError",
+    "RobotRemoteControlError", "RobotTcpOffsetError", "Camera", "SimCamera", "FileCamera",
+    "RealSenseCamera", "CallableCamera", "fuse_clouds", "capture_fused", "CaptureSession",
+    "suggest_configurations", "view_check", "load_configs", "load_result",
+    "hand_eye_from_result", "export_text", "read_export", "EXPORT_FORMATS",
+    # demonstrations
+    "GripperSpec", "ROBOTIQ_2F85", "CubeNotFoundError", "detect_cube", "plan_grasp",
+    "grasp_outcome", "execute_grasp", "fuse_views", "plane_thickness", "surface_sharpness",
+    "voxel_fuse",
 ]
