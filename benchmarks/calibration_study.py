@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lrbo_lib import uncertainty
-from lrbo_lib.study import StudyConfig, open_executor
+from lrbo_lib.study import STUDY_MIRROR_SCORE_RATIO, StudyConfig, open_executor
 from lrbo_lib.study_tables import PAPER_AVERAGES, run_study
 from lrbo_lib.viz_study import configuration_figure, mean_sd_figure
 
@@ -118,6 +118,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--clouds", type=int, default=None, help="clouds per configuration")
     ap.add_argument("--no-moves", action="store_true", help="skip the comparison by moves")
+    ap.add_argument("--mirror-fit-off", action="store_true", help="turn the mirror-fit gate "
+                    "off, as the committed run on the tree before e7cc92f did")
     ap.add_argument("--measure-inflation", type=int, default=0, metavar="N",
                     help="only measure the covariance factor on N seeded shots per mode")
     ap.add_argument("--out", default=None)
@@ -135,6 +137,8 @@ def main(argv=None):
         print(f"wrote the key inflation_measurement of {out}")
         return
     cfg = StudyConfig(seeds=(args.seed,))
+    if args.mirror_fit_off:
+        cfg = cfg.replace(gates=(("mirror_score_ratio", STUDY_MIRROR_SCORE_RATIO),))
     if args.quick:
         cfg = cfg.replace(configurations_deg=cfg.configurations_deg[:2], n_groups=2, n_clouds=4)
     if args.clouds:
@@ -199,7 +203,7 @@ def main(argv=None):
                      "n_clouds": cfg.n_clouds, "keep_fraction": cfg.keep_fraction,
                      "mount_sigma_mm": cfg.mount_sigma_mm,
                      "mount_sigma_deg": cfg.mount_sigma_deg, "noise_scale": cfg.noise_scale,
-                     "methods": cfg.methods, "seeds": cfg.seeds},
+                     "methods": cfg.methods, "seeds": cfg.seeds, "gates": dict(cfg.gates)},
            "n_clouds_total": len(res.records), "n_trusted": int(n_ok),
            "untrusted_reasons": dict(reasons.most_common()),
            "records": [{k: r[k] for k in ("seed", "method", "group", "config", "cloud", "ok",

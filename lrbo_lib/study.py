@@ -59,11 +59,12 @@ NOMINAL_T_FLANGE_CAM = make_transform(Rotation.from_rotvec([0.05, -0.04, 0.03]).
                                       [0.0, 0.07, 0.04])
 
 #: At theta2 = -90 deg the posed base + shoulder + upright upper arm is (nearly) mirror
-#: symmetric: on simulated clouds of these configurations the mirrored model scores 0.9-1.0
-#: of the model (elsewhere at most 0.36), so the default mirror-fit gate (0.8) flags every
-#: capture, and a ratio of 1.0 still flagged 143 of 450 correct clouds (configurations 4 and
-#: 6: 0.43 vs 0.43). The test cannot tell a mirrored cloud at this joint state, so the study
-#: turns it off; the pixel-order test still runs.
+#: symmetric: the mirrored model fits as well as the model (0.43 vs 0.43 on configurations
+#: 4 and 6), and the mirror-fit gate of the tree before commit e7cc92f flagged every such
+#: capture. benchmarks/results/calibration_study.json was run on that tree with this ratio
+#: (the mirror-fit test off; gates change verdicts, never X). Since e7cc92f the gate accepts
+#: a right-handed organised cloud in such a pose, so the study uses the default gates; pass
+#: ``gates=(("mirror_score_ratio", STUDY_MIRROR_SCORE_RATIO),)`` to repeat that run.
 STUDY_MIRROR_SCORE_RATIO = float("inf")
 
 _TARGET_BASE = np.array([0.0, 0.0, 0.12])  # where the configurations' cameras look (base frame)
@@ -82,6 +83,7 @@ class StudyConfig:
     keep_fraction : share of the registrations (best overlap ratio first) the filter keeps
     methods : registration methods (:data:`lrbo_lib.config.METHODS`)
     seeds : study seeds (each a different draw of mountings, clutter and noise)
+    gates : ``(name, value)`` overrides of the calibration config (``CalibrationConfig.replace``)
     """
 
     configurations_deg: tuple = PAPER_CONFIGURATIONS_DEG
@@ -96,6 +98,7 @@ class StudyConfig:
     robot: str = "ur5e"
     clutter: bool = True
     nominal_T_flange_cam: tuple = tuple(map(tuple, NOMINAL_T_FLANGE_CAM))
+    gates: tuple = ()
 
     def __post_init__(self):
         if not self.configurations_deg or any(len(q) != 6 for q in self.configurations_deg):
@@ -159,7 +162,7 @@ def group_mounts(config: StudyConfig, seed: int) -> list[np.ndarray]:
 
 def make_tasks(config: StudyConfig) -> list[CloudTask]:
     """Every (seed, method, group, configuration, cloud) of the study, in a fixed order."""
-    gates = {"mirror_score_ratio": STUDY_MIRROR_SCORE_RATIO}
+    gates = dict(config.gates)
     tasks = []
     for seed in config.seeds:
         mounts = group_mounts(config, seed)
