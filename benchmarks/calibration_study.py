@@ -119,7 +119,7 @@ def main(argv=None):
     ap.add_argument("--clouds", type=int, default=None, help="clouds per configuration")
     ap.add_argument("--no-moves", action="store_true", help="skip the comparison by moves")
     ap.add_argument("--mirror-fit-off", action="store_true", help="turn the mirror-fit gate "
-                    "off, as the committed run on the tree before e7cc92f did")
+                    "off (needed at theta2 = -90 deg on trees before e7cc92f)")
     ap.add_argument("--measure-inflation", type=int, default=0, metavar="N",
                     help="only measure the covariance factor on N seeded shots per mode")
     ap.add_argument("--out", default=None)

@@ -61,10 +61,11 @@ NOMINAL_T_FLANGE_CAM = make_transform(Rotation.from_rotvec([0.05, -0.04, 0.03]).
 #: At theta2 = -90 deg the posed base + shoulder + upright upper arm is (nearly) mirror
 #: symmetric: the mirrored model fits as well as the model (0.43 vs 0.43 on configurations
 #: 4 and 6), and the mirror-fit gate of the tree before commit e7cc92f flagged every such
-#: capture. benchmarks/results/calibration_study.json was run on that tree with this ratio
-#: (the mirror-fit test off; gates change verdicts, never X). Since e7cc92f the gate accepts
-#: a right-handed organised cloud in such a pose, so the study uses the default gates; pass
-#: ``gates=(("mirror_score_ratio", STUDY_MIRROR_SCORE_RATIO),)`` to repeat that run.
+#: capture, so an earlier study run on that tree used this ratio (the mirror-fit test off;
+#: gates change verdicts, never X). Since e7cc92f the gate accepts a right-handed organised
+#: cloud in such a pose, and the study uses the default gates; pass
+#: ``gates=(("mirror_score_ratio", STUDY_MIRROR_SCORE_RATIO),)`` (``--mirror-fit-off``) to
+#: turn the test off.
 STUDY_MIRROR_SCORE_RATIO = float("inf")
 
 _TARGET_BASE = np.array([0.0, 0.0, 0.12])  # where the configurations' cameras look (base frame)
