@@ -258,20 +258,12 @@ def _depth_step(fit, table, ref, cfg) -> _Fit:
     if not dfit.ok:
         fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
         return fit
-    # the uncertainty: the covariance's 1-sigma, but at least the spread seen on clean
-    # simulated captures (0.3% / 3 mm), whose estimates the covariance alone calls significant
-    s_sig = max(dfit.scale_sigma, rc.depth_scale_floor)
-    o_sig = max(dfit.offset_sigma_m, rc.depth_offset_floor_m)
-    significant = abs(dfit.scale - 1.0) > 2 * s_sig or (
-        rc.fit_depth_offset and abs(dfit.offset_m) > 2 * o_sig)
-    if abs(dfit.scale - 1.0) > rc.max_depth_scale_error or abs(dfit.offset_m) > rc.max_depth_offset_m:
-        fit.depth["depth_correction"] = "not applied (implausible)"
-        fit.icp_reason = "; ".join(r for r in (fit.icp_reason, (
-            f"implausible depth model (scale {dfit.scale:.3f}, offset {1000 * dfit.offset_m:.0f} "
-            "mm): the joint state or the camera is not what the capture says")) if r)
-        return fit
-    if not significant:
-        fit.depth["depth_correction"] = "not applied (within its uncertainty of 1 / 0 mm)"
+    verdict, reason = gates.depth_model_verdict(
+        dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m,
+        float(np.linalg.norm(fit.T_cam_base[:3, 3])), rc)
+    if verdict != "apply":
+        fit.depth["depth_correction"] = f"not applied ({verdict})"
+        fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
         return fit
     fit.depth["depth_correction"] = (f"applied: scale {dfit.scale:.4f}, offset "
                                      f"{1000 * dfit.offset_m:.1f} mm")

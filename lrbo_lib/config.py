@@ -88,8 +88,14 @@ class RegistrationConfig:
     depth_max_points: int = 8000
     #: the correction applies when s differs from 1 (o from 0) by more than 2 x max(its
     #: 1-sigma, this floor); beyond max_depth_* the model is implausible and flagged
-    depth_scale_floor: float = 0.003
-    depth_offset_floor_m: float = 0.003
+    depth_scale_floor: float = 0.001
+    depth_offset_floor_m: float = 0.001
+    #: ... floors that hold up to this camera-to-base range and grow with its square beyond
+    #: (0.3% / 3 mm at 1.04 m)
+    depth_floor_range_m: float = 0.6
+    #: a fitted scale that changes the base's depth by more than this (mm) while the offset
+    #: cancels over half of it is ambiguous (scale and offset trade off): flagged, not applied
+    depth_cancel_mm: float = 4.0
     max_depth_scale_error: float = 0.05
     max_depth_offset_m: float = 0.03
     device: str = "cpu"

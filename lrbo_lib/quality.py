@@ -15,7 +15,7 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_camera_pose",
-           "gate_predicted_error", "verdict"]
+           "gate_predicted_error", "verdict", "depth_model_verdict"]
 
 
 def gate_roi_points(n_points: int, cfg: GateConfig) -> str:
@@ -178,3 +178,35 @@ def verdict(reasons) -> tuple[bool, str]:
     """(ok, joined reason) from gate reasons; empty reasons are passes."""
     failed = [r for r in reasons if r]
     return not failed, "; ".join(failed)
+
+
+def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
+                        offset_sigma_m: float, range_m: float, rc) -> tuple[str, str]:
+    """Whether the depth model fitted against the base (``z' = scale z + offset``) should
+    correct the cloud: ("apply", ""), or (why not, a gate reason or "").
+
+    The uncertainty is the fit's 1-sigma, but at least the floors of ``rc``
+    (:class:`lrbo_lib.config.RegistrationConfig`), which grow with (range /
+    ``depth_floor_range_m``)^2 beyond that range (the spread seen on clean simulated
+    captures grows so). Beyond ``max_depth_*`` the model is implausible (flagged). A scale
+    that moves the base's depth by more than ``depth_cancel_mm`` while the offset cancels
+    over half of it is ambiguous: scale and offset trade off at one range, so the split is
+    not trusted (flagged; a clean simulated capture at 1.02 m fitted 1.0083 / -8.7 mm and
+    its correction gave an 8.6 mm answer)."""
+    if abs(scale - 1.0) > rc.max_depth_scale_error or abs(offset_m) > rc.max_depth_offset_m:
+        return "implausible", (f"implausible depth model (scale {scale:.3f}, offset "
+                               f"{1000 * offset_m:.0f} mm): the joint state or the camera is "
+                               "not what the capture says")
+    grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
+    s_sig = max(scale_sigma, rc.depth_scale_floor * grow)
+    o_sig = max(offset_sigma_m, rc.depth_offset_floor_m * grow)
+    if not (abs(scale - 1.0) > 2 * s_sig or (rc.fit_depth_offset and abs(offset_m) > 2 * o_sig)):
+        return "within its uncertainty of 1 / 0 mm", ""
+    tilt_mm = 1000 * (scale - 1.0) * range_m  # the scale's share of the depth change there
+    if abs(tilt_mm) > rc.depth_cancel_mm and abs(tilt_mm + 1000 * offset_m) < 0.5 * abs(tilt_mm):
+        return "scale and offset cancel at the base", (
+            f"ambiguous depth model: scale {scale:.4f} and offset {1000 * offset_m:.1f} mm "
+            "nearly cancel at the base's range, which one capture cannot separate; capture "
+            "closer, or give the camera's depth model (--depth-scale)")
+    return "apply", ""
+

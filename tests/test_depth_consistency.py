@@ -94,3 +94,41 @@ def test_wrong_mode_is_named():
     r = calibrate(caps)
     assert not r.ok
     assert "agree as eye-in-hand" in r.quality["reason"]
+
+
+@pytest.mark.parametrize("scale, offset_m, range_m, verdict", [
+    (1.0004, 0.0, 0.6, "within"),       # noise
+    (1.005, 0.0, 0.6, "apply"),         # 0.5% at 0.6 m: floor 0.1%, corrected
+    (1.005, 0.0, 1.1, "within"),        # the same at 1.1 m: floor 0.34%, not trusted
+    (1.03, 0.0, 1.0, "apply"),
+    (1.0, 0.015, 1.0, "apply"),
+    (1.0083, -0.0087, 1.02, "cancel"),  # scale and offset trade off at this range
+    (1.08, 0.0, 0.8, "implausible"),
+])
+def test_depth_model_verdict(scale, offset_m, range_m, verdict):
+    from lrbo_lib.config import RegistrationConfig
+    from lrbo_lib.quality import depth_model_verdict
+
+    got, reason = depth_model_verdict(scale, 0.0005, offset_m, 0.0005, range_m,
+                                      RegistrationConfig())
+    assert got.startswith(verdict) if verdict != "cancel" else "cancel" in got
+    assert bool(reason) == (verdict in ("cancel", "implausible"))
+
+
+def test_small_depth_scale_error_is_corrected_near():
+    """Issue 13's bar: a 0.5% depth-scale error, estimation on: X within 1 mm (eye-in-hand,
+    base at about 0.65 m; simulated)."""
+    cap = _sim("eye-in-hand", 0, depth_scale=1.005)
+    r = calibrate_capture(cap)
+    assert r.quality["depth_correction"].startswith("applied")
+    assert r.error["translation_mm"] < 1.0 and r.error["rotation_deg"] < 0.1
+
+
+def test_ambiguous_depth_model_is_flagged_not_applied():
+    """A clean far eye-to-hand capture whose fit trades scale against offset (1.0083 /
+    -8.7 mm at 1.02 m): applying it gave 8.6 mm, reported ok. Now flagged, not applied."""
+    cap = _sim("eye-to-hand", 26)
+    r = calibrate_capture(cap)
+    assert "cancel" in r.quality["depth_correction"]
+    assert not r.ok and "ambiguous depth model" in r.quality["reason"]
+    assert r.error["translation_mm"] < 1.0
