@@ -92,6 +92,8 @@ from .sim import (
                      load_registration_dataset,
                      simulate_capture,
 )
+from .study import PAPER_CONFIGURATIONS_DEG, StudyConfig
+from .study_tables import StudyResult, filter_registrations, run_study
 from .transforms import (
                      check_points,
                      check_transform,
@@ -106,6 +108,7 @@ from .transforms import (
                      translation_error_mm,
                      ur_pose_from_transform,
 )
+from .uncertainty import bootstrap_covariance, covariance_of_x, coverage, error_vector
 from .verify import VerifyResult, load_calibration, verify_captures
 from .version import __version__
 
@@ -124,6 +127,9 @@ __all__ = [
     "export_kitti", "generate_detection_dataset", "load_detection_dataset",
     # classical solvers
     "solve_ax_xb", "solve_ax_yb", "loop_residuals", "AX_XB_METHODS", "AX_YB_METHODS",
+    # the paper's robustness protocol, uncertainty
+    "StudyConfig", "PAPER_CONFIGURATIONS_DEG", "run_study", "filter_registrations",
+    "StudyResult", "error_vector", "covariance_of_x", "bootstrap_covariance", "coverage",
     # accuracy by reconstruction, lrbo verify
     "fit_plane", "fit_sphere", "extract_object", "plane_angle_deg", "verify_captures",
     "load_calibration", "VerifyResult",
