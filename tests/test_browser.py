@@ -141,7 +141,8 @@ def _pixel_stats(png: bytes) -> dict:
 
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    bg = img[0:4, 0:4].reshape(-1, 3).mean(0)
+    colours, counts = np.unique(img[::4, ::4].reshape(-1, 3), axis=0, return_counts=True)
+    bg = colours[np.argmax(counts)]  # the commonest colour (a title may sit in a corner)
     non_bg = np.abs(img - bg).sum(-1) > 40
     green = (g > 150) & (r < 120) & (b < 120)          # limegreen (50, 205, 50)
     orange = (r > 200) & (g > 100) & (g < 180) & (b < 60)  # darkorange (255, 140, 0)
@@ -150,9 +151,11 @@ def _pixel_stats(png: bytes) -> dict:
                 img[::4, ::4].reshape(-1, 3) // 16, axis=0)))}
 
 
-def _view_shows_geometry(s: dict) -> bool:
-    return (s["non_background"] > 0.02 and s["green"] > 0.0005 and s["orange"] > 0.0005
-            and s["distinct"] > 8)
+def _view_shows_geometry(s: dict, kind: str = "scan") -> bool:
+    """``kind`` "scan": a scan with the green ROI and the orange model (the default);
+    "any": any drawn geometry (a notebook whose metadata sets ``lrbo.browser_view``)."""
+    drawn = s["non_background"] > 0.02 and s["distinct"] > 8
+    return drawn and (kind == "any" or (s["green"] > 0.0005 and s["orange"] > 0.0005))
 
 
 def _run_all(page, url, name, token):
@@ -208,7 +211,7 @@ def _saved_outputs(page, url, name, token, root):
     raise AssertionError(f"{name}: saved notebook lacks execution counts after 4 saves")
 
 
-def _find_view(page, timeout_s=90, scope=".jp-OutputArea-output"):
+def _find_view(page, timeout_s=90, scope=".jp-OutputArea-output", kind="scan"):
     """Poll the 3D views (trame iframes) until one shows geometry; return (element, stats)."""
     deadline = time.time() + timeout_s
     stats = {}
@@ -224,7 +227,7 @@ def _find_view(page, timeout_s=90, scope=".jp-OutputArea-output"):
                 stats = _pixel_stats(el.screenshot(timeout=10_000))
             except PlaywrightError:
                 continue
-            if _view_shows_geometry(stats):
+            if _view_shows_geometry(stats, kind):
                 return el, stats
         time.sleep(1.0)
     raise AssertionError(f"no 3D view with geometry within {timeout_s} s; last stats {stats}")
@@ -254,7 +257,8 @@ def test_notebook_in_browser(lab, browser, name):
         code = _saved_outputs(page, url, name, token, root)
         errors = [o for c in code for o in c.get("outputs", []) if o["output_type"] == "error"]
         assert not errors, f"{name}: error output {errors[0]['ename']}: {errors[0]['evalue']}"
-        view, stats = _find_view(page)
+        meta = json.loads((ROOT / "notebooks" / name).read_text()).get("metadata", {})
+        view, stats = _find_view(page, kind=meta.get("lrbo", {}).get("browser_view", "scan"))
         view.screenshot(path=str(SHOTS / f"{stem}_view.png"))
         if stem.endswith("calibration"):
             _move_widget(page, stem)
