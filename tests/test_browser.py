@@ -258,8 +258,10 @@ def test_notebook_in_browser(lab, browser, name):
         errors = [o for c in code for o in c.get("outputs", []) if o["output_type"] == "error"]
         assert not errors, f"{name}: error output {errors[0]['ename']}: {errors[0]['evalue']}"
         meta = json.loads((ROOT / "notebooks" / name).read_text()).get("metadata", {})
-        view, stats = _find_view(page, kind=meta.get("lrbo", {}).get("browser_view", "scan"))
-        view.screenshot(path=str(SHOTS / f"{stem}_view.png"))
+        kind = meta.get("lrbo", {}).get("browser_view", "scan")  # scan | any | none
+        if kind != "none":  # "none": a notebook without 3D views (matplotlib only)
+            view, stats = _find_view(page, kind=kind)
+            view.screenshot(path=str(SHOTS / f"{stem}_view.png"))
         if stem.endswith("calibration"):
             _move_widget(page, stem)
         page.screenshot(path=str(SHOTS / f"{stem}.png"), full_page=False)
