@@ -161,10 +161,12 @@ def test_protective_stop(stand):
         with pytest.raises(RobotSafetyError, match="PROTECTIVE_STOP .*nothing was sent"):
             r.move_joints(Q0, 0.3, 0.5, confirm=True)
         assert s.seen("movej") == []
-    # a stop during a move (the stand-in's moves take 1.5 s)
-    s = stand("127.0.0.15", "--move-time", "1.5")
+    # a stop during a move (the stand-in's moves take 3 s): sent once the stand-in has the
+    # movej, not after a fixed delay (on a loaded machine the move may not have started)
+    s = stand("127.0.0.15", "--move-time", "3.0")
     with URRobot("127.0.0.15") as r:
-        threading.Timer(0.4, s.send, args=("protective_stop",)).start()
+        threading.Thread(target=lambda: (s.wait("movej", timeout=60),
+                                         s.send("protective_stop")), daemon=True).start()
         with pytest.raises(RobotSafetyError, match="PROTECTIVE_STOP during the move"):
             r.move_joints(Q0, 0.3, 0.5, confirm=True)
         s.wait("move_interrupted")
