@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lrbo_lib import uncertainty
+from lrbo_lib.jsonio import json_safe
 from lrbo_lib.study import STUDY_MIRROR_SCORE_RATIO, StudyConfig, open_executor
 from lrbo_lib.study_tables import PAPER_AVERAGES, run_study
 from lrbo_lib.viz_study import configuration_figure, mean_sd_figure
@@ -41,20 +42,6 @@ def _progress(it, total, desc):
     from tqdm import tqdm
 
     return tqdm(it, total=total, desc=desc, unit="cloud", file=sys.stderr)
-
-
-def _plain(v):
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _plain(v.tolist())
-    if isinstance(v, (float, np.floating)):
-        return None if not np.isfinite(v) else float(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
 
 
 def measure_inflation(n: int, seed0: int) -> dict:
@@ -133,7 +120,7 @@ def main(argv=None):
         old["inflation_measurement"] = {**doc, "argv": sys.argv[1:],
                                         "wall_s": time.perf_counter() - t0,
                                         "date": time.strftime("%Y-%m-%d %H:%M")}
-        out.write_text(json.dumps(_plain(old), indent=1))
+        out.write_text(json.dumps(json_safe(old), indent=1))
         print(f"wrote the key inflation_measurement of {out}")
         return
     cfg = StudyConfig(seeds=(args.seed,))
@@ -223,7 +210,7 @@ def main(argv=None):
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists():
         doc["inflation_measurement"] = json.loads(out.read_text()).get("inflation_measurement")
-    out.write_text(json.dumps(_plain(doc), indent=1))
+    out.write_text(json.dumps(json_safe(doc), indent=1))
     print("\nbars (simulated): " + "; ".join(
         f"{k} {v['value']} vs {v['bar']}: {'met' if v['met'] else 'MISSED'}"
         for k, v in doc["bars"].items()))
