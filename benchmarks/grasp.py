@@ -9,8 +9,13 @@ cube pose. Every calibration plans from the SAME scans:
 * ``rot_1deg``, ``trans_3mm``, ``trans_5mm`` (and a wider sweep with ``--sweep``):
   the true mount with an error of that size, a new random direction per trial.
 
-Writes benchmarks/results/grasp.json (``success_by_size`` per calibration),
-figures/grasp_success.png and figures/grasp_examples.png (the first trial of each size
+Every executed grasp is also re-judged with the fingers opened to the estimated edge plus
+1-10 mm a side (``success_by_clearance``; the default plan opens 10 mm a side, which
+absorbs about 10 mm of error): the tightest clearance a calibration still grasps at is
+what it is worth when neighbours or fixtures limit the opening.
+
+Writes benchmarks/results/grasp.json (``success_by_size`` and ``success_by_clearance``
+per calibration), figures/grasp_success.png, figures/grasp_clearance.png and figures/grasp_examples.png (the first trial of each size
 with the workbench's and the 12 mm calibration; green grasped, red missed). Usage::
 
     python benchmarks/grasp.py            # 20 trials per size
@@ -50,13 +55,13 @@ def _progress(it, total, desc):
     return tqdm(it, total=total, desc=desc, file=sys.stderr)
 
 
-def figure(summary, path):
+def figure(summary, path, kind="size"):
     import matplotlib
 
     matplotlib.use("Agg")
-    from lrbo_lib.viz_demos import success_rate_figure
+    from lrbo_lib.viz_demos import clearance_figure, success_rate_figure
 
-    fig = success_rate_figure(summary)
+    fig = success_rate_figure(summary) if kind == "size" else clearance_figure(summary)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
 
@@ -110,6 +115,13 @@ def main(argv=None):
     print(f"grasp success by cube size (SIMULATED, {args.n} trials per size, 2F-85-class "
           "gripper)")
     print(table.round(3).to_string())
+    ctab = pd.DataFrame({name: s.get("success_by_clearance", {})
+                         for name, s in summary.items()}).T
+    ctab.columns = [f"{c} mm" for c in ctab.columns]
+    ctab["tightest reliable (mm)"] = [s.get("min_clearance_mm") for s in summary.values()]
+    print("\nsuccess (all sizes) against finger clearance a side, same executed grasps "
+          "(SIMULATED; tightest reliable: >= 95% from there up)")
+    print(ctab.round(3).to_string())
     print(f"workbench calibration vs truth (simulated): {wb['error']}, ok={wb['ok']}")
     failures = [r for r in rows if not r["success"]]
     reasons = pd.Series([re.split(r"[-\d(:]", r["reasons"][0])[0].strip() for r in failures])
@@ -126,14 +138,19 @@ def main(argv=None):
                                      "n_captures": wb["n_captures"]},
            "calibrations": summary,
            "success_by_size": {k: v["success_by_size"] for k, v in summary.items()},
+           "success_by_clearance": {k: v.get("success_by_clearance")
+                                    for k, v in summary.items()},
+           "min_clearance_mm": {k: v.get("min_clearance_mm") for k, v in summary.items()},
            "rows": [{k: v for k, v in r.items() if k != "T_base_tcp"} for r in rows],
            "elapsed_s": round(time.perf_counter() - t0, 1)}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=float))
     figure(summary, ROOT / "figures/grasp_success.png")
+    figure(summary, ROOT / "figures/grasp_clearance.png", kind="clearance")
     if not args.no_sweep:
         examples_figure(trials, rows, ROOT / "figures/grasp_examples.png")
-    print(f"\nwrote {args.out}, figures/grasp_success.png and grasp_examples.png "
+    print(f"\nwrote {args.out}, figures/grasp_success.png, grasp_clearance.png and "
+          "grasp_examples.png "
           f"({out['elapsed_s']} s)")
     return 0
 

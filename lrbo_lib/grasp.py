@@ -41,6 +41,13 @@ above the table ``h_tip`` (TCP height - pad length / 2), a grasp succeeds if and
 The planner opens to ``o = min(stroke, s_est + 2 * open_margin)`` (10 mm a side) and puts
 the fingertips at the middle of window 4 computed with the estimated size, so the height
 tolerance is +-(s/4) for cubes up to 32 mm (+-5 mm at 20 mm, +-10 mm at 40 mm).
+
+**Finger clearance.** With 10 mm a side the fingers forgive about 10 mm of error on the
+closing axis, so a 3-5 mm calibration error does not show. Tighter openings are common
+(neighbouring parts, fixtures, a shorter close), and criterion 2 is the only one the
+opening changes. :func:`grasp_outcome` can therefore re-judge the same executed pose at
+other clearances (``opening_for(s_est, margin_m)``): the smallest clearance at which a
+calibration still grasps reliably is what that calibration is worth for the task.
 """
 
 from __future__ import annotations
@@ -77,9 +84,13 @@ class GripperSpec:
         """(4, 4) TCP (pinch point) in the flange frame: a pure offset along flange z."""
         return make_transform(t=[0.0, 0.0, self.tcp_offset_m])
 
-    def opening_for(self, size_m: float) -> float:
-        """Pre-grasp opening (m) for a cube of edge ``size_m``, capped at the stroke."""
-        return float(min(self.stroke_m, size_m + 2 * self.open_margin_m))
+    def opening_for(self, size_m: float, margin_m: float | None = None) -> float:
+        """Pre-grasp opening (m) for a cube of edge ``size_m``: the edge plus ``margin_m``
+        (default ``open_margin_m``) on each side, capped at the stroke."""
+        margin = self.open_margin_m if margin_m is None else float(margin_m)
+        if margin < 0:
+            raise ValueError(f"finger clearance {margin * 1e3:.1f} mm must be >= 0")
+        return float(min(self.stroke_m, size_m + 2 * margin))
 
     def tip_window(self, size_m: float) -> tuple[float, float]:
         """(low, high) fingertip heights above the table (m) that grip a cube of ``size_m``."""

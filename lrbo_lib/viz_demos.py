@@ -14,8 +14,8 @@ from .grasp import ROBOTIQ_2F85, GripperSpec
 from .transforms import invert_transform, make_transform, rotation_z, transform_points
 from .viz import pv
 
-__all__ = ["gripper_meshes", "grasp_plotter", "success_rate_figure", "fusion_plotter",
-           "sharpness_figure"]
+__all__ = ["gripper_meshes", "grasp_plotter", "success_rate_figure", "clearance_figure",
+           "fusion_plotter", "sharpness_figure"]
 
 _VIEW_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
                  "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
@@ -107,6 +107,28 @@ def success_rate_figure(summary: dict, *, title="grasp success by cube size (sim
         ax.plot(sizes, rates, marker="o", label=name, lw=2.5 if name == "workbench" else 1.2)
     ax.axhline(95, color="k", ls="--", lw=0.8)
     ax.set(xlabel="cube edge (mm)", ylabel="success (%)", title=title, ylim=(-3, 103))
+    ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    return fig
+
+
+def clearance_figure(summary: dict, *, threshold: float = 0.95,
+                     title="grasp success against finger clearance (simulated)"):
+    """Success rate (all sizes) against the finger clearance a side, one line per
+    calibration (``success_by_clearance`` from summarise_grasps)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, s in summary.items():
+        by_c = s.get("success_by_clearance")
+        if not by_c:
+            continue
+        c = [float(k) for k in by_c]
+        ax.plot(c, [100 * v for v in by_c.values()], marker="o", label=name,
+                lw=2.5 if name == "workbench" else 1.2)
+    ax.axhline(100 * threshold, color="k", ls="--", lw=0.8)
+    ax.set(xlabel="finger clearance a side (mm): opening = estimated edge + 2 x clearance",
+           ylabel="success, all sizes (%)", title=title, ylim=(-3, 103))
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     return fig

@@ -173,3 +173,29 @@ def test_perturbation_has_the_requested_size():
     assert abs(e["rotation_deg"] - 1.0) < 1e-9
     e = transform_errors(perturb_calibration(X_TRUE, rng, translation_mm=3.0), X_TRUE)
     assert abs(e["translation_mm"] - 3.0) < 1e-9 and e["rotation_deg"] < 1e-5
+
+
+def test_clearance_sweep_rejudges_the_same_grasp(trials):
+    """A 4 mm error along the camera's x: fine at the default 10 mm a side, a miss once the
+    fingers open to only 1-2 mm a side; the true calibration holds down to 1 mm."""
+    from lrbo_lib.sim.tabletop import summarise_grasps
+
+    t = trials[0]
+    good = run_trial(t, X_TRUE)
+    assert good["success_by_clearance"]["10"] == good["success"]
+    assert all(good["success_by_clearance"].values())
+    rows = [{"calibration": "true", **good}]
+    for d in (0.004, -0.004):
+        X_bad = X_TRUE.copy()
+        X_bad[:3, 3] += X_TRUE[:3, :3] @ [d, 0.0, 0.0]
+        rows.append({"calibration": "off", **run_trial(t, X_bad)})
+    for r in rows[1:]:
+        c = r["success_by_clearance"]
+        assert c["10"] and r["success"]
+        flags = [c[k] for k in sorted(c, key=float)]
+        assert flags == sorted(flags)          # more clearance never turns a hit into a miss
+    s = summarise_grasps(rows)
+    assert s["true"]["min_clearance_mm"] == 1.0
+    assert s["off"]["min_clearance_mm"] is not None and s["off"]["min_clearance_mm"] > 1.0
+    with pytest.raises(ValueError, match="clearance"):
+        ROBOTIQ_2F85.opening_for(0.02, -0.001)

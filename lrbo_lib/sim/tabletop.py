@@ -42,6 +42,8 @@ __all__ = ["CUBE_LABEL", "TabletopTrial", "build_tabletop", "simulate_trials",
 
 CUBE_LABEL = 6
 SIZES_M = (0.020, 0.025, 0.030, 0.040)
+#: finger clearances (mm a side) at which every executed grasp is re-judged
+CLEARANCES_MM = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 
 
 def box_mesh(extents, T):
@@ -189,11 +191,13 @@ class KinematicArm:
 
 
 def run_trial(trial: TabletopTrial, X, *, robot: str = "ur5e", gripper=ROBOTIQ_2F85,
-              seed: int = 0) -> dict:
+              seed: int = 0, clearances_mm=CLEARANCES_MM) -> dict:
     """Detect, plan and execute one grasp with calibration ``X``; judged against the truth.
 
-    Returns a row: success, reasons, the criterion's errors, and the detection's centre
-    and yaw errors (mm, deg) against the true cube pose.
+    Returns a row: success, reasons, the criterion's errors, the detection's centre and
+    yaw errors (mm, deg) against the true cube pose, and ``success_by_clearance``: the
+    same executed pose judged with the fingers opened to the estimated edge plus each of
+    ``clearances_mm`` a side (keys are str(mm); the plan's own opening gives ``success``).
     """
     model = get_robot(robot)
     rng = np.random.default_rng([seed, *trial.seed])
@@ -216,7 +220,14 @@ def run_trial(trial: TabletopTrial, X, *, robot: str = "ur5e", gripper=ROBOTIQ_2
     T_exec = model.fk(plan.q_grasp) @ gripper.T_flange_tcp
     out = grasp_outcome(T_exec, plan.opening_m, trial.cube_centre_base, trial.cube_yaw_rad,
                         trial.size_m, gripper=gripper)
+    by_clearance = {}
+    for c in clearances_mm:
+        o = gripper.opening_for(cube.size_m, c / 1e3)
+        by_clearance[f"{float(c):g}"] = grasp_outcome(
+            T_exec, o, trial.cube_centre_base, trial.cube_yaw_rad, trial.size_m,
+            gripper=gripper).success
     return {**row, "success": out.success, "stage": "grasp", "reasons": out.reasons,
+            "success_by_clearance": by_clearance,
             "e_close_mm": out.e_close_mm, "e_lat_mm": out.e_lat_mm,
             "tip_height_mm": out.tip_height_mm, "tip_window_mm": list(out.tip_window_mm),
             "grasp_yaw_error_deg": out.yaw_error_deg, "opening_mm": plan.opening_m * 1e3,
@@ -244,8 +255,10 @@ def run_grasp_experiment(trials, calibrations: dict, X_true, *, seed: int = 0,
 
 def summarise_grasps(rows, threshold: float = 0.95) -> dict:
     """{calibration: {"success_by_size": {size_mm: rate}, "n_by_size", "breaks_down_at_mm":
-    the largest size whose success rate is below ``threshold`` (None: none is), and the
-    median detection errors}}."""
+    the largest size whose success rate is below ``threshold`` (None: none is), the median
+    detection errors, "success_by_clearance": {mm a side: rate over every trial (a failed
+    detection or IK counts as a miss)}, and "min_clearance_mm": the smallest clearance from
+    which on every larger one the rate stays >= ``threshold`` (None: not even the widest)}}."""
     out = {}
     for name in dict.fromkeys(r["calibration"] for r in rows):
         rs = [r for r in rows if r["calibration"] == name]
@@ -262,4 +275,14 @@ def summarise_grasps(rows, threshold: float = 0.95) -> dict:
                      "median_yaw_error_deg": float(np.median(ye)) if ye else None,
                      "detection_failures": sum(r["stage"] == "detection" for r in rs),
                      "ik_failures": sum(r["stage"] == "ik" for r in rs)}
+        keys = sorted({k for r in rs for k in r.get("success_by_clearance", {})}, key=float)
+        if keys:
+            by_c = {k: float(np.mean([bool(r.get("success_by_clearance", {}).get(k, False))
+                                      for r in rs])) for k in keys}
+            ok_from = None
+            for k in reversed(keys):  # widest first: the last clearance of an unbroken run
+                if by_c[k] < threshold:
+                    break
+                ok_from = float(k)
+            out[name].update(success_by_clearance=by_c, min_clearance_mm=ok_from)
     return out
