@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
+from .depth_correction import correct_depth
 from .consistency import mirror_fit, part_consistency, pixel_order_handedness, predicted_error
 from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
 from .pointcloud import stride_subsample, voxel_down
@@ -231,46 +232,7 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
                          tree=ref.tree, max_points=len(fine))
     reasons.append(icp.reason)
     fit = _Fit(icp.T_cam_base, roi_idx, fine, len(table), "; ".join(r for r in reasons if r))
-    return _depth_step(fit, table, ref, cfg)
-
-
-def _depth_step(fit, table, ref, cfg) -> _Fit:
-    """``depth_scale="auto"``: fit the depth scale (and offset) with the pose on the ROI and
-    the mounting surface; correct when the estimate differs from 1 (0 mm) by more than its
-    1-sigma. The quality report says what was estimated and whether it was applied."""
-    rc = cfg.registration
-    if rc.depth_scale == "fixed":
-        fit.depth = {"depth_correction": "none (depth_scale fixed)"}
-        return fit
-    if rc.depth_scale != "auto":  # applied to the cloud before detection
-        fit.depth_model = (float(rc.depth_scale), rc.depth_offset_m)
-        fit.depth = {"depth_correction": f"given: scale {float(rc.depth_scale):g}, offset "
-                                         f"{1000 * rc.depth_offset_m:g} mm"}
-        return fit
-    M, N, tree = ref.with_plane() if len(table) else (ref.model, ref.normals, ref.tree)
-    dfit = refine_icp_depth(np.vstack([fit.fine, table]), M, N, fit.T_cam_base, tree=tree,
-                            fit_offset=rc.fit_depth_offset, schedule=rc.depth_schedule,
-                            max_points=rc.depth_max_points)
-    fit.pose_covariance = dfit.pose_covariance
-    fit.depth = {"depth_scale": round(dfit.scale, 5), "depth_scale_sigma": round(dfit.scale_sigma, 5),
-                 "depth_offset_mm": round(1000 * dfit.offset_m, 2),
-                 "depth_offset_sigma_mm": round(1000 * dfit.offset_sigma_m, 2)}
-    if not dfit.ok:
-        fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
-        return fit
-    verdict, reason = gates.depth_model_verdict(
-        dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m,
-        float(np.linalg.norm(fit.T_cam_base[:3, 3])), rc)
-    if verdict != "apply":
-        fit.depth["depth_correction"] = f"not applied ({verdict})"
-        fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
-        return fit
-    fit.depth["depth_correction"] = (f"applied: scale {dfit.scale:.4f}, offset "
-                                     f"{1000 * dfit.offset_m:.1f} mm")
-    fit.T_cam_base = dfit.T_cam_base
-    fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
-    fit.depth_model = (dfit.scale, dfit.offset_m)
-    return fit
+    return correct_depth(fit, table, ref, cfg)
 
 
 def _score(fit, ref, cfg):

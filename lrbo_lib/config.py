@@ -96,6 +96,16 @@ class RegistrationConfig:
     #: a fitted scale that changes the base's depth by more than this (mm) while the offset
     #: cancels over half of it is ambiguous (scale and offset trade off): flagged, not applied
     depth_cancel_mm: float = 4.0
+    #: model selection (fit_depth_offset): the offset is kept only when |o| exceeds this
+    #: many of its floored 1-sigma; otherwise the scale alone is refitted (scale and offset
+    #: trade off at one range, so the two-parameter scale is 2-4x noisier). On 12 simulated
+    #: eye-to-hand seeds at 0.75-1.15 m, scale faults fitted |o| <= 7.3 mm and +-15 mm
+    #: offsets >= 11.7 mm, against 2.5 sigma = 5.1 / 7.1 / 8.7 mm at 0.86 / 1.01 / 1.12 m
+    depth_offset_select_sigma: float = 2.5
+    #: the scale-only model is applied when |s - 1| > max(its 1-sigma, this floor), the
+    #: floor growing like the others beyond depth_floor_range_m (0.2% at 1.01 m); the same
+    #: 12 seeds gave scale errors <= 0.11% up to 0.8 m and <= 0.27% at 1.0-1.15 m
+    depth_scale_only_floor: float = 0.0007
     max_depth_scale_error: float = 0.05
     max_depth_offset_m: float = 0.03
     device: str = "cpu"

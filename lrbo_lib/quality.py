@@ -181,23 +181,32 @@ def verdict(reasons) -> tuple[bool, str]:
 
 
 def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
-                        offset_sigma_m: float, range_m: float, rc) -> tuple[str, str]:
+                        offset_sigma_m: float, range_m: float, rc, *,
+                        scale_only: bool = False) -> tuple[str, str]:
     """Whether the depth model fitted against the base (``z' = scale z + offset``) should
     correct the cloud: ("apply", ""), or (why not, a gate reason or "").
 
     The uncertainty is the fit's 1-sigma, but at least the floors of ``rc``
     (:class:`lrbo_lib.config.RegistrationConfig`), which grow with (range /
     ``depth_floor_range_m``)^2 beyond that range (the spread seen on clean simulated
-    captures grows so). Beyond ``max_depth_*`` the model is implausible (flagged). A scale
-    that moves the base's depth by more than ``depth_cancel_mm`` while the offset cancels
-    over half of it is ambiguous: scale and offset trade off at one range, so the split is
-    not trusted (flagged; a clean simulated capture at 1.02 m fitted 1.0083 / -8.7 mm and
-    its correction gave an 8.6 mm answer)."""
+    captures grows so). Beyond ``max_depth_*`` the model is implausible (flagged).
+
+    ``scale_only`` (the offset was not significant and the scale was refitted alone): the
+    scale applies when it differs from 1 by more than max(1-sigma, ``depth_scale_only_floor``
+    grown). Otherwise (scale and offset): either must differ by more than 2 x its floored
+    1-sigma, and a scale that moves the base's depth by more than ``depth_cancel_mm`` while
+    the offset cancels over half of it is ambiguous: scale and offset trade off at one
+    range, so the split is not trusted (flagged; a clean simulated capture at 1.02 m fitted
+    1.0083 / -8.7 mm and its correction gave an 8.6 mm answer)."""
     if abs(scale - 1.0) > rc.max_depth_scale_error or abs(offset_m) > rc.max_depth_offset_m:
         return "implausible", (f"implausible depth model (scale {scale:.3f}, offset "
                                f"{1000 * offset_m:.0f} mm): the joint state or the camera is "
                                "not what the capture says")
     grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
+    if scale_only:
+        if abs(scale - 1.0) > max(scale_sigma, rc.depth_scale_only_floor * grow):
+            return "apply", ""
+        return "within its uncertainty of 1", ""
     s_sig = max(scale_sigma, rc.depth_scale_floor * grow)
     o_sig = max(offset_sigma_m, rc.depth_offset_floor_m * grow)
     if not (abs(scale - 1.0) > 2 * s_sig or (rc.fit_depth_offset and abs(offset_m) > 2 * o_sig)):
@@ -209,4 +218,12 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
             "nearly cancel at the base's range, which one capture cannot separate; capture "
             "closer, or give the camera's depth model (--depth-scale)")
     return "apply", ""
+
+
+def offset_is_significant(offset_m: float, offset_sigma_m: float, range_m: float, rc) -> bool:
+    """Model selection for the depth fit: keep the fitted offset only when it exceeds
+    ``depth_offset_select_sigma`` of its floored 1-sigma (see RegistrationConfig)."""
+    grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
+    sig = max(offset_sigma_m, rc.depth_offset_floor_m * grow)
+    return abs(offset_m) > rc.depth_offset_select_sigma * sig
 

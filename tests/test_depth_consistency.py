@@ -132,3 +132,47 @@ def test_ambiguous_depth_model_is_flagged_not_applied():
     assert "cancel" in r.quality["depth_correction"]
     assert not r.ok and "ambiguous depth model" in r.quality["reason"]
     assert r.error["translation_mm"] < 1.0
+
+
+@pytest.mark.parametrize("scale, range_m, verdict", [
+    (1.0005, 0.6, "within"),   # noise: floor 0.07%
+    (1.001, 0.6, "apply"),
+    (1.0015, 1.01, "within"),  # floor 0.2% at 1.01 m
+    (1.005, 1.01, "apply"),    # the 0.5% error at 1 m that the two-parameter model missed
+    (0.995, 1.12, "apply"),
+    (1.07, 0.8, "implausible"),
+])
+def test_scale_only_verdict(scale, range_m, verdict):
+    from lrbo_lib.config import RegistrationConfig
+    from lrbo_lib.quality import depth_model_verdict
+
+    got, reason = depth_model_verdict(scale, 0.0002, 0.0, 0.0, range_m, RegistrationConfig(),
+                                      scale_only=True)
+    assert got.startswith(verdict)
+    assert bool(reason) == (verdict == "implausible")
+
+
+@pytest.mark.parametrize("offset_mm, range_m, significant", [
+    (4.0, 0.86, False), (7.0, 1.01, False), (-7.3, 1.12, False),   # scale faults' offsets
+    (11.7, 1.01, True), (-12.0, 0.9, True), (3.0, 0.6, True),
+])
+def test_offset_model_selection(offset_mm, range_m, significant):
+    from lrbo_lib.config import RegistrationConfig
+    from lrbo_lib.quality import offset_is_significant
+
+    assert offset_is_significant(offset_mm / 1e3, 0.0005, range_m,
+                                 RegistrationConfig()) is significant
+
+
+def test_half_percent_scale_error_at_one_metre_is_corrected():
+    """Eye-to-hand, base about 1.03 m away, 0.5% scale error: the two-parameter fit left it
+    uncorrected (7.3 mm reported ok, simulated); the scale-only refit corrects it."""
+    cap = _sim("eye-to-hand", 3107, depth_scale=0.995)
+    r = calibrate_capture(cap)
+    q = r.quality
+    assert q["depth_model_fitted"].startswith("scale (offset not significant")
+    assert q["depth_correction"].startswith("applied")
+    assert abs(q["depth_scale"] - 0.995) < 0.002
+    assert r.error["translation_mm"] < 2.5 and r.error["rotation_deg"] < 0.1
+    fixed = calibrate_capture(cap, CalibrationConfig().replace(depth_scale="fixed"))
+    assert fixed.error["translation_mm"] > 4.0

@@ -75,12 +75,17 @@ def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> 
 
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                      schedule=((0.006, 20), (0.003, 30)), fit_offset: bool = False,
-                     tree: cKDTree | None = None, max_points: int = 12000) -> DepthFit:
+                     tree: cKDTree | None = None, max_points: int = 12000,
+                     scale_init: float = 1.0) -> DepthFit:
     """Point-to-plane ICP over (pose, depth scale[, depth offset]).
 
     ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
-    that already aligns them well (the 6-DOF ICP's answer). Returns a :class:`DepthFit`.
+    that already aligns them well once the cloud is divided by ``scale_init`` (the 6-DOF
+    ICP's answer with 1, or an earlier depth fit's pose with its scale). Returns a
+    :class:`DepthFit`.
     """
+    if not (np.isfinite(scale_init) and 0.5 < scale_init < 2.0):
+        raise ValueError(f"scale_init must be in (0.5, 2), got {scale_init}")
     src = np.asarray(points_cam, dtype=np.float64)
     src = src[stride_subsample(len(src), max_points)]
     if len(src) < 50 or np.any(src[:, 2] <= 0):
@@ -90,7 +95,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     d = src / src[:, 2:3]
     tree = tree or cKDTree(model_base)
     T = invert_transform(T_cam_base_init)  # T_base_cam
-    alpha, beta = 1.0, 0.0
+    alpha, beta = 1.0 / float(scale_init), 0.0
     n_par = 8 if fit_offset else 7
     H = np.eye(n_par)
     n_match, dist = 0, schedule[-1][0]
