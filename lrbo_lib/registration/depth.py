@@ -32,6 +32,9 @@ from ..transforms import invert_transform, make_transform, transform_points
 
 __all__ = ["DepthFit", "refine_icp_depth", "apply_depth_model", "SIGMA_INFLATION"]
 
+#: a stage of the fit ends once no update component exceeds this (m, rad, 1/s, m)
+STEP_TOL = 2e-5
+
 #: the Gauss-Newton 1-sigma is multiplied by this (correlated depth noise; see the docstring)
 SIGMA_INFLATION = 3.0
 
@@ -123,7 +126,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             alpha += x[6]
             if fit_offset:
                 beta += x[7]
-            if np.linalg.norm(x[:6]) < 1e-7 and abs(x[6]) < 1e-7:
+            if np.max(np.abs(x)) < STEP_TOL:  # every update below 20 um / 20 urad / 2e-5
                 break
     # covariance at the solution: robust residual variance x (J^T W J)^-1
     c = alpha * src + beta * d
