@@ -147,11 +147,12 @@ def _reference_model(capture, cfg) -> _Reference:
     robot = get_robot(capture.robot)
     model, normals = reference_cloud(robot, capture.joints_rad)
     rr, hh = roi_size(model, cfg.detection.roi_margin_m)
-    off = robot.link_transforms(robot.reference_q(capture.joints_rad))["upper_arm_link"]
+    links = tuple(robot.reference_links)  # base, shoulder, upper arm (the robot's own names)
+    off = robot.link_transforms(robot.reference_q(capture.joints_rad))[links[-1]]
     tm, tn = support_plane_model(cfg.registration.support_radius_m)
-    parts = {name: reference_cloud(robot, capture.joints_rad, links=links) for name, links in
-             (("base", ("base",)), ("base_shoulder", ("base", "shoulder_link")),
-              ("upper_arm_link", ("upper_arm_link",)))}
+    roles = (("base", links[:1]), ("base_shoulder", links[:2]), ("upper_arm_link", links[2:3]))
+    parts = {name: reference_cloud(robot, capture.joints_rad, links=sel)
+             for name, sel in roles if len(links) >= 3 or name == "base"}
     return _Reference(robot, model, normals, cKDTree(model), rr, hh,
                       np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts)
 

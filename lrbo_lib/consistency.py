@@ -94,7 +94,8 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
     """How far the base alone and the upper arm alone want to move from ``T_cam_base``.
 
     ``parts``: {"base", "base_shoulder", "upper_arm_link"}: (points, normals) of the posed
-    reference model's parts (base frame). Returns ``base_yaw_deg`` (the base link's best
+    reference model's parts (base frame), built from the robot's ``reference_links`` (the
+    first one, the first two, the third; the last two are skipped when absent). Returns ``base_yaw_deg`` (the base link's best
     yaw offset about its axis, searched within +-``yaw_range_deg``; the UR5e base repeats
     every 90 deg, so offsets of multiples of 90 deg cannot be seen), ``base_yaw_gain``
     (its fitness gain over offset 0), and ``arm_rotation_deg`` / ``base_rotation_deg``
@@ -118,6 +119,8 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
         out["base_yaw_gain"] = float(fit[k] - fit[len(yaws) // 2])
     for key, name, sel in (("arm_rotation_deg", "upper_arm_link", Pb[:, 2] > 0.2),
                            ("base_rotation_deg", "base_shoulder", Pb[:, 2] < 0.25)):
+        if name not in parts:  # a robot whose reference_links have no separate upper arm
+            continue
         M, N = parts[name]
         if sel.sum() >= 100:
             icp = refine_icp(P[sel], M, N, T_cam_base, schedule=((0.02, 12), (0.008, 12)),

@@ -80,6 +80,10 @@ AX_XB_METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 MODES = ("eye-in-hand", "eye-to-hand")
 #: a relative rotation smaller than this has no usable axis (noise dominates it)
 MIN_ROTATION_DEG = 1.0
+#: solve_ax_xb refuses an answer whose worst motion leaves R_A R_X = R_X R_B off by more
+#: than this (deg): noise of 0.1 deg per target pose gives well under 1 deg
+MAX_RESIDUAL_DEG = 3.0
+
 #: the largest angle between two motion axes must reach this (else "parallel axes")
 MIN_AXIS_ANGLE_DEG = 2.0
 #: a translation longer than this is taken for millimetres (a robot cell is metres)
@@ -378,7 +382,8 @@ _ROTATION_SOLVERS = {"tsai": solve_tsai, "park": solve_park, "horaud": solve_hor
 # ------------------------------------------------------------------ the entry point
 def solve_ax_xb(T_base_flange_list, T_cam_target_list, method: str = "tsai",
                 mode: str = "eye-in-hand", *, min_rotation_deg: float = MIN_ROTATION_DEG,
-                min_axis_angle_deg: float = MIN_AXIS_ANGLE_DEG) -> np.ndarray:
+                min_axis_angle_deg: float = MIN_AXIS_ANGLE_DEG,
+                max_residual_deg: float = MAX_RESIDUAL_DEG) -> np.ndarray:
     """Hand-eye calibration from n >= 3 robot poses and target observations.
 
     Parameters
@@ -396,8 +401,27 @@ def solve_ax_xb(T_base_flange_list, T_cam_target_list, method: str = "tsai",
     (4, 4) float64: ``T_flange_cam`` (eye-in-hand) or ``T_base_cam`` (eye-to-hand).
 
     Raises ``ValueError`` for bad input (shapes, non-rigid matrices, unequal lengths,
-    millimetres) and for motions that cannot determine X (:func:`check_motions`).
+    millimetres), for motions that cannot determine X (:func:`check_motions`), and when
+    the answer leaves a motion's rotation equation ``R_A R_X = R_X R_B`` off by more than
+    ``max_residual_deg``: no X fits the data. Inverted target poses (``T_target_cam``)
+    keep every motion's angle, so only this residual shows them.
     """
+    X = _solve_ax_xb(T_base_flange_list, T_cam_target_list, method, mode,
+                     min_rotation_deg, min_axis_angle_deg)
+    A, B = relative_motions(T_base_flange_list, T_cam_target_list, mode)
+    R = X[:3, :3]
+    res = max(_angle_deg(a[:3, :3] @ R @ (R @ b[:3, :3]).T) for a, b in zip(A, B))
+    if res > max_residual_deg:
+        raise ValueError(
+            f"no hand-eye transform fits these poses: a motion's rotation equation is off by "
+            f"{res:.3g} deg (> {max_residual_deg:g}). Are the target poses T_cam_target "
+            "(target in the camera frame, solvePnP's rvec/tvec) and not their inverses, the "
+            f"mode right ({mode!r}), and both lists in the same order?")
+    return X
+
+
+def _solve_ax_xb(T_base_flange_list, T_cam_target_list, method, mode, min_rotation_deg,
+                 min_axis_angle_deg):
     if method not in AX_XB_METHODS:
         raise ValueError(f"unknown method {method!r}; choose from {list(AX_XB_METHODS)}")
     A, B = relative_motions(T_base_flange_list, T_cam_target_list, mode)

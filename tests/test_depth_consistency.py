@@ -176,3 +176,20 @@ def test_half_percent_scale_error_at_one_metre_is_corrected():
     assert r.error["translation_mm"] < 2.5 and r.error["rotation_deg"] < 0.1
     fixed = calibrate_capture(cap, CalibrationConfig().replace(depth_scale="fixed"))
     assert fixed.error["translation_mm"] > 4.0
+
+
+def test_part_consistency_takes_the_robots_own_link_names():
+    """The part checks are built from ``robot.reference_links``, not UR link names: a robot
+    registered with only base + shoulder as its reference still calibrates (the upper-arm
+    check is skipped, NaN), and the base check still runs."""
+    from dataclasses import replace as dc_replace
+
+    from lrbo_lib.robots import get_robot, register_robot
+
+    cap = _sim("eye-in-hand", 1004)
+    register_robot(dc_replace(get_robot("ur5e"), name="ur5e-two-links",
+                              reference_links=("base", "shoulder_link")))
+    two = Capture(**{**cap.__dict__, "robot": "ur5e-two-links"})
+    r = calibrate_capture(two)
+    assert r.quality.get("arm_rotation_deg") is None or np.isnan(r.quality["arm_rotation_deg"])
+    assert np.isfinite(r.quality["base_yaw_deg"])

@@ -269,7 +269,7 @@ def test_opencv_tsai_returns_identity_for_small_rotations():
 def test_opencv_eye_to_hand_needs_inverted_robot_poses():
     """OpenCV's eye-to-hand convention: passing T_base_flange unchanged (instead of its
     inverse) returns a wrong T_base_cam without complaint; ours takes ``mode``, and the
-    loop residual exposes a wrong mode."""
+    wrong mode is refused (no X fits its motions)."""
     rng = np.random.default_rng(17)
     F, C, X = make_poses(rng, 8, "eye-to-hand")
     R, t = cv2.calibrateHandEye([f[:3, :3] for f in F], [f[:3, 3] for f in F],
@@ -277,9 +277,9 @@ def test_opencv_eye_to_hand_needs_inverted_robot_poses():
     assert transform_errors(make_transform(R, t), X)["translation_mm"] > 10
     assert max_diff(solve_ax_xb(F, C, "tsai", "eye-to-hand"), X) < 1e-9
     right = loop_residuals(F, C, solve_ax_xb(F, C, "park", "eye-to-hand"), "eye-to-hand")
-    wrong = loop_residuals(F, C, solve_ax_xb(F, C, "park", "eye-in-hand"), "eye-in-hand")
     assert right["translation_mm"] < 1e-6 and right["rotation_deg"] < 1e-4
-    assert wrong["translation_mm"] > 10
+    with pytest.raises(ValueError, match="mode right"):
+        solve_ax_xb(F, C, "park", "eye-in-hand")
 
 
 # ------------------------------------------------------------------ degenerate motions
@@ -320,14 +320,14 @@ def test_tiny_rotations_and_pure_translations_refused():
 def test_swapped_or_inverted_observations_caught():
     """Observations in another order turn the camera by other angles than the robot:
     refused. T_target_cam given instead of T_cam_target has the same angles (it looks
-    like eye-to-hand data), so only the loop residual shows it."""
+    like eye-to-hand data), so only the motion residual shows it: refused too."""
     rng = np.random.default_rng(21)
     F, C, _ = make_poses(rng, 8, "eye-in-hand", max_angle=1.0)
     with pytest.raises(ValueError, match="motions disagree"):
         solve_ax_xb(F, C[::-1])
     inv = [invert_transform(c) for c in C]
-    X = solve_ax_xb(F, inv, "park")
-    assert loop_residuals(F, inv, X)["translation_mm"] > 10
+    with pytest.raises(ValueError, match="not their inverses"):
+        solve_ax_xb(F, inv, "park")
 
 
 # ------------------------------------------------------------------ input checks
@@ -367,3 +367,20 @@ def test_inputs_not_mutated_and_arrays_accepted():
     assert all(np.array_equal(a, b) for a, b in zip(F, F0))
     assert all(np.array_equal(a, b) for a, b in zip(C, C0))
     assert out.shape == (4, 4) and out.dtype == np.float64 and max_diff(out, X) < 1e-9
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_inverted_target_poses_are_refused(mode):
+    """T_target_cam passed for T_cam_target keeps every motion's rotation angle (so the
+    angle check passes) but no X fits; the same poses the right way round solve."""
+    rng = np.random.default_rng(41)
+    F, C, X = make_poses(rng, 8, mode)
+    C = add_noise(C, rng)
+    assert max_diff(solve_ax_xb(F, C, "park", mode), X) < 5e-3
+    inv = [invert_transform(c) for c in C]
+    for m in AX_XB_METHODS:
+        with pytest.raises(ValueError, match="T_cam_target"):
+            solve_ax_xb(F, inv, m, mode)
+    other = "eye-to-hand" if mode == "eye-in-hand" else "eye-in-hand"
+    with pytest.raises(ValueError, match="mode right"):
+        solve_ax_xb(F, C, "park", other)

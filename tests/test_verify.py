@@ -59,7 +59,8 @@ def test_plane_sees_tilt_not_translation_along_its_normal_alone(planes):
     assert good.ok and good.spread["normal_spread_deg"] < 0.4
     bad = verify_captures(caps, perturb(X_TRUE, "rot_1deg_x"), "eye-in-hand", "plane",
                           object_index=idx)
-    assert not bad.ok
+    assert not bad.ok, bad.verdict
+    assert bad.spread != good.spread
     assert bad.implied["rotation_error_deg_estimate"] == pytest.approx(1.0, abs=0.35)
     assert "yaw" in bad.implied["note"]
 
@@ -148,3 +149,43 @@ def test_cli_verify_refuses_mismatches(spheres, tmp_path, capsys):
     assert main(["verify", *folders, "--calibration", str(tmp_path / "ok.json"), "--object",
                  "plane", "--crop", "1,2,3"]) == 2
     assert "--crop needs 6 numbers" in capsys.readouterr().err
+
+
+def _flange_sphere_captures(X_base_cam, n=5, seed=3, radius=0.075):
+    """Eye-to-hand: a sphere 12 cm out on the flange seen by a fixed camera; the visible
+    cap of its surface with 0.3 mm noise (synthetic clouds, SIMULATED)."""
+    from lrbo_lib.capture import Capture
+    from lrbo_lib.robots import get_robot
+    from lrbo_lib.transforms import invert_transform, transform_points
+
+    rng = np.random.default_rng(seed)
+    robot = get_robot("ur5e")
+    eye = X_base_cam[:3, 3]
+    caps = []
+    for _ in range(n):
+        q = np.radians([0, -100, 80, -70, -90, 0]) + rng.uniform(-0.35, 0.35, 6)
+        c = transform_points(robot.fk(q), np.array([[0.0, 0.0, 0.12]]))[0]
+        d = rng.normal(size=(6000, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        d = d[d @ (eye - c) / np.linalg.norm(eye - c) > 0.3]
+        P = transform_points(invert_transform(X_base_cam), c + radius * d)
+        caps.append(Capture(P + rng.normal(scale=3e-4, size=P.shape), "ur5e", "eye-to-hand",
+                            q, meta={"simulated": True}))
+    return caps
+
+
+def test_eye_to_hand_verify_passes_the_true_camera_and_flags_a_moved_one():
+    from lrbo_lib.sim.poses import look_at
+
+    X = look_at([0.9, 0.6, 0.7], [0.35, 0.0, 0.35])  # T_base_cam
+    caps = _flange_sphere_captures(X)
+    idx = [np.arange(len(c.points_cam)) for c in caps]
+    good = verify_captures(caps, X, "eye-to-hand", "sphere", radius_m=0.075, object_index=idx)
+    assert good.ok and good.frame == "flange"
+    assert good.to_dict()["object"] == "sphere" and len(good.per_capture) == 5
+    moved = X.copy()
+    moved[:3, 3] += [0.004, -0.003, 0.0]  # 5 mm
+    bad = verify_captures(caps, moved, "eye-to-hand", "sphere", radius_m=0.075,
+                          object_index=idx)
+    assert not bad.ok, bad.verdict
+    assert bad.spread != good.spread
