@@ -145,7 +145,7 @@ def main(argv=None):
     summary = summarise(rows)
     print_table(summary)
     print(f"\n{len(rows)} cases in {wall:.0f} s wall ({args.jobs} job(s)); median calibration "
-          f"{np.median([r['timing_s']['total'] for r in rows if r['timing_s']]):.2f} s")
+          f"{np.median([r['timing_s']['total'] for r in rows if (r['timing_s'] or {}).get('total')]):.2f} s")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     doc = {"simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),

@@ -15,7 +15,7 @@ import json
 
 import numpy as np
 
-SWEPT = ("predicted error", "low overlap")
+SWEPT = ("predicted error", "low overlap", "limits ")  # "limits" ends the predicted-error reason
 
 
 def _accepted(row, limit_mm, min_overlap, max_rot_deg=0.3):
@@ -43,7 +43,7 @@ def main(argv=None):
     print(f"SIMULATED labelled faults: {len(rows)} non-refused rows, {n_right} right answers")
     print(f"{'limit mm':>8s} {'min overlap':>11s} {'right accepted':>15s} {'wrong accepted':>14s}")
     for min_ov in (0.25, 0.1):
-        for limit in (1.5, 1.6, 1.7, 1.8, 2.0, 2.5, 3.0):
+        for limit in (1.5, 1.8, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0):
             acc = [_accepted(r, limit, min_ov) for r in rows]
             ra = sum(a and _right(r) for a, r in zip(acc, rows))
             wa = sum(a and not _right(r) for a, r in zip(acc, rows))

@@ -138,6 +138,7 @@ class _Fit:
 
 def _failed(capture, cfg, reason, timing, **quality):
     nan = np.full((4, 4), np.nan)
+    timing = {**timing, "total": float(sum(timing.values()))}  # the stages that ran
     return CalibrationResult(capture.mode, nan, nan, {"ok": False, "reason": reason, **quality},
                              timing, config=cfg.to_dict(),
                              extra={"simulated": bool(capture.meta.get("simulated", False))})

@@ -86,6 +86,11 @@ class RegistrationConfig:
     #: the depth fit's ICP (max correspondence distance m, iterations) and point budget
     depth_schedule: tuple = ((0.004, 10), (0.003, 15))
     depth_max_points: int = 8000
+    #: the windows of depth_schedule grow like the depth noise, (range / depth_window_range_m)^2
+    #: beyond that range, up to depth_window_max_grow (1: fixed windows). With fixed 3 mm
+    #: windows the fit saw only the core of the 4-6 mm noise of a base 1.0-1.15 m away
+    depth_window_range_m: float = 0.8
+    depth_window_max_grow: float = 2.5
     #: the correction applies when s differs from 1 (o from 0) by more than 2 x max(its
     #: 1-sigma, this floor); beyond max_depth_* the model is implausible and flagged
     depth_scale_floor: float = 0.001
@@ -152,12 +157,12 @@ class GateConfig:
     max_flange_cam_m: float = 0.3
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto).
-    #: 2.0 mm: on the labelled simulated fault set (benchmarks/gate_sweep.py) 1.8 mm is the
-    #: largest limit with no wrong answer accepted, but it also refused most eye-to-hand
-    #: cameras near 1.07 m (lrbo demo's rig); 2.0 mm accepts one 6.0 mm answer there
+    #: 2.5 mm (2 sigma = the 5 mm of a wrong answer): on the labelled simulated fault set
+    #: of 20 seeds per mode (benchmarks/gate_sweep.py, range-grown depth windows) limits up
+    #: to 3.0 mm accepted no wrong answer and 3.5 mm accepted two; 2.5 mm keeps that margin
     #: (README "Gates chosen on labelled faults")
     max_predicted_rotation_deg: float = 0.3
-    max_predicted_translation_mm: float = 2.0
+    max_predicted_translation_mm: float = 2.5
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0

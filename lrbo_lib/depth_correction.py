@@ -32,14 +32,17 @@ def correct_depth(fit, table, ref, cfg):
         return fit
     M, N, tree = ref.with_plane() if len(table) else (ref.model, ref.normals, ref.tree)
     P = np.vstack([fit.fine, table])
+    range_m = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
+    # the depth noise grows with range^2: widen the correspondence windows with it
+    grow = min(max(1.0, (range_m / rc.depth_window_range_m) ** 2), rc.depth_window_max_grow)
+    schedule = tuple((dist * grow, n) for dist, n in rc.depth_schedule)
     dfit = refine_icp_depth(P, M, N, fit.T_cam_base, tree=tree, fit_offset=rc.fit_depth_offset,
-                            schedule=rc.depth_schedule, max_points=rc.depth_max_points)
+                            schedule=schedule, max_points=rc.depth_max_points)
     fit.pose_covariance = dfit.pose_covariance  # the two-parameter fit's: the conservative one
     fit.depth = _depth_report(dfit)
     if not dfit.ok:
         fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
         return fit
-    range_m = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
     scale_only = not rc.fit_depth_offset
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
@@ -47,7 +50,7 @@ def correct_depth(fit, table, ref, cfg):
             or gates.offset_is_significant(dfit.offset_m, dfit.offset_sigma_m, range_m, rc)):
         # start at the two-parameter fit (its pose, its model's scale at the base's range)
         sfit = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=False,
-                                schedule=rc.depth_schedule[-1:], max_points=rc.depth_max_points,
+                                schedule=schedule[-1:], max_points=rc.depth_max_points,
                                 scale_init=dfit.scale + dfit.offset_m / range_m)
         if sfit.ok:
             fit.depth = {**_depth_report(sfit), "depth_model_fitted": "scale (offset not "
