@@ -135,9 +135,9 @@ def test_ambiguous_depth_model_is_flagged_not_applied():
 
 
 @pytest.mark.parametrize("scale, range_m, verdict", [
-    (1.0005, 0.6, "within"),   # noise: floor 0.07%
-    (1.001, 0.6, "apply"),
-    (1.0015, 1.01, "within"),  # floor 0.2% at 1.01 m
+    (1.0008, 0.6, "within"),   # noise: floor 0.1%
+    (1.0015, 0.6, "apply"),
+    (1.0025, 1.01, "within"),  # floor 0.28% at 1.01 m
     (1.005, 1.01, "apply"),    # the 0.5% error at 1 m that the two-parameter model missed
     (0.995, 1.12, "apply"),
     (1.07, 0.8, "implausible"),
