@@ -107,11 +107,12 @@ class RegistrationConfig:
     #: eye-to-hand seeds at 0.75-1.15 m, scale faults fitted |o| <= 7.3 mm and +-15 mm
     #: offsets >= 11.7 mm, against 2.5 sigma = 5.1 / 7.1 / 8.7 mm at 0.86 / 1.01 / 1.12 m
     depth_offset_select_sigma: float = 2.5
-    #: the scale-only model is applied when |s - 1| > max(its 1-sigma, this floor), the
-    #: floor growing like the others beyond depth_floor_range_m (0.28% at 1.01 m). 12
-    #: simulated seeds gave scale errors <= 0.11% up to 0.8 m and <= 0.27% at 1.0-1.15 m;
-    #: 0.07% corrected 7 of 50 clean eye-in-hand captures by their noise (median error
-    #: 0.208 -> 0.258 mm), 0.1% none
+    #: the scale-only model is applied when |s - 1| > max(its 1-sigma, this floor x
+    #: max(1, range / depth_floor_range_m)): its spread grows about linearly with range (12
+    #: simulated seeds, benchmarks/depth_scale.py: median 0.04 / 0.07 / 0.08%, max 0.16 /
+    #: 0.16 / 0.20% below 0.8 / at 0.8-1.0 / at 1.0-1.2 m). 0.07% corrected 7 of 50 clean
+    #: eye-in-hand captures by their noise (median error 0.208 -> 0.258 mm), 0.1% none; a
+    #: range^2 growth left 0.5% at 1.12-1.15 m uncorrected (5.5 mm reported ok)
     depth_scale_only_floor: float = 0.001
     max_depth_scale_error: float = 0.05
     max_depth_offset_m: float = 0.03

@@ -107,11 +107,15 @@ def gate_mirror(model_score: float, mirror_score: float, pixel_order_reversed: f
     base) the mirror image fits as well as the model whatever the cloud's handedness.
     There, and only while the mirror image fits no more than ``mirror_ambiguous_ratio``
     times better, a pixel order that is clearly right-handed (at most
-    ``max_righthanded_order`` reversed) decides; without one the answer is refused."""
+    ``max_righthanded_order`` reversed) decides; without one the answer is refused. Such a
+    right-handed organised cloud is not registered against the mirror image at all (the
+    scores are NaN), which saves that fit."""
     if pixel_order_reversed > cfg.max_reversed_order:  # NaN (not organised) never trips
         return (f"the cloud looks mirrored (left-handed): its pixel order runs the wrong way "
                 f"for {100 * pixel_order_reversed:.0f}% of neighbours; lrbo expects the OpenCV "
                 "convention (x right, y down, z forward)")
+    if not np.isfinite(mirror_score) and pixel_order_reversed <= cfg.max_righthanded_order:
+        return ""  # not registered: the organised cloud's pixel order is right-handed
     if mirror_score < cfg.mirror_score_ratio * model_score:
         return ""
     if (mirror_score <= cfg.mirror_ambiguous_ratio * model_score
@@ -193,7 +197,7 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
 
     ``scale_only`` (the offset was not significant and the scale was refitted alone): the
     scale applies when it differs from 1 by more than max(1-sigma, ``depth_scale_only_floor``
-    grown). Otherwise (scale and offset): either must differ by more than 2 x its floored
+    x max(1, range / ``depth_floor_range_m``)). Otherwise (scale and offset): either must differ by more than 2 x its floored
     1-sigma, and a scale that moves the base's depth by more than ``depth_cancel_mm`` while
     the offset cancels over half of it is ambiguous: scale and offset trade off at one
     range, so the split is not trusted (flagged; a clean simulated capture at 1.02 m fitted
@@ -203,8 +207,9 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
                                f"{1000 * offset_m:.0f} mm): the joint state or the camera is "
                                "not what the capture says")
     grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
-    if scale_only:
-        if abs(scale - 1.0) > max(scale_sigma, rc.depth_scale_only_floor * grow):
+    if scale_only:  # its spread grows about linearly with range (RegistrationConfig)
+        lin = max(1.0, range_m / rc.depth_floor_range_m)
+        if abs(scale - 1.0) > max(scale_sigma, rc.depth_scale_only_floor * lin):
             return "apply", ""
         return "within its uncertainty of 1", ""
     s_sig = max(scale_sigma, rc.depth_scale_floor * grow)

@@ -73,12 +73,21 @@ def test_joint_state_from_another_moment_is_flagged(joint, deg, what):
     assert what in r.quality["reason"]
 
 
+def test_unorganised_clean_capture_is_checked_against_the_mirror_image():
+    cap = simulate_capture("ur5e", "eye-to-hand", 1001).capture
+    order = np.random.default_rng(0).permutation(len(cap.points_cam))
+    r = calibrate_capture(Capture(**{**cap.__dict__, "points_cam": cap.points_cam[order]}))
+    assert r.ok, r.quality["reason"]
+    assert r.quality["pixel_order_reversed"] is None
+    assert r.quality["mirror_score"] < 0.5 * r.quality["model_score"]
+
+
 def test_clean_captures_pass_the_consistency_gates():
     for mode, seed in (("eye-to-hand", 1001), ("eye-to-hand", 1005), ("eye-in-hand", 1001)):
         r = calibrate_capture(simulate_capture("ur5e", mode, seed).capture)
         assert r.ok, r.quality["reason"]
         q = r.quality
-        assert q["mirror_score"] < 0.5 * q["model_score"]
+        assert q["mirror_score"] is None  # organised and right-handed: no mirror fit needed
         assert q["arm_rotation_deg"] < 2.0 and q["pixel_order_reversed"] < 0.1
         pe = q["predicted_error"]
         assert r.error["translation_mm"] < 3 * pe["translation_mm"]  # the prediction is honest
@@ -137,7 +146,8 @@ def test_ambiguous_depth_model_is_flagged_not_applied():
 @pytest.mark.parametrize("scale, range_m, verdict", [
     (1.0008, 0.6, "within"),   # noise: floor 0.1%
     (1.0015, 0.6, "apply"),
-    (1.0025, 1.01, "within"),  # floor 0.28% at 1.01 m
+    (1.0015, 1.01, "within"),  # floor 0.17% at 1.01 m
+    (0.9965, 1.15, "apply"),   # 0.5% at 1.15 m estimated 0.35%: floor 0.19%
     (1.005, 1.01, "apply"),    # the 0.5% error at 1 m that the two-parameter model missed
     (0.995, 1.12, "apply"),
     (1.07, 0.8, "implausible"),

@@ -64,7 +64,7 @@ def test_gate_mirror(model, mirror, order, refused):
 
 def test_symmetric_pose_organised_cloud_is_trusted_and_right():
     r = calibrate_capture(_symmetric_capture())
-    assert r.quality["mirror_score"] > 0.8 * r.quality["model_score"]  # symmetric pose
+    assert r.quality["mirror_score"] is None  # the pixel order decides; no mirror fit
     assert r.ok, r.quality["reason"]
     assert r.error["rotation_deg"] < 0.3 and r.error["translation_mm"] < 2.0
 
