@@ -160,12 +160,13 @@ class GateConfig:
     max_flange_cam_m: float = 0.3
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto).
-    #: 2.5 mm (2 sigma = the 5 mm of a wrong answer): on the labelled simulated fault set
-    #: of 20 seeds per mode (benchmarks/gate_sweep.py, range-grown depth windows) limits up
-    #: to 3.0 mm accepted no wrong answer and 3.5 mm accepted two; 2.5 mm keeps that margin
+    #: 3.0 mm: on the labelled simulated fault set of 20 seeds per mode (560 cases,
+    #: benchmarks/gate_sweep.py, range-grown depth windows) the largest limit that accepted
+    #: no wrong answer (260 of 284 right ones; 2.5 mm: 253, and it refused lrbo demo's
+    #: camera at 1.07 m, predicted 2.5 mm); 3.5 mm accepted two wrong answers
     #: (README "Gates chosen on labelled faults")
     max_predicted_rotation_deg: float = 0.3
-    max_predicted_translation_mm: float = 2.5
+    max_predicted_translation_mm: float = 3.0
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
