@@ -22,15 +22,14 @@ from scipy.spatial import cKDTree
 
 from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
-from .depth_correction import correct_depth
 from .consistency import mirror_fit, part_consistency, pixel_order_handedness, predicted_error
+from .depth_correction import correct_depth
 from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
 from .pointcloud import stride_subsample, voxel_down
 from .registration import (
     alignment_quality,
     apply_depth_model,
     refine_icp,
-    refine_icp_depth,
     register,
     register_yaw_search,
     support_plane_model,
