@@ -274,17 +274,14 @@ def _consistency(capture, fit, X, ref, cfg):
     Returns (gate reasons, quality entries)."""
     g = cfg.gates
     parts = part_consistency(fit.fine, ref.parts, fit.T_cam_base, max_points=g.check_max_points)
+    # always: a mirrored cloud written bottom row first has a right-handed pixel order
+    s_model, s_mirror = mirror_fit(fit.fine, fit.T_cam_base[:3, 3], fit.T_cam_base[:3, 2],
+                                   ref.model, ref.normals, fit.T_cam_base,
+                                   max_points=g.check_max_points)
     handed, _ = pixel_order_handedness(capture.points_cam)
-    if np.isfinite(handed) and handed <= g.max_righthanded_order:
-        s_model = s_mirror = float("nan")  # an organised cloud's pixel order settles it
-    else:
-        s_model, s_mirror = mirror_fit(fit.fine, fit.T_cam_base[:3, 3], fit.T_cam_base[:3, 2],
-                                       ref.model, ref.normals, fit.T_cam_base,
-                                       max_points=g.check_max_points)
     pred = (predicted_error(fit.pose_covariance, X, capture.mode, capture.T_base_flange())
             if fit.pose_covariance is not None else None)
-    q = {"model_score": round(s_model, 4) if np.isfinite(s_model) else None,
-         "mirror_score": round(s_mirror, 4) if np.isfinite(s_mirror) else None,
+    q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
     # a wrong joint state can also fit the mirror image well, so both are reported

@@ -107,15 +107,11 @@ def gate_mirror(model_score: float, mirror_score: float, pixel_order_reversed: f
     base) the mirror image fits as well as the model whatever the cloud's handedness.
     There, and only while the mirror image fits no more than ``mirror_ambiguous_ratio``
     times better, a pixel order that is clearly right-handed (at most
-    ``max_righthanded_order`` reversed) decides; without one the answer is refused. Such a
-    right-handed organised cloud is not registered against the mirror image at all (the
-    scores are NaN), which saves that fit."""
+    ``max_righthanded_order`` reversed) decides; without one the answer is refused."""
     if pixel_order_reversed > cfg.max_reversed_order:  # NaN (not organised) never trips
         return (f"the cloud looks mirrored (left-handed): its pixel order runs the wrong way "
                 f"for {100 * pixel_order_reversed:.0f}% of neighbours; lrbo expects the OpenCV "
                 "convention (x right, y down, z forward)")
-    if not np.isfinite(mirror_score) and pixel_order_reversed <= cfg.max_righthanded_order:
-        return ""  # not registered: the organised cloud's pixel order is right-handed
     if mirror_score < cfg.mirror_score_ratio * model_score:
         return ""
     if (mirror_score <= cfg.mirror_ambiguous_ratio * model_score

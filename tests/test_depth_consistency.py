@@ -87,7 +87,7 @@ def test_clean_captures_pass_the_consistency_gates():
         r = calibrate_capture(simulate_capture("ur5e", mode, seed).capture)
         assert r.ok, r.quality["reason"]
         q = r.quality
-        assert q["mirror_score"] is None  # organised and right-handed: no mirror fit needed
+        assert q["mirror_score"] < 0.5 * q["model_score"]
         assert q["arm_rotation_deg"] < 2.0 and q["pixel_order_reversed"] < 0.1
         pe = q["predicted_error"]
         assert r.error["translation_mm"] < 3 * pe["translation_mm"]  # the prediction is honest

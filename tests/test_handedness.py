@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from lrbo_lib import calibrate_capture
+from lrbo_lib import calibrate_capture, simulate_capture
 from lrbo_lib.capture import Capture
 from lrbo_lib.config import GateConfig
 from lrbo_lib.consistency import pixel_order_handedness
@@ -64,7 +64,7 @@ def test_gate_mirror(model, mirror, order, refused):
 
 def test_symmetric_pose_organised_cloud_is_trusted_and_right():
     r = calibrate_capture(_symmetric_capture())
-    assert r.quality["mirror_score"] is None  # the pixel order decides; no mirror fit
+    assert r.quality["mirror_score"] > 0.8 * r.quality["model_score"]  # symmetric pose
     assert r.ok, r.quality["reason"]
     assert r.error["rotation_deg"] < 0.3 and r.error["translation_mm"] < 2.0
 
@@ -81,3 +81,19 @@ def test_symmetric_pose_unorganised_cloud_is_refused_with_the_reason():
     P = cap.points_cam[np.random.default_rng(1).permutation(len(cap.points_cam))]
     r = calibrate_capture(replace(cap, points_cam=P))
     assert not r.ok and "cannot be checked" in r.quality["reason"]
+
+
+@pytest.mark.parametrize("mode, seed", [("eye-to-hand", 2004), ("eye-in-hand", 2000)])
+def test_mirrored_cloud_written_bottom_row_first_is_not_trusted(mode, seed):
+    """y negated and the rows written bottom first: the pixel order looks right-handed,
+    so only the mirror-image fit can see it (skipping that fit for 'right-handed'
+    organised clouds once let this through: eye-to-hand seed 2004, 90 deg off, ok)."""
+    cap = simulate_capture("ur5e", mode, seed).capture
+    P = cap.points_cam
+    u, v = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
+    pitch = np.median(np.abs(np.diff(u)))
+    rows = np.split(np.arange(len(P)), np.flatnonzero(np.diff(v) > 0.5 * pitch) + 1)
+    Q = (P * np.array([1.0, -1.0, 1.0]))[np.concatenate(rows[::-1])]
+    assert pixel_order_handedness(Q)[0] < 0.05  # the pixel order is fooled
+    r = calibrate_capture(replace(cap, points_cam=Q))
+    assert not r.ok
