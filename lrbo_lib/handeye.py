@@ -406,9 +406,12 @@ def solve_ax_xb(T_base_flange_list, T_cam_target_list, method: str = "tsai",
     ``max_residual_deg``: no X fits the data. Inverted target poses (``T_target_cam``)
     keep every motion's angle, so only this residual shows them.
     """
-    X = _solve_ax_xb(T_base_flange_list, T_cam_target_list, method, mode,
-                     min_rotation_deg, min_axis_angle_deg)
+    if method not in AX_XB_METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {list(AX_XB_METHODS)}")
     A, B = relative_motions(T_base_flange_list, T_cam_target_list, mode)
+    check_motions(A, B, min_rotation_deg=min_rotation_deg,
+                  min_axis_angle_deg=min_axis_angle_deg)
+    X = _solve_motions(A, B, method)
     R = X[:3, :3]
     res = max(_angle_deg(a[:3, :3] @ R @ (R @ b[:3, :3]).T) for a, b in zip(A, B))
     if res > max_residual_deg:
@@ -420,13 +423,8 @@ def solve_ax_xb(T_base_flange_list, T_cam_target_list, method: str = "tsai",
     return X
 
 
-def _solve_ax_xb(T_base_flange_list, T_cam_target_list, method, mode, min_rotation_deg,
-                 min_axis_angle_deg):
-    if method not in AX_XB_METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {list(AX_XB_METHODS)}")
-    A, B = relative_motions(T_base_flange_list, T_cam_target_list, mode)
-    check_motions(A, B, min_rotation_deg=min_rotation_deg,
-                  min_axis_angle_deg=min_axis_angle_deg)
+def _solve_motions(A, B, method):
+    """X from checked relative motions A_i X = X B_i."""
     # a first estimate of R_X that needs no sign choice; with the translation rows it is
     # unique even where the rotations alone are not (two half turns about different axes
     # also fit R_X turned by 180° about their common normal)

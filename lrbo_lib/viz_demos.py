@@ -96,42 +96,37 @@ def grasp_plotter(trials, rows, *, calibration: str | None = None, ncols: int = 
     return pl
 
 
-def success_rate_figure(summary: dict, *, title="grasp success by cube size (simulated)"):
-    """Success rate against cube edge, one line per calibration (from summarise_grasps)."""
+def _rate_figure(summary, key, *, threshold, xlabel, ylabel, title):
+    """One success-rate line (%) per calibration from ``summary[name][key]`` ({x: rate})."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for name, s in summary.items():
-        sizes = [float(k) for k in s["success_by_size"]]
-        rates = [100 * v for v in s["success_by_size"].values()]
-        ax.plot(sizes, rates, marker="o", label=name, lw=2.5 if name == "workbench" else 1.2)
-    ax.axhline(95, color="k", ls="--", lw=0.8)
-    ax.set(xlabel="cube edge (mm)", ylabel="success (%)", title=title, ylim=(-3, 103))
+        rates = s.get(key)
+        if not rates:
+            continue
+        ax.plot([float(k) for k in rates], [100 * v for v in rates.values()], marker="o",
+                label=name, lw=2.5 if name == "workbench" else 1.2)
+    ax.axhline(100 * threshold, color="k", ls="--", lw=0.8)
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title, ylim=(-3, 103))
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     return fig
+
+
+def success_rate_figure(summary: dict, *, title="grasp success by cube size (simulated)"):
+    """Success rate against cube edge, one line per calibration (from summarise_grasps)."""
+    return _rate_figure(summary, "success_by_size", threshold=0.95, xlabel="cube edge (mm)",
+                        ylabel="success (%)", title=title)
 
 
 def clearance_figure(summary: dict, *, threshold: float = 0.95,
                      title="grasp success against finger clearance (simulated)"):
     """Success rate (all sizes) against the finger clearance a side, one line per
     calibration (``success_by_clearance`` from summarise_grasps)."""
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for name, s in summary.items():
-        by_c = s.get("success_by_clearance")
-        if not by_c:
-            continue
-        c = [float(k) for k in by_c]
-        ax.plot(c, [100 * v for v in by_c.values()], marker="o", label=name,
-                lw=2.5 if name == "workbench" else 1.2)
-    ax.axhline(100 * threshold, color="k", ls="--", lw=0.8)
-    ax.set(xlabel="finger clearance a side (mm): opening = estimated edge + 2 x clearance",
-           ylabel="success, all sizes (%)", title=title, ylim=(-3, 103))
-    ax.legend(fontsize=8, ncol=2)
-    fig.tight_layout()
-    return fig
+    return _rate_figure(summary, "success_by_clearance", threshold=threshold,
+                        xlabel="finger clearance a side (mm): opening = estimated edge + 2 x "
+                               "clearance", ylabel="success, all sizes (%)", title=title)
 
 
 def fusion_plotter(fusions: dict, *, window_size=(1200, 480), max_points: int = 60000,
