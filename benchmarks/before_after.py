@@ -9,7 +9,7 @@ ratios. Bars: same success counts and 0 wrong-but-ok in both; median errors with
 median time per capture / cloud / pair not slower by more than 10%.
 
     git worktree add /tmp/before <commit>
-    python benchmarks/before_after.py --before /tmp/before --after . \\
+    python benchmarks/before_after.py --before /tmp/before --after . --chunks 4 \\
         --detection-data data/datasets/detection --registration-data data/datasets/registration
 """
 
@@ -39,6 +39,30 @@ def _ratio(a, b):
     return f"{b / a:6.2f}" if a else "   n/a"
 
 
+def _single_shot_interleaved(trees, n, chunks, tmp):
+    """benchmarks/single_shot.py of both trees on seeds 1000.. 1000+n-1, in ``chunks``
+    alternating runs; rows merged and summarised again (with the AFTER tree's summary)."""
+    from lrbo_lib.evaluation.harness import summarise_single_shot
+
+    size = -(-n // chunks)
+    rows = {name: {} for name in trees}
+    for i, seed0 in enumerate(range(1000, 1000 + n, size)):
+        order = list(trees) if i % 2 == 0 else list(trees)[::-1]
+        for name in order:
+            out = tmp / f"{name}_single_shot_{i}.json"
+            sargs = ["--n", str(min(size, 1000 + n - seed0)), "--seed0", str(seed0),
+                     "--no-baseline", "--mm-check", "0"]
+            wall = _run(trees[name], "single_shot.py", sargs, out)
+            print(f"[before_after] {name} single_shot.py chunk {i}: {wall:.0f} s",
+                  file=sys.stderr)
+            for key, rr in json.loads(out.read_text())["rows"].items():
+                rows[name].setdefault(key, []).extend(rr)
+    return {("single_shot.py", name): {"simulated": True, "rows": rr,
+                                       "summary": {k: summarise_single_shot(v)
+                                                   for k, v in rr.items()}}
+            for name, rr in rows.items()}
+
+
 def _line(label, a, b, fmt="{:.3f}"):
     fa, fb = fmt.format(a), fmt.format(b)
     print(f"  {label:34s} {fa:>10s} {fb:>10s} {_ratio(a, b)}")
@@ -53,13 +77,18 @@ def main(argv=None):
     ap.add_argument("--registration-data", type=Path)
     ap.add_argument("--max-pairs", type=int, default=120)
     ap.add_argument("--det-limit", type=int, default=0, help="first N detection scenes only")
+    ap.add_argument("--chunks", type=int, default=1,
+                    help="single shot: split the seeds into this many chunks and alternate "
+                         "the trees chunk by chunk (before first, then after first), so that "
+                         "a machine whose speed drifts slows both alike")
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/before_after.json"))
     args = ap.parse_args(argv)
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     res = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        jobs = [("single_shot.py", ["--n", str(args.n), "--no-baseline", "--mm-check", "0"])]
+        res.update(_single_shot_interleaved(trees, args.n, max(1, args.chunks), tmp))
+        jobs = []
         if args.detection_data:
             jobs.append(("detection.py", ["--data", str(args.detection_data.resolve()),
                                           "--limit", str(args.det_limit)]))
@@ -72,7 +101,8 @@ def main(argv=None):
                 wall = _run(tree, script, sargs, out)
                 res[(script, name)] = json.loads(out.read_text())
                 print(f"[before_after] {name} {script}: {wall:.0f} s", file=sys.stderr)
-    print("Before / after, SIMULATED cell, same seeds and data, run back to back\n")
+    print("Before / after, SIMULATED cell, same seeds and data, run back to back"
+          f"{f' (single shot in {args.chunks} alternating chunks)' if args.chunks > 1 else ''}\n")
     print(f"  {'':34s} {'before':>10s} {'after':>10s} {'ratio':>6s}")
     s0, s1 = res[("single_shot.py", "before")], res[("single_shot.py", "after")]
     for key in s0["summary"]:
@@ -89,6 +119,8 @@ def main(argv=None):
         _line("median translation error (mm)", a["median_trans_mm_accepted"],
               b["median_trans_mm_accepted"])
         _line("median time per capture (s)", a["median_time_s"], b["median_time_s"])
+        for stage, t0 in a["median_stage_s"].items():
+            _line(f"  median {stage} (s)", t0, b["median_stage_s"].get(stage, float("nan")))
     if ("detection.py", "before") in res:
         d0, d1 = res[("detection.py", "before")], res[("detection.py", "after")]
         for det, a in d0["tables"]["all"].items():

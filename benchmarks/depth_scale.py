@@ -41,11 +41,9 @@ def _cases(scales, offsets_mm):
 
 def run_unit(mode, seed, scales, offsets_mm):
     """Every depth case of one (mode, seed): [row, ...] (in a worker process)."""
-    cases = _cases(scales, offsets_mm)
-    for name, fn in cases.items():  # the fault machinery builds cases by name
-        F.FAULTS.setdefault(name, (fn, F.BOTH))
+    table = {name: (fn, F.BOTH) for name, fn in _cases(scales, offsets_mm).items()}
     rows = []
-    for case in F.fault_set([mode], [seed], list(cases)):
+    for case in F.fault_set([mode], [seed], table=table):
         r = F.evaluate_case(case, roundtrip=False)
         q = r.get("quality") or {}
         truth = (float(case.name.split("_")[1]) if case.name.startswith("scale_") else 1.0)

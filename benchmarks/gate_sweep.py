@@ -2,7 +2,9 @@
 
 Reads benchmarks/results/faults.json (python benchmarks/faults.py), recomputes each
 non-refused row's verdict with the predicted-error limit (and the overlap gate) swept,
-and prints right answers accepted against wrong answers accepted. theta1 +90 deg faults
+then the base-distance, standing and free-space gates (each alone, the others at
+their defaults), and prints right answers
+accepted against wrong answers accepted. theta1 +90 deg faults
 with a consistent tcp_pose are left out: no geometric gate can see them (README).
 
     python benchmarks/gate_sweep.py [--faults benchmarks/results/faults.json]
@@ -12,20 +14,31 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 
 import numpy as np
 
-SWEPT = ("predicted error", "low overlap", "limits ")  # "limits" ends the predicted-error reason
+#: reason parts recomputed here: predicted error ("limits" ends its reason), overlap, the
+#: base distance ("base 1.20 m from the camera"), the standing gate
+SWEPT = re.compile(r"^(predicted error|low overlap|limits |base \d|the fitted base leans|"
+                   r"the camera sees through)")
 
 
-def _accepted(row, limit_mm, min_overlap, max_rot_deg=0.3):
+def _accepted(row, limit_mm, min_overlap, max_rot_deg=0.3, max_distance_m=1.25,
+              max_tilt_deg=2.5, max_offset_mm=10.0, max_free_fraction=0.5,
+              min_free_violations=30):
     q = row["quality"]
     others = [p.strip() for p in q.get("reason", "").split(";")
-              if p.strip() and not p.strip().startswith(SWEPT)]
+              if p.strip() and not SWEPT.match(p.strip())]
     pe = q.get("predicted_error") or {}
     return (not others and pe.get("translation_mm", np.inf) <= limit_mm
             and pe.get("rotation_deg", np.inf) <= max_rot_deg
-            and q.get("overlap", 0.0) >= min_overlap)
+            and q.get("overlap", 0.0) >= min_overlap
+            and q.get("base_distance_m", np.inf) <= max_distance_m
+            and q.get("standing_tilt_deg", 0.0) <= max_tilt_deg
+            and abs(q.get("standing_offset_mm", 0.0)) <= max_offset_mm
+            and not (q.get("free_space_violations", 0) >= min_free_violations
+                     and q.get("free_space_fraction", 0.0) >= max_free_fraction))
 
 
 def _right(row):
@@ -48,6 +61,22 @@ def main(argv=None):
             ra = sum(a and _right(r) for a, r in zip(acc, rows))
             wa = sum(a and not _right(r) for a, r in zip(acc, rows))
             print(f"{limit:8.2f} {min_ov:11.2f} {ra:6d} ({100 * ra / n_right:5.1f}%) {wa:14d}")
+    _sweep(rows, n_right, "max base distance m", "max_distance_m", (1.15, 1.2, 1.25, 1.5, 3.0))
+    _sweep(rows, n_right, "max standing tilt deg", "max_tilt_deg",
+           (0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 90.0))
+    _sweep(rows, n_right, "max standing offset mm", "max_offset_mm", (3, 5, 10, 20, 1000))
+    _sweep(rows, n_right, "max free-space fraction", "max_free_fraction",
+           (0.1, 0.25, 0.5, 0.75, 0.9, 1.01))
+
+
+def _sweep(rows, n_right, title, key, values):
+    """One gate swept, the others at their defaults (predicted error 3.0 mm, overlap 0.25)."""
+    print(f"\n{title:>22s} {'right accepted':>15s} {'wrong accepted':>14s}")
+    for v in values:
+        acc = [_accepted(r, 3.0, 0.25, **{key: v}) for r in rows]
+        ra = sum(a and _right(r) for a, r in zip(acc, rows))
+        wa = sum(a and not _right(r) for a, r in zip(acc, rows))
+        print(f"{v:22g} {ra:6d} ({100 * ra / n_right:5.1f}%) {wa:14d}")
 
 
 if __name__ == "__main__":

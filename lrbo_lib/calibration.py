@@ -22,20 +22,27 @@ from scipy.spatial import cKDTree
 
 from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
-from .consistency import mirror_fit, part_consistency, pixel_order_handedness, predicted_error
+from .consistency import (
+    free_space_check,
+    mirror_fit,
+    part_consistency,
+    pixel_order_handedness,
+    predicted_error,
+)
 from .depth_correction import correct_depth
 from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
 from .pointcloud import stride_subsample, voxel_down
 from .registration import (
     alignment_quality,
     apply_depth_model,
+    prepare_yaw_model,
     refine_icp,
     register,
     register_yaw_search,
     support_plane_model,
     support_plane_points,
 )
-from .robots import get_robot, reference_cloud
+from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
 from .uncertainty import combined_uncertainty, single_shot_uncertainty
 
@@ -113,7 +120,16 @@ class _Reference:
     plane_model: np.ndarray  # the mounting-surface annulus (base frame, z = 0) and normals
     plane_normals: np.ndarray
     parts: dict  # "base", "base_shoulder", "upper_arm_link": (points, normals), base frame
+    arm: tuple  # the links beyond the reference (forearm, wrists) posed by all joints, base
     _with_plane: tuple | None = None
+    _yaw_model: tuple | None = None
+
+    def yaw_model(self):
+        """The model voxel-filtered for the yaw search (built once; the mirror check
+        reuses it)."""
+        if self._yaw_model is None:
+            self._yaw_model = prepare_yaw_model(self.model, self.normals)
+        return self._yaw_model
 
     def with_plane(self):
         """(points, normals, KD-tree) of the model plus the mounting surface (built once)."""
@@ -133,6 +149,8 @@ class _Fit:
     depth: dict = field(default_factory=dict)  # the depth model's entries of the quality report
     depth_model: tuple = (1.0, 0.0)  # (scale, offset m) applied to the cloud
     pose_covariance: np.ndarray | None = None  # (6, 6) of the final fit (depth fit), if any
+    #: (6, 6) of the scale-only refit when the offset was dropped (reported, not gated on)
+    pose_covariance_selected: np.ndarray | None = None
 
 
 def _failed(capture, cfg, reason, timing, **quality):
@@ -150,11 +168,16 @@ def _reference_model(capture, cfg) -> _Reference:
     links = tuple(robot.reference_links)  # base, shoulder, upper arm (the robot's own names)
     off = robot.link_transforms(robot.reference_q(capture.joints_rad))[links[-1]]
     tm, tn = support_plane_model(cfg.registration.support_radius_m)
-    roles = (("base", links[:1]), ("base_shoulder", links[:2]), ("upper_arm_link", links[2:3]))
-    parts = {name: reference_cloud(robot, capture.joints_rad, links=sel)
-             for name, sel in roles if len(links) >= 3 or name == "base"}
+    # the base link and the upper arm are rigid links: their surfaces and KD-trees in their
+    # own frames are built once; base + shoulder depends on theta1 (built per capture)
+    Ts = robot.link_transforms(robot.reference_q(capture.joints_rad))
+    parts = {"base": (*link_part(robot, links[0]), Ts[links[0]])}
+    if len(links) >= 3:
+        parts["base_shoulder"] = reference_cloud(robot, capture.joints_rad, links=links[:2])
+        parts["upper_arm_link"] = (*link_part(robot, links[2]), Ts[links[2]])
+    arm = posed_link_cloud(robot, capture.joints_rad, arm_links(robot))
     return _Reference(robot, model, normals, cKDTree(model), rr, hh,
-                      np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts)
+                      np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts, arm)
 
 
 def _rank_candidates(P, det, ref, cfg):
@@ -182,7 +205,7 @@ def _axis_search(P, cands, housing, ref, cfg):
     hyps = [(P[c.roi_index], c.centre_cam, c.normal_cam) for c in cands]
     hyps += [(P[w], c.centre_cam, c.normal_cam, ref.housing_offset)
              for c, w in zip(housing, wide)]
-    res = register_yaw_search(hyps, ref.model, ref.normals)
+    res = register_yaw_search(hyps, ref.model, ref.normals, prepared=ref.yaw_model())
     if res.candidate < len(cands):
         return res, cands[res.candidate]
     k = res.candidate - len(cands)
@@ -216,8 +239,9 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     roi_idx = cand.roi_index[np.isfinite(d)]
     fine, _ = voxel_down(P[roi_idx], rc.final_voxel_m)
     fine = fine[stride_subsample(len(fine), rc.final_max_points)]
+    # an intermediate stage (the next call refines): 0.1 mm / 0.1 mrad is enough
     icp = refine_icp(fine, ref.model, ref.normals, T_init, schedule=rc.icp_final[:-1],
-                     tree=ref.tree, max_points=len(fine))
+                     tree=ref.tree, max_points=len(fine), tol=1e-4)
     T, reasons = icp.T_cam_base, [icp.reason]
     plane_idx = np.zeros(0, np.int64)
     if rc.use_support_plane:
@@ -268,7 +292,7 @@ def _constraint_gates(P, reg, cand, fit, det, cands, housing, ref, cfg):
     return reg, cand, fit, [r for r in reasons if r], q
 
 
-def _consistency(capture, fit, X, ref, cfg):
+def _consistency(capture, fit, X, cand, ref, cfg):
     """Evidence that the cloud or the joint state is not what the pipeline assumed: a
     mirrored cloud, parts that disagree with θ1/θ2, an implausible camera pose.
     Returns (gate reasons, quality entries)."""
@@ -277,19 +301,38 @@ def _consistency(capture, fit, X, ref, cfg):
     # always: a mirrored cloud written bottom row first has a right-handed pixel order
     s_model, s_mirror = mirror_fit(fit.fine, fit.T_cam_base[:3, 3], fit.T_cam_base[:3, 2],
                                    ref.model, ref.normals, fit.T_cam_base,
-                                   max_points=g.check_max_points)
+                                   max_points=g.check_max_points, prepared=ref.yaw_model())
     handed, _ = pixel_order_handedness(capture.points_cam)
+    raw = capture.points_cam  # the cloud as measured: the depth model the fit used, applied
+    raw = apply_depth_model(raw[stride_subsample(len(raw), g.free_space_max_points)],
+                            *fit.depth_model)
+    Am, An = ref.arm
+    T = fit.T_cam_base
+    free = free_space_check(raw, Am @ T[:3, :3].T + T[:3, 3], An @ T[:3, :3].T,
+                            max_points=g.free_space_max_points)
     pred = (predicted_error(fit.pose_covariance, X, capture.mode, capture.T_base_flange())
             if fit.pose_covariance is not None else None)
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
     # a wrong joint state can also fit the mirror image well, so both are reported
+    centre = cand.centre_cam  # detected in the measured cloud: undo the fitted depth model
+    if cfg.registration.depth_scale == "auto":
+        centre = apply_depth_model(np.asarray(centre)[None], *fit.depth_model)[0]
+    _, tilt, offset = gates.gate_support_plane(fit.T_cam_base, centre, cand.normal_cam, g)
+    q["standing_tilt_deg"], q["standing_offset_mm"] = round(tilt, 3), round(1000 * offset, 2)
+    q["free_space_violations"] = free["violations"]
+    q["free_space_fraction"] = round(free["fraction"], 3)
     reasons = [*gates.gate_parts(parts, g), gates.gate_mirror(s_model, s_mirror, handed, g),
-               gates.gate_camera_pose(capture.mode, X, g)]
+               gates.gate_camera_pose(capture.mode, X, g),
+               gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
         fit.pose_covariance, X, capture.mode, capture.T_base_flange(), points_cam=fit.fine,
         model_base=ref.model, normals_base=ref.normals, T_cam_base=fit.T_cam_base)
+    if fit.pose_covariance_selected is not None:
+        sel = predicted_error(fit.pose_covariance_selected, X, capture.mode,
+                              capture.T_base_flange())
+        q["predicted_error_scale_only"] = {k: round(v, 4) for k, v in sel.items()}
     if pred is not None:
         q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
         reasons.append(gates.gate_predicted_error(pred, g))
@@ -362,7 +405,7 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     X = hand_eye_from_base_pose(capture.mode, fit.T_cam_base, capture.T_base_flange())
     timing["refine"] = time.perf_counter() - t
     t = time.perf_counter()
-    more, more_q = _consistency(capture, fit, X, ref, cfg)
+    more, more_q = _consistency(capture, fit, X, cand, ref, cfg)
     timing["checks"] = time.perf_counter() - t
     quality = _quality_report(reg, cand, fit, det, ref, cfg, reasons + more,
                               {**extra_q, **more_q})

@@ -107,6 +107,11 @@ class RegistrationConfig:
     #: eye-to-hand seeds at 0.75-1.15 m, scale faults fitted |o| <= 7.3 mm and +-15 mm
     #: offsets >= 11.7 mm, against 2.5 sigma = 5.1 / 7.1 / 8.7 mm at 0.86 / 1.01 / 1.12 m
     depth_offset_select_sigma: float = 2.5
+    #: ... and an offset kept by that selection but below this many floored 1-sigma is
+    #: ambiguous (flagged, not applied): on 20 simulated eye-to-hand seeds a 3% scale at
+    #: 1.01 m fitted 1.041 / -11.2 mm (4.0 sigma) and was 7.8 mm wrong, while the +-15 / +20
+    #: mm offset faults fitted 2.9-21 sigma (6 of 60, at 0.92-1.12 m, fall below 5)
+    depth_offset_confident_sigma: float = 5.0
     #: the scale-only model is applied when |s - 1| > max(its 1-sigma, this floor x
     #: max(1, range / depth_floor_range_m)): its spread grows about linearly with range (12
     #: simulated seeds, benchmarks/depth_scale.py: median 0.04 / 0.07 / 0.08%, max 0.16 /
@@ -114,6 +119,11 @@ class RegistrationConfig:
     #: eye-in-hand captures by their noise (median error 0.208 -> 0.258 mm), 0.1% none; a
     #: range^2 growth left 0.5% at 1.12-1.15 m uncorrected (5.5 mm reported ok)
     depth_scale_only_floor: float = 0.001
+    #: a correction the fit asks for is applied only up to this camera-to-base range;
+    #: beyond it the result is flagged (12 simulated seeds at 1.0-1.15 m, benchmarks/
+    #: depth_scale.py: scale-only estimates up to 0.37% off, and 3 of 40 answers 5.3-6.5
+    #: mm off with a predicted error of 1.9-2.2 mm; up to 1.0 m: max 0.18%, 1.9 mm)
+    max_depth_correction_range_m: float = 1.0
     max_depth_scale_error: float = 0.05
     max_depth_offset_m: float = 0.03
     device: str = "cpu"
@@ -136,7 +146,10 @@ class GateConfig:
     #: when such a method fails a gate, also refine the axis-constrained answer and
     #: report the better fit (the result stays flagged)
     fallback: bool = True
-    max_base_distance_m: float = 1.15
+    #: beyond this the result is flagged; within it the predicted-error gate decides (the
+    #: labelled fault set accepts the same answers with 1.15 m .. 3 m here; 1.25 m is the
+    #: edge of the simulated cell's camera range, where that gate was chosen)
+    max_base_distance_m: float = 1.25
     #: consistency checks (lrbo_lib.consistency) run on at most this many fit points
     check_max_points: int = 2000
     #: a mirrored (left-handed) cloud: the mirrored model scores at least this share of the
@@ -155,16 +168,25 @@ class GateConfig:
     max_base_yaw_deg: float = 6.0
     base_yaw_min_gain: float = 0.02
     max_part_rotation_deg: float = 5.0
+    #: every method: the final base axis against the normal of the plane the base was
+    #: detected on, and its height above it (lrbo_lib.quality.gate_standing)
+    max_standing_tilt_deg: float = 2.5
+    max_standing_offset_m: float = 0.01
+    #: free space: the forearm and wrists posed by the joints; flagged when at least this
+    #: many of their surface points (8 mm apart) are seen through, and this share of those
+    #: in view (clean simulated captures: at most 0.07 of 57)
+    min_free_space_violations: int = 30
+    max_free_space_fraction: float = 0.5
+    free_space_max_points: int = 80000
     #: plausible camera poses: eye-in-hand |t(T_flange_cam)| at most this; eye-to-hand: on
     #: the robot's side of its mounting surface, outside the base, within this range
     max_flange_cam_m: float = 0.3
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto).
-    #: 3.0 mm: on the labelled simulated fault set of 20 seeds per mode (560 cases,
-    #: benchmarks/gate_sweep.py, range-grown depth windows) the largest limit that accepted
-    #: no wrong answer (260 of 284 right ones; 2.5 mm: 253, and it refused lrbo demo's
-    #: camera at 1.07 m, predicted 2.5 mm); 3.5 mm accepted two wrong answers
-    #: (README "Gates chosen on labelled faults")
+    #: 3.0 mm: on the labelled simulated fault set of 20 seeds per mode (600 cases,
+    #: benchmarks/gate_sweep.py) the largest limit that accepted no wrong answer (252 of 271
+    #: right ones; 2.5 mm: 247, and it refused lrbo demo's camera at 1.07 m, predicted 2.5
+    #: mm); 3.5 mm accepted one wrong answer (README "Gates chosen on labelled faults")
     max_predicted_rotation_deg: float = 0.3
     max_predicted_translation_mm: float = 3.0
     #: several captures: the per-capture answers must agree this well

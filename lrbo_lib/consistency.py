@@ -9,6 +9,9 @@ not what the pipeline assumed. Each returns numbers; the verdicts are gates in
   mirrored cloud fits the mirrored model better.
 * :func:`part_consistency`: the base alone and the upper arm alone, refined from the whole
   model's pose; their disagreement means the joints (θ1, θ2) do not belong to the cloud.
+* :func:`free_space_check`: the links the reference model leaves out (forearm, wrists),
+  posed by the full joint state: where the sensor saw through the space they would fill,
+  the joints do not belong to the cloud.
 * :func:`predicted_error`: the 1-sigma error of X from the final fit's covariance.
 
 All points are metres; ``points_cam`` in the camera frame, models in the base frame.
@@ -19,11 +22,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .pointcloud import downsample_with_normals, stride_subsample
-from .registration import coverage_score, refine_icp, register_yaw_search
+from .pointcloud import stride_subsample
+from .registration import coverage_score, prepare_yaw_model, refine_icp, register_yaw_search
 from .transforms import invert_transform, rotation_error_deg, rotation_z, transform_points
 
-__all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "predicted_error"]
+__all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "free_space_check",
+           "predicted_error"]
 
 
 def pixel_order_handedness(points_cam, min_pairs: int = 2000) -> tuple[float, int]:
@@ -58,28 +62,35 @@ def pixel_order_handedness(points_cam, min_pairs: int = 2000) -> tuple[float, in
 
 
 def mirror_fit(points_cam, centre_cam, normal_cam, model_base, normals_base, T_cam_base, *,
-               tol_m: float = 0.005, voxel_m: float = 0.004,
-               max_points: int = 2500) -> tuple[float, float]:
+               tol_m: float = 0.005, voxel_m: float = 0.005,
+               max_points: int = 2500, prepared=None) -> tuple[float, float]:
     """(score of the model at ``T_cam_base``, best score of the mirrored model).
 
-    The mirror image reflects the posed model through its base-frame x-z plane (any mirror
-    plane gives the same shape up to a rotation, which the yaw search finds). Scores are
-    fitness x coverage at ``tol_m`` after ICP, on at most ``max_points`` scan points and the
-    models voxel-filtered at ``voxel_m``."""
+    The mirrored model's best fit to the cloud is the model's best fit to the mirrored
+    cloud (reflect both through a plane through the camera centre: distances and which
+    side faces the camera are kept, and reflection times reflection is a rotation), so the
+    cloud is reflected (camera x negated) and registered like the model, by a yaw search
+    about the mirrored axis. Scores are fitness x coverage at ``tol_m`` after ICP, on at
+    most ``max_points`` scan points and the model voxel-filtered at ``voxel_m``.
+    ``prepared``: the model as :func:`lrbo_lib.registration.prepare_yaw_model` filters it
+    (its fine voxel is used instead of ``voxel_m``), reused from the registration."""
     P = np.asarray(points_cam, dtype=np.float64)
     P = P[stride_subsample(len(P), max_points)]
-    model_base, normals_base = downsample_with_normals(model_base, normals_base, voxel_m)
-    flip = np.array([1.0, -1.0, 1.0])
-    mm, mn = model_base * flip, normals_base * flip
-    res = register_yaw_search([(P, centre_cam, normal_cam)], mm, mn, n_refine=1)
-    tree_o, tree_m = cKDTree(model_base), cKDTree(mm)
+    if prepared is None:
+        prepared = prepare_yaw_model(model_base, normals_base, icp_voxel_m=voxel_m)
+    flip = np.array([-1.0, 1.0, 1.0])
+    Pm = P * flip
+    res = register_yaw_search([(Pm, np.asarray(centre_cam) * flip,
+                                np.asarray(normal_cam) * flip)], None, None, n_refine=1,
+                              prepared=prepared, refine_max_points=1000,
+                              refine_schedule=((0.03, 6), (0.012, 6), (0.006, 6)))
+    M, N, tree = prepared.fine, prepared.fine_normals, prepared.fine_tree
 
-    def score(T, M, N, tree):
+    def score(T, pts):
         Tbc = invert_transform(T)
-        return coverage_score(transform_points(Tbc, P), M, N, Tbc[:3, 3], tree, tol_m)[0]
+        return coverage_score(transform_points(Tbc, pts), M, N, Tbc[:3, 3], tree, tol_m)[0]
 
-    return score(T_cam_base, model_base, normals_base, tree_o), score(res.T_cam_base, mm, mn,
-                                                                      tree_m)
+    return score(T_cam_base, P), score(res.T_cam_base, Pm)
 
 
 def _yaw_about_base(T_a, T_b) -> float:
@@ -94,7 +105,8 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
     """How far the base alone and the upper arm alone want to move from ``T_cam_base``.
 
     ``parts``: {"base", "base_shoulder", "upper_arm_link"}: (points, normals) of the posed
-    reference model's parts (base frame), built from the robot's ``reference_links`` (the
+    reference model's parts (base frame), or (points, normals, KD-tree, T_base_part) with
+    the points in the part's own frame, built from the robot's ``reference_links`` (the
     first one, the first two, the third; the last two are skipped when absent). Returns ``base_yaw_deg`` (the base link's best
     yaw offset about its axis, searched within +-``yaw_range_deg``; the UR5e base repeats
     every 90 deg, so offsets of multiples of 90 deg cannot be seen), ``base_yaw_gain``
@@ -103,30 +115,95 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
     P = np.asarray(points_cam, dtype=np.float64)
     Tbc = invert_transform(T_cam_base)
     Pb = transform_points(Tbc, P)
-    base_pts = P[(Pb[:, 2] > 0.005) & (Pb[:, 2] < float(parts["base"][0][:, 2].max()))]
+    bm, _, tree, T_base_bm = _part(parts["base"])
+    top = float(transform_points(T_base_bm, bm)[:, 2].max())
+    base_pts = P[(Pb[:, 2] > 0.005) & (Pb[:, 2] < top)]
     base_pts = base_pts[stride_subsample(len(base_pts), max_points)]
     out = {"base_yaw_deg": float("nan"), "base_yaw_gain": float("nan"),
            "arm_rotation_deg": float("nan"), "base_rotation_deg": float("nan")}
-    bm, _ = parts["base"]
-    low = transform_points(Tbc, base_pts)
+    # into the base link's own frame (its axis is the base z axis)
+    low = transform_points(invert_transform(T_base_bm) @ Tbc, base_pts)
     if len(low) >= 100:
-        tree = cKDTree(bm)
-        yaws = np.arange(-yaw_range_deg, yaw_range_deg + 1e-9, yaw_step_deg)
-        fit = [np.mean(tree.query(transform_points(rotation_z(np.radians(-y)), low),
-                                  distance_upper_bound=tol_m)[0] < np.inf) for y in yaws]
-        k = int(np.argmax(fit))
-        out["base_yaw_deg"] = float(yaws[k])
-        out["base_yaw_gain"] = float(fit[k] - fit[len(yaws) // 2])
+        def fit(y):
+            return float(np.mean(tree.query(transform_points(rotation_z(np.radians(-y)), low),
+                                            distance_upper_bound=tol_m)[0] < np.inf))
+
+        # every 2 steps, then the two neighbours of the best (same answer, half the queries)
+        yaws = list(np.arange(-yaw_range_deg, yaw_range_deg + 1e-9, 2 * yaw_step_deg))
+        scores = {float(y): fit(y) for y in yaws}
+        best = max(scores, key=scores.get)
+        for y in (best - yaw_step_deg, best + yaw_step_deg):
+            if abs(y) <= yaw_range_deg + 1e-9:
+                scores[float(y)] = fit(y)
+        best = max(scores, key=scores.get)
+        out["base_yaw_deg"] = float(best)
+        out["base_yaw_gain"] = float(scores[best] - scores.get(0.0, fit(0.0)))
     for key, name, sel in (("arm_rotation_deg", "upper_arm_link", Pb[:, 2] > 0.2),
                            ("base_rotation_deg", "base_shoulder", Pb[:, 2] < 0.25)):
         if name not in parts:  # a robot whose reference_links have no separate upper arm
             continue
-        M, N = parts[name]
+        M, N, tree, T_base_part = _part(parts[name])
         if sel.sum() >= 100:
-            icp = refine_icp(P[sel], M, N, T_cam_base, schedule=((0.02, 12), (0.008, 12)),
-                             max_points=max_points // 2)
+            T0 = T_cam_base @ T_base_part  # T_cam_part
+            icp = refine_icp(P[sel], M, N, T0, schedule=((0.02, 12), (0.008, 12)),
+                             max_points=max_points // 2, tree=tree)
             if icp.ok:
-                out[key] = float(rotation_error_deg(icp.T_cam_base, T_cam_base))
+                out[key] = float(rotation_error_deg(icp.T_cam_base, T0))
+    return out
+
+
+def _part(entry):
+    """(points, normals, KD-tree, T_base_part) of a ``parts`` entry: (points, normals) in
+    the base frame, or (points, normals, tree, T_base_part) with the points in the part's
+    own frame (a tree built once for every capture)."""
+    pts, nrm, *rest = entry
+    tree = rest[0] if rest and rest[0] is not None else cKDTree(pts)
+    T = rest[1] if len(rest) > 1 and rest[1] is not None else np.eye(4)
+    return pts, nrm, tree, np.asarray(T, dtype=np.float64)
+
+
+def free_space_check(points_cam, model_cam, normals_cam, *, bin_rad: float = 0.006,
+                     tol_m: float = 0.03, min_range_m: float = 0.25,
+                     max_points: int = 80000) -> dict:
+    """Does the cloud see through where a posed model says a surface is?
+
+    The cloud is binned by viewing direction (x/z, y/z in ``bin_rad`` steps) with the
+    nearest depth of each bin. Each camera-facing model point (camera frame, beyond
+    ``min_range_m``, the sensor's near limit) falls in one bin: *seen* when the nearest
+    depth there is within ``tol_m`` of it, *occluded* when something is in front, a
+    *violation* when the sensor saw farther through it (free space where the model is),
+    and *unknown* when the bin is empty (outside the view or no return). Returns the counts
+    and ``fraction`` = violations / (violations + seen)."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    P = P[stride_subsample(len(P), max_points)]
+    P = P[P[:, 2] > 1e-3]
+    M = np.asarray(model_cam, dtype=np.float64)
+    facing = (np.einsum("ij,ij->i", np.asarray(normals_cam, dtype=np.float64), -M) > 0) & \
+        (M[:, 2] > min_range_m)
+    M = M[facing]
+    out = {"violations": 0, "seen": 0, "occluded": 0, "unknown": int(len(M)),
+           "fraction": 0.0}
+    if not len(P) or not len(M):
+        return out
+
+    def keys(X):
+        u = np.floor(X[:, 0] / X[:, 2] / bin_rad).astype(np.int64)
+        v = np.floor(X[:, 1] / X[:, 2] / bin_rad).astype(np.int64)
+        return (u + (1 << 20)) * (1 << 21) + (v + (1 << 20))
+
+    k = keys(P)
+    order = np.argsort(k, kind="stable")
+    ks, zs = k[order], P[order, 2]
+    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    bins, zmin = ks[first], np.minimum.reduceat(zs, first)
+    km = keys(M)
+    i = np.minimum(np.searchsorted(bins, km), len(bins) - 1)
+    hit = bins[i] == km
+    dz = zmin[i] - M[:, 2]
+    vio, seen, occ = hit & (dz > tol_m), hit & (np.abs(dz) <= tol_m), hit & (dz < -tol_m)
+    out.update(violations=int(vio.sum()), seen=int(seen.sum()), occluded=int(occ.sum()),
+               unknown=int((~hit).sum()))
+    out["fraction"] = out["violations"] / max(out["violations"] + out["seen"], 1)
     return out
 
 

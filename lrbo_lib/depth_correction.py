@@ -56,6 +56,7 @@ def correct_depth(fit, table, ref, cfg):
             fit.depth = {**_depth_report(sfit), "depth_model_fitted": "scale (offset not "
                          f"significant: {1000 * dfit.offset_m:.1f} mm)"}
             dfit, scale_only = sfit, True
+            fit.pose_covariance_selected = sfit.pose_covariance
     fit.depth.setdefault("depth_model_fitted", "scale only" if scale_only else
                          "scale and offset")
     verdict, reason = gates.depth_model_verdict(

@@ -14,7 +14,7 @@ from .transforms import rotation_error_deg
 
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
-           "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_camera_pose",
+           "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose",
            "gate_predicted_error", "verdict", "depth_model_verdict"]
 
 
@@ -69,6 +69,29 @@ def gate_support_plane(T_cam_base, centre_cam, normal_cam, cfg: GateConfig):
         return (f"registered base does not stand on the detected support plane "
                 f"(axis tilt {tilt:.1f} deg, height offset {1000 * offset:.0f} mm)"), tilt, offset
     return "", tilt, offset
+
+
+def gate_standing(tilt_deg: float, offset_m: float, cfg: GateConfig) -> str:
+    """Every method: the final pose must stand on the surface the base was detected on.
+    A joint state from another moment (θ2 off) can pull the whole model off its axis, and
+    then the mounting surface no longer lies at base z = 0."""
+    if tilt_deg > cfg.max_standing_tilt_deg or abs(offset_m) > cfg.max_standing_offset_m:
+        return (f"the fitted base leans {tilt_deg:.1f} deg off the surface it was found on "
+                f"(height offset {1000 * offset_m:.0f} mm, limits {cfg.max_standing_tilt_deg} "
+                f"deg / {1000 * cfg.max_standing_offset_m:.0f} mm): the joint state (θ2) does "
+                "not belong to this cloud, or the base is not on that surface?")
+    return ""
+
+
+def gate_free_space(free: dict, cfg: GateConfig) -> str:
+    """The forearm and wrists, posed by the capture's joints on the fitted base, must not
+    stand where the sensor saw through them (:func:`lrbo_lib.consistency.free_space_check`)."""
+    n, frac = free.get("violations", 0), free.get("fraction", 0.0)
+    if n >= cfg.min_free_space_violations and frac >= cfg.max_free_space_fraction:
+        return (f"the camera sees through where joints_rad put the forearm and wrists ({n} "
+                f"surface points, {100 * frac:.0f}% of those in view): the joint state does "
+                "not belong to this cloud?")
+    return ""
 
 
 def gate_cross_check(T_cam_base, T_cam_base_check, cfg: GateConfig):
@@ -197,11 +220,27 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
     1-sigma, and a scale that moves the base's depth by more than ``depth_cancel_mm`` while
     the offset cancels over half of it is ambiguous: scale and offset trade off at one
     range, so the split is not trusted (flagged; a clean simulated capture at 1.02 m fitted
-    1.0083 / -8.7 mm and its correction gave an 8.6 mm answer)."""
+    1.0083 / -8.7 mm and its correction gave an 8.6 mm answer). So is an offset that the
+    model selection kept (above ``depth_offset_select_sigma``) but that stays below
+    ``depth_offset_confident_sigma`` of its floored 1-sigma. A correction that would apply
+    to a base beyond ``max_depth_correction_range_m`` is flagged instead."""
     if abs(scale - 1.0) > rc.max_depth_scale_error or abs(offset_m) > rc.max_depth_offset_m:
         return "implausible", (f"implausible depth model (scale {scale:.3f}, offset "
                                f"{1000 * offset_m:.0f} mm): the joint state or the camera is "
                                "not what the capture says")
+    verdict, reason = _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m,
+                                           range_m, rc, scale_only)
+    if verdict == "apply" and range_m > rc.max_depth_correction_range_m:
+        return "too far to correct", (
+            f"the depth model (scale {scale:.4f}, offset {1000 * offset_m:.1f} mm) differs "
+            f"from the camera's, but the base is {range_m:.2f} m away (> "
+            f"{rc.max_depth_correction_range_m:g} m), too far for one capture to correct it "
+            "safely; capture closer, or give the camera's depth model (--depth-scale)")
+    return verdict, reason
+
+
+def _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m, range_m, rc,
+                         scale_only):
     grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
     if scale_only:  # its spread grows about linearly with range (RegistrationConfig)
         lin = max(1.0, range_m / rc.depth_floor_range_m)
@@ -218,6 +257,16 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
             f"ambiguous depth model: scale {scale:.4f} and offset {1000 * offset_m:.1f} mm "
             "nearly cancel at the base's range, which one capture cannot separate; capture "
             "closer, or give the camera's depth model (--depth-scale)")
+    ratio = abs(offset_m) / o_sig
+    if rc.fit_depth_offset and rc.depth_offset_select_sigma < ratio < \
+            rc.depth_offset_confident_sigma:
+        # kept by the model selection, but close enough to it that the split between scale
+        # and offset may be wrong: the two models' answers differ by several mm there
+        return "offset not clear of its uncertainty", (
+            f"ambiguous depth model: offset {1000 * offset_m:.1f} mm is {ratio:.1f} sigma "
+            f"(< {rc.depth_offset_confident_sigma:g}) at {range_m:.2f} m, where scale "
+            f"{scale:.4f} and offset trade off; capture closer, or give the camera's depth "
+            "model (--depth-scale)")
     return "apply", ""
 
 

@@ -34,6 +34,9 @@ __all__ = [
     "register_robot",
     "load_robot_yaml",
     "reference_cloud",
+    "arm_links",
+    "posed_link_cloud",
+    "link_part",
 ]
 
 HALF_PI = np.pi / 2
@@ -386,3 +389,44 @@ def reference_cloud(robot: RobotModel | str, q, *, spacing_m: float = 0.003,
         P.append(p @ T[:3, :3].T + T[:3, 3])
         N.append(n @ T[:3, :3].T)
     return np.vstack(P), np.vstack(N)
+
+
+def arm_links(robot: RobotModel) -> tuple:
+    """The links between the registration reference and the flange (UR5e: forearm,
+    wrist 1, wrist 2): posed by the full joint state, they are where the consistency
+    checks look for free space. The last link (the flange, where tools go) is left out."""
+    names = list(robot.link_transforms(np.zeros(6)))
+    rest = [n for n in names if n not in robot.reference_links]
+    return tuple(rest[:-1])
+
+
+def posed_link_cloud(robot: RobotModel | str, q, links, *, spacing_m: float = 0.008,
+                     n_views: int = 24):
+    """Surface samples of ``links`` posed by the full joint vector ``q`` (radians), base
+    frame: (points (M, 3), unit normals (M, 3)); empty arrays for no links."""
+    robot = get_robot(robot) if isinstance(robot, str) else robot
+    if robot.name.lower() not in _REGISTRY:
+        register_robot(robot)
+    Ts = robot.link_transforms(q)
+    P, N = [np.zeros((0, 3))], [np.zeros((0, 3))]
+    for link in links:
+        p, n = link_surface(robot, link, float(spacing_m), int(n_views))
+        T = Ts[link]
+        P.append(p @ T[:3, :3].T + T[:3, 3])
+        N.append(n @ T[:3, :3].T)
+    return np.vstack(P), np.vstack(N)
+
+
+_LINK_PARTS: dict = {}
+
+
+def link_part(robot: RobotModel, link: str):
+    """(points, normals, KD-tree) of one link's reference surface in its own frame (the
+    sampling of :func:`reference_cloud`), built once per robot, link and mesh."""
+    from scipy.spatial import cKDTree
+
+    key = (robot.name.lower(), link, tuple(str(p) for p, _, _ in robot.mesh_sources(link)))
+    if key not in _LINK_PARTS:
+        P, N = link_surface(robot, link, 0.003, 48)
+        _LINK_PARTS[key] = (P, N, cKDTree(P))
+    return _LINK_PARTS[key]

@@ -3,7 +3,8 @@
     .venv/bin/python scripts/build_surface_cache.py
 
 Ray-casts every link surface the pipeline uses (the registration reference at 3 mm and
-the detector's template at 5 mm, 48 views) and stores them in
+the detector's template at 5 mm, 48 views; the free-space check's forearm and wrists at 8
+mm, 24 views) and stores them in
 lrbo_lib/models/surfaces/<robot>.npz, keyed by mesh hash (see lrbo_lib/surfaces.py).
 """
 
@@ -17,8 +18,10 @@ os.environ["LRBO_NO_SURFACE_CACHE"] = "1"  # compute, never read a cache
 from lrbo_lib import boxes, surfaces  # noqa: E402
 from lrbo_lib.robots import get_robot  # noqa: E402
 
-ENTRIES = {"ur5e": [(link, spacing) for link in ("base", "shoulder_link", "upper_arm_link")
-                    for spacing in (0.003, 0.005)]}
+ENTRIES = {"ur5e": [(link, spacing, 48) for link in ("base", "shoulder_link", "upper_arm_link")
+                    for spacing in (0.003, 0.005)]
+           # the free-space check's forearm and wrists (lrbo_lib.robots.posed_link_cloud)
+           + [(link, 0.008, 24) for link in ("forearm_link", "wrist_1_link", "wrist_2_link")]}
 
 
 def main() -> None:
@@ -27,10 +30,10 @@ def main() -> None:
         path = surfaces.PACKAGE_CACHE_DIR / f"{name}.npz"
         if path.exists():
             path.unlink()
-        for link, spacing in entries:
+        for link, spacing, views in entries:
             t0 = time.perf_counter()
-            P, N = surfaces.link_surface(robot, link, spacing, 48)
-            key = surfaces.surface_key(robot, link, spacing, 48)
+            P, N = surfaces.link_surface(robot, link, spacing, views)
+            key = surfaces.surface_key(robot, link, spacing, views)
             surfaces.write_cache_entry(path, key, P, N)
             print(f"{name} {link} {1000 * spacing:.0f} mm: {len(P)} points "
                   f"({time.perf_counter() - t0:.2f} s), key {key}")

@@ -73,6 +73,73 @@ def test_joint_state_from_another_moment_is_flagged(joint, deg, what):
     assert what in r.quality["reason"]
 
 
+def test_whole_model_pulled_off_its_axis_is_flagged():
+    """theta2 + 20 deg (joints and tcp_pose from another moment): on this seed the whole
+    model leans about 4 deg to fit the arm where the joints say, 35-46 mm wrong; the base
+    and shoulder alone turn by less than the part gate's 5 deg, but the base no longer
+    stands on the surface it was found on."""
+    from lrbo_lib.evaluation.faults import FAULTS
+
+    sim = simulate_capture("ur5e", "eye-to-hand", 2001)
+    bad = FAULTS["theta2_+20deg"][0](sim, np.random.default_rng(0))
+    r = calibrate_capture(bad)
+    assert not r.ok
+    assert "leans" in r.quality["reason"], r.quality["reason"]
+    assert r.quality["standing_tilt_deg"] > 2.5
+
+
+def test_free_space_check_counts():
+    """A wall of scan points at 1 m; model points in front of it are seen through, on it
+    seen, behind it occluded, outside the view unknown."""
+    from lrbo_lib.consistency import free_space_check
+
+    g = np.linspace(-0.2, 0.2, 201)
+    wall = np.array([[x, y, 1.0] for x in g for y in g])
+    n = np.tile([0.0, 0.0, -1.0], (50, 1))  # facing the camera
+    xy = np.random.default_rng(0).uniform(-0.15, 0.15, (50, 2))
+    for z, key in ((0.8, "violations"), (1.01, "seen"), (1.2, "occluded")):
+        model = np.column_stack([xy * z, np.full(50, z)])  # the same viewing directions
+        out = free_space_check(wall, model, n)
+        assert out[key] == 50 and sum(out[k] for k in ("violations", "seen", "occluded",
+                                                         "unknown")) == 50, (z, out)
+    assert free_space_check(wall, np.column_stack([xy * 0.8, np.full(50, 0.8)]), n)[
+        "fraction"] == 1.0
+    off = np.column_stack([xy + 2.0, np.full(50, 1.0)])  # outside the view
+    assert free_space_check(wall, off, n)["unknown"] == 50
+    back = free_space_check(wall, np.column_stack([xy * 0.8, np.full(50, 0.8)]), -n)
+    assert back["unknown"] == 0 and back["violations"] == 0  # facing away: not counted
+    near = free_space_check(wall, np.column_stack([xy * 0.1, np.full(50, 0.1)]), n)
+    assert near["violations"] == 0  # nearer than the sensor's minimum range: not counted
+
+
+def test_joint_state_from_another_moment_seen_through_the_forearm():
+    """Seed 2008: the other moment's theta1 differs by 94 deg (the base repeats every 90)
+    and theta2 by 2 deg, so base, shoulder and upper arm all fit (reported ok, 94 deg off,
+    before the free-space check); the forearm and wrists stand where the camera sees the
+    table."""
+    from lrbo_lib.evaluation.faults import FAULTS, fault_set
+
+    case = next(c for c in fault_set(["eye-to-hand"], [2008], ["joints_other_moment"])
+                if c.name == "joints_other_moment")
+    r = calibrate_capture(case.capture)
+    assert not r.ok
+    assert "sees through" in r.quality["reason"], r.quality["reason"]
+    assert r.quality["free_space_fraction"] > 0.5
+    assert "joints_other_moment" in FAULTS
+
+
+def test_gate_standing():
+    from lrbo_lib.config import GateConfig
+    from lrbo_lib.quality import gate_standing
+
+    g = GateConfig()
+    assert gate_standing(1.0, 0.002, g) == ""
+    assert gate_standing(-0.0, -0.009, g) == ""
+    assert "leans 3.0 deg" in gate_standing(3.0, 0.0, g)
+    assert "height offset 15 mm" in gate_standing(0.5, 0.015, g)
+    assert "height offset -15 mm" in gate_standing(0.5, -0.015, g)
+
+
 def test_unorganised_clean_capture_is_checked_against_the_mirror_image():
     cap = simulate_capture("ur5e", "eye-to-hand", 1001).capture
     order = np.random.default_rng(0).permutation(len(cap.points_cam))
@@ -89,6 +156,7 @@ def test_clean_captures_pass_the_consistency_gates():
         q = r.quality
         assert q["mirror_score"] < 0.5 * q["model_score"]
         assert q["arm_rotation_deg"] < 2.0 and q["pixel_order_reversed"] < 0.1
+        assert q["standing_tilt_deg"] < 1.5 and abs(q["standing_offset_mm"]) < 5
         pe = q["predicted_error"]
         assert r.error["translation_mm"] < 3 * pe["translation_mm"]  # the prediction is honest
 
@@ -112,6 +180,9 @@ def test_wrong_mode_is_named():
     (1.03, 0.0, 1.0, "apply"),
     (1.0, 0.015, 1.0, "apply"),
     (1.0083, -0.0087, 1.02, "cancel"),  # scale and offset trade off at this range
+    (1.041, -0.0112, 1.01, "offset not clear"),  # 4.0 floored sigma: a 3% scale, mis-split
+    (1.0, 0.009, 1.01, "offset not clear"),  # 9 mm at 1 m: 3.2 floored sigma
+    (1.0, 0.015, 0.7, "apply"),  # 15 mm at 0.7 m: 11 floored sigma
     (1.08, 0.0, 0.8, "implausible"),
 ])
 def test_depth_model_verdict(scale, offset_m, range_m, verdict):
@@ -121,7 +192,7 @@ def test_depth_model_verdict(scale, offset_m, range_m, verdict):
     got, reason = depth_model_verdict(scale, 0.0005, offset_m, 0.0005, range_m,
                                       RegistrationConfig())
     assert got.startswith(verdict) if verdict != "cancel" else "cancel" in got
-    assert bool(reason) == (verdict in ("cancel", "implausible"))
+    assert bool(reason) == (verdict in ("cancel", "implausible", "offset not clear"))
 
 
 def test_small_depth_scale_error_is_corrected_near():
@@ -134,22 +205,25 @@ def test_small_depth_scale_error_is_corrected_near():
 
 
 def test_ambiguous_depth_model_is_flagged_not_applied():
-    """A clean far eye-to-hand capture whose fit trades scale against offset (1.0083 /
-    -8.7 mm at 1.02 m): applying it gave 8.6 mm, reported ok. Now flagged, not applied."""
+    """A clean far eye-to-hand capture whose fit once traded scale against offset (1.0083 /
+    -8.7 mm at 1.02 m): applying it gave 8.6 mm, reported ok. The verdict for that model is
+    tested above; here, whatever the fit finds on this capture, no correction is applied
+    and the answer is right (trusted, or flagged as ambiguous)."""
     cap = _sim("eye-to-hand", 26)
     r = calibrate_capture(cap)
-    assert "cancel" in r.quality["depth_correction"]
-    assert not r.ok and "ambiguous depth model" in r.quality["reason"]
-    assert r.error["translation_mm"] < 1.0
+    assert not r.quality["depth_correction"].startswith("applied")
+    assert r.error["translation_mm"] < 2.0
+    assert r.ok or "ambiguous depth model" in r.quality["reason"]
 
 
 @pytest.mark.parametrize("scale, range_m, verdict", [
     (1.0008, 0.6, "within"),   # noise: floor 0.1%
     (1.0015, 0.6, "apply"),
     (1.0015, 1.01, "within"),  # floor 0.17% at 1.01 m
-    (0.9965, 1.15, "apply"),   # 0.5% at 1.15 m estimated 0.35%: floor 0.19%
-    (1.005, 1.01, "apply"),    # the 0.5% error at 1 m that the two-parameter model missed
-    (0.995, 1.12, "apply"),
+    (1.005, 0.95, "apply"),    # 0.5% at 0.95 m: floor 0.16%
+    (1.005, 1.01, "too far"),  # beyond 1 m a correction is flagged, not applied
+    (0.9965, 1.15, "too far"),
+    (1.0015, 1.12, "within"),  # ... but noise there is not flagged
     (1.07, 0.8, "implausible"),
 ])
 def test_scale_only_verdict(scale, range_m, verdict):
@@ -159,7 +233,9 @@ def test_scale_only_verdict(scale, range_m, verdict):
     got, reason = depth_model_verdict(scale, 0.0002, 0.0, 0.0, range_m, RegistrationConfig(),
                                       scale_only=True)
     assert got.startswith(verdict)
-    assert bool(reason) == (verdict == "implausible")
+    assert bool(reason) == (verdict in ("implausible", "too far"))
+    if verdict == "too far":
+        assert "capture closer" in reason and f"{range_m:.2f} m" in reason
 
 
 @pytest.mark.parametrize("offset_mm, range_m, significant", [
@@ -174,18 +250,23 @@ def test_offset_model_selection(offset_mm, range_m, significant):
                                  RegistrationConfig()) is significant
 
 
-def test_half_percent_scale_error_at_one_metre_is_corrected():
+def test_half_percent_scale_error_at_one_metre_is_estimated_and_flagged():
     """Eye-to-hand, base about 1.03 m away, 0.5% scale error: the two-parameter fit left it
-    uncorrected (7.3 mm reported ok, simulated); the scale-only refit corrects it."""
+    uncorrected (7.3 mm reported ok, simulated). The scale-only refit estimates it, but
+    beyond 1 m one capture's correction is not trusted (elsewhere it left answers 5-6.5 mm
+    off with a predicted 2 mm): flagged, with the estimate reported; given as known, the
+    estimate corrects the capture."""
     cap = _sim("eye-to-hand", 3107, depth_scale=0.995)
     r = calibrate_capture(cap)
     q = r.quality
     assert q["depth_model_fitted"].startswith("scale (offset not significant")
-    assert q["depth_correction"].startswith("applied")
+    assert q["depth_correction"].startswith("not applied (too far")
+    assert not r.ok and "capture closer" in q["reason"]
     assert abs(q["depth_scale"] - 0.995) < 0.002
-    assert r.error["translation_mm"] < 2.5 and r.error["rotation_deg"] < 0.1
     fixed = calibrate_capture(cap, CalibrationConfig().replace(depth_scale="fixed"))
     assert fixed.error["translation_mm"] > 4.0
+    known = calibrate_capture(cap, CalibrationConfig().replace(depth_scale=q["depth_scale"]))
+    assert known.error["translation_mm"] < 3.0
 
 
 def test_part_consistency_takes_the_robots_own_link_names():

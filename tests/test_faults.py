@@ -206,6 +206,19 @@ def test_joint_offset_exact(no_capture_checks):
     assert kept.joints_rad[0] != cap.joints_rad[0]
 
 
+def test_joints_other_moment_exact(no_capture_checks):
+    cap = _sim("eye-to-hand", 1000).capture
+    out = faults.joints_other_moment(cap, np.random.default_rng(3))
+    again = faults.joints_other_moment(cap, np.random.default_rng(3))
+    np.testing.assert_array_equal(out.joints_rad, again.joints_rad)  # seeded
+    assert np.max(np.abs(out.joints_rad - cap.joints_rad)) > np.radians(5)
+    np.testing.assert_allclose(transform_from_ur_pose(out.tcp_pose),
+                               get_robot("ur5e").fk(out.joints_rad), atol=1e-9)
+    np.testing.assert_array_equal(out.points_cam, cap.points_cam)
+    with pytest.raises(ValueError, match="applies to"):
+        faults.joints_other_moment(_sim("eye-in-hand", 1000).capture, np.random.default_rng(0))
+
+
 def test_fault_set_labels_and_subsets():
     cases = list(faults.fault_set(["eye-to-hand"], [1000], ["mirrored", "tcp_position_mm"]))
     assert [(c.name, c.mode, c.seed) for c in cases] == [

@@ -38,6 +38,7 @@ from ..transforms import make_transform, ur_pose_from_transform
 __all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "rescale_depth",
            "depth_bias", "opengl_convention", "mirrored", "tcp_position_mm",
            "tcp_rotation_deg", "tcp_other_pose", "tcp_tool_offset", "joint_offset",
+           "joints_other_moment",
            "ROT_TOL_DEG", "TRANS_TOL_MM"]
 
 ROT_TOL_DEG, TRANS_TOL_MM = 1.0, 5.0  # right = within these of the simulated truth (deg, mm)
@@ -198,6 +199,19 @@ def joint_offset(source, rng=None, *, joint: int = 0, offset_deg: float = 90.0,
                             "tcp": tcp}, joints_rad=q, tcp_pose=pose)
 
 
+def joints_other_moment(source, rng) -> Capture:
+    """Eye-to-hand: the whole joint state (and a ``tcp_pose`` consistent with it) was read
+    at another moment: a random arm pose above the table, drawn from ``rng``."""
+    _require(source, ("eye-to-hand",), "joints_other_moment")
+    cap = _capture(source)
+    robot = get_robot(cap.robot)
+    q = random_arm_q(rng)
+    while not arm_clear(robot, q):
+        q = random_arm_q(rng)
+    return _derive(source, {"name": "joints_other_moment", "joints_rad": q.tolist()},
+                   joints_rad=q, tcp_pose=ur_pose_from_transform(robot.fk(q)))
+
+
 #: name -> (function(source, rng) -> Capture, modes it applies to)
 FAULTS = {
     "depth_scale_1.03": (partial(depth_bias, scale=1.03), BOTH),
@@ -218,6 +232,8 @@ FAULTS = {
     "theta1_+10deg": (partial(joint_offset, joint=0, offset_deg=10.0), ("eye-to-hand",)),
     "theta2_+20deg": (partial(joint_offset, joint=1, offset_deg=20.0), ("eye-to-hand",)),
     "mirrored_y": (partial(mirrored, axis=1), BOTH),
+    "theta2_-10deg": (partial(joint_offset, joint=1, offset_deg=-10.0), ("eye-to-hand",)),
+    "joints_other_moment": (joints_other_moment, ("eye-to-hand",)),
 }
 
 
@@ -232,28 +248,30 @@ class FaultCase(NamedTuple):
     error: Exception | None = None
 
 
-def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e"):
+def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=None):
     """Yield :class:`FaultCase` for every mode, seed, and fault that applies to the mode.
 
     For each (mode, seed) the clean capture ``simulate_capture(robot, mode, seed)`` comes
-    first, named ``"clean"``, then each fault in ``faults`` (names of :data:`FAULTS`;
-    default all) built from it with ``rng = default_rng([seed, i])`` (i: its index in
-    :data:`FAULTS`), so a case is the same whatever subset is asked for.
+    first, named ``"clean"``, then each fault in ``faults`` (names of ``table``, default
+    :data:`FAULTS`; default all) built from it with ``rng = default_rng([seed, i])`` (i: its
+    index in ``table``), so a case is the same whatever subset is asked for. ``table``:
+    {name: (function(source, rng) -> Capture, modes)} for faults of one's own.
     """
-    names = list(FAULTS) if faults is None else list(faults)
-    unknown = [n for n in names if n not in FAULTS and n != "clean"]
+    table = FAULTS if table is None else table
+    names = list(table) if faults is None else list(faults)
+    unknown = [n for n in names if n not in table and n != "clean"]
     if unknown:
-        raise ValueError(f"unknown fault(s) {unknown}; known: {list(FAULTS)}")
+        raise ValueError(f"unknown fault(s) {unknown}; known: {list(table)}")
     for mode in modes:
         for seed in seeds:
             sim = simulate_capture(robot, mode, int(seed))
             yield FaultCase("clean", mode, int(seed), sim.capture)
             for name in names:
-                if name == "clean" or mode not in FAULTS[name][1]:
+                if name == "clean" or mode not in table[name][1]:
                     continue
-                rng = np.random.default_rng([int(seed), list(FAULTS).index(name)])
+                rng = np.random.default_rng([int(seed), list(table).index(name)])
                 try:
-                    yield FaultCase(name, mode, int(seed), FAULTS[name][0](sim, rng))
+                    yield FaultCase(name, mode, int(seed), table[name][0](sim, rng))
                 except ValueError as exc:  # CaptureError included: refused at construction
                     yield FaultCase(name, mode, int(seed), None, exc)
 

@@ -192,7 +192,7 @@ def summarise_single_shot(rows) -> dict:
     acc = ok & np.isfinite(rot)
     tot = np.array([r["timing_s"].get("total", np.nan) for r in rows])
     stages = {}
-    for k in ("detection", "registration", "refine", "model"):
+    for k in ("detection", "registration", "refine", "checks", "model"):
         vals = [r["timing_s"].get(k) for r in rows if k in r["timing_s"]]
         stages[k] = float(np.median(vals)) if vals else float("nan")
 

@@ -37,13 +37,16 @@ class IcpResult:
 
 def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
                schedule=((0.02, 20), (0.008, 20), (0.004, 30)),
-               tree: cKDTree | None = None, max_points: int = 3000) -> IcpResult:
+               tree: cKDTree | None = None, max_points: int = 3000,
+               tol: float = 1e-5, stage_tol: float | None = 1e-4) -> IcpResult:
     """Coarse-to-fine point-to-plane ICP with a Tukey kernel.
 
     ``schedule`` lists (max correspondence distance in metres, iterations); the Tukey
     width equals the distance of each stage. Pass a prebuilt ``tree`` of
     ``model_base`` to reuse it across calls. At most ``max_points`` scan points are
-    used (an even stride over the input).
+    used (an even stride over the input). The last stage ends early once an update is
+    below ``tol`` (norm of [rotation rad, translation m]: 10 um / 10 urad), every earlier
+    stage, which a finer one refines, below ``stage_tol`` (None: ``tol``).
     """
     src = np.asarray(points_roi_cam, dtype=np.float64)
     if len(src) > max_points:  # deterministic stride subsample
@@ -51,7 +54,9 @@ def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
     tree = tree or cKDTree(model_base)
     T = invert_transform(T_cam_base_init)  # T_base_cam, estimated directly
     n_match, its = 0, 0
-    for dist, iters in schedule:
+    last = len(schedule) - 1
+    for stage, (dist, iters) in enumerate(schedule):
+        step_tol = tol if stage == last or stage_tol is None else stage_tol
         for _ in range(iters):
             p = transform_points(T, src)
             d, j = tree.query(p, distance_upper_bound=dist)
@@ -70,7 +75,7 @@ def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
             x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
             dT = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:])
             T = dT @ T
-            if np.linalg.norm(x) < 1e-6:  # 1 um / 1 urad
+            if np.linalg.norm(x) < step_tol:
                 break
     return IcpResult(invert_transform(T), True, "", n_match, its)
 

@@ -11,6 +11,7 @@ yaw scores almost as well the caller flags the answer (``yaw_margin``).
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -26,13 +27,35 @@ from ..transforms import (
 from .icp import refine_icp
 from .result import RegistrationResult, alignment_quality, coverage_score
 
-__all__ = ["register_yaw_search"]
+__all__ = ["register_yaw_search", "prepare_yaw_model", "YawModel"]
+
+
+class YawModel(NamedTuple):
+    """The model voxel-filtered for :func:`register_yaw_search`, with its KD-trees."""
+
+    coarse: np.ndarray
+    coarse_normals: np.ndarray
+    fine: np.ndarray
+    fine_normals: np.ndarray
+    coarse_tree: cKDTree
+    fine_tree: cKDTree
+
+
+def prepare_yaw_model(model_base, normals_base, coarse_voxel_m: float = 0.02,
+                      icp_voxel_m: float = 0.005) -> YawModel:
+    """The model voxel-filtered at both voxel sizes of :func:`register_yaw_search`, with
+    KD-trees, to reuse across calls on the same model."""
+    mc, nc = downsample_with_normals(model_base, normals_base, coarse_voxel_m)
+    mf, nf = downsample_with_normals(model_base, normals_base, icp_voxel_m)
+    return YawModel(mc, nc, mf, nf, cKDTree(mc), cKDTree(mf))
 
 
 def register_yaw_search(candidates, model_base, normals_base, *,
                         yaw_step_deg: float = 12.0, n_refine: int = 4,
                         coarse_voxel_m: float = 0.02, icp_voxel_m: float = 0.005,
-                        inlier_m: float = 0.005) -> RegistrationResult:
+                        inlier_m: float = 0.005, prepared=None,
+                        refine_schedule=((0.03, 8), (0.012, 8), (0.006, 6)),
+                        refine_max_points: int = 1200) -> RegistrationResult:
     """Axis-constrained global search over (candidate, yaw), then ICP on the best few.
 
     Parameters
@@ -46,13 +69,15 @@ def register_yaw_search(candidates, model_base, normals_base, *,
     model_base, normals_base : (K, 3) reference model and its normals, base frame.
 
     Every yaw of every candidate is scored by fitness x coverage at 1.5 cm; the best
-    ``n_refine`` distinct hypotheses are refined by ICP and re-scored at ``inlier_m``.
-    ``extra["candidate"]`` in the result says which candidate won.
+    ``n_refine`` distinct hypotheses are refined by ICP (``refine_schedule`` on at most
+    ``refine_max_points`` scan points) and re-scored at ``inlier_m``.
+    ``extra["candidate"]`` in the result says which candidate won. ``prepared``: the
+    model already voxel-filtered, a :class:`YawModel` from :func:`prepare_yaw_model` (then
+    the voxel sizes here are not used).
     """
     t0 = time.perf_counter()
-    mc, nc = downsample_with_normals(model_base, normals_base, coarse_voxel_m)
-    mf, nf = downsample_with_normals(model_base, normals_base, icp_voxel_m)
-    tree_c, tree_f = cKDTree(mc), cKDTree(mf)
+    mc, nc, mf, nf, tree_c, tree_f = prepared or prepare_yaw_model(
+        model_base, normals_base, coarse_voxel_m, icp_voxel_m)
     yaws = np.radians(np.arange(0.0, 360.0, yaw_step_deg))
     pool = []  # (score, candidate index, yaw)
     def pose(k, yaw):
@@ -85,8 +110,9 @@ def register_yaw_search(candidates, model_base, normals_base, *,
                                   icp_voxel_m)[0]
         fine = fines[k]
         T0 = make_transform(*pose(k, yaw))
-        T = refine_icp(fine, mf, nf, T0, schedule=((0.03, 10), (0.012, 10), (0.006, 8)),
-                       tree=tree_f, max_points=1500).T_cam_base
+        # hypotheses are only ranked here (the caller refines the winner): 0.1 mm is enough
+        T = refine_icp(fine, mf, nf, T0, schedule=refine_schedule, tree=tree_f,
+                       max_points=refine_max_points, tol=1e-4).T_cam_base
         Tbc = invert_transform(T)
         src = transform_points(Tbc, fine)
         sc, fit, cov = coverage_score(src, mf, nf, Tbc[:3, 3], tree_f, inlier_m)
