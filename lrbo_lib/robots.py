@@ -378,17 +378,8 @@ def reference_cloud(robot: RobotModel | str, q, *, spacing_m: float = 0.003,
     normals_base : (M, 3) float64, unit outward normals, base frame
     """
     robot = get_robot(robot) if isinstance(robot, str) else robot
-    if robot.name.lower() not in _REGISTRY:
-        register_robot(robot)
-    links = tuple(links or robot.reference_links)
-    Ts = robot.link_transforms(robot.reference_q(q))
-    P, N = [], []
-    for link in links:
-        p, n = link_surface(robot, link, float(spacing_m), int(n_views))
-        T = Ts[link]
-        P.append(p @ T[:3, :3].T + T[:3, 3])
-        N.append(n @ T[:3, :3].T)
-    return np.vstack(P), np.vstack(N)
+    return posed_link_cloud(robot, robot.reference_q(q), tuple(links or robot.reference_links),
+                            spacing_m=spacing_m, n_views=n_views)
 
 
 def arm_links(robot: RobotModel) -> tuple:
