@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 
 #: the receive recipe: only what a capture needs (a short recipe also avoids variables
 #: that depend on the controller version)
@@ -38,6 +39,21 @@ def _state(recv) -> dict:
     if not recv.isConnected():  # the getters return stale values after a drop
         raise Lost("the RTDE connection to the controller was lost while reading the state")
     return s
+
+
+def _settled_state(recv, state: dict, wait_s: float = 2.0) -> dict:
+    """The state after a move that did not complete, read again until it shows why.
+
+    The control interface sees a protective stop on its own connection; this receive
+    interface's cached packet can lag behind it on a loaded machine, and would then report
+    a normal safety mode for a robot that is stopped. Poll for up to ``wait_s`` seconds
+    until the safety mode is no longer normal (1) or reduced (2).
+    """
+    end = time.monotonic() + wait_s
+    while state["safety_mode"] in (1, 2) and time.monotonic() < end:
+        time.sleep(0.02)
+        state = _state(recv)
+    return state
 
 
 def serve(inp, out) -> None:
@@ -70,7 +86,10 @@ def serve(inp, out) -> None:
                     raise RuntimeError("no control interface")
                 _state(recv)
                 done = bool(ctrl.moveJ(req["q"], req["speed"], req["acc"]))
-                reply = {"done": done, "state": _state(recv)}
+                state = _state(recv)
+                if not done:
+                    state = _settled_state(recv, state)
+                reply = {"done": done, "state": state}
             elif op == "close":
                 for iface in (ctrl, recv):
                     if iface is not None and iface.isConnected():
