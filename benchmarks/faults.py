@@ -20,12 +20,16 @@ Usage::
     python benchmarks/faults.py --seeds 3 --faults mirrored,opengl_convention
     python benchmarks/faults.py --seeds 1 --seed0 2005      # one seed
     python benchmarks/faults.py --seeds 2000,2005 --modes eye-in-hand --jobs 2
+    # another simulated cell: a sparser wide-angle camera, 1.5x the depth noise
+    python benchmarks/faults.py --seeds 10 --camera 424x240@87x58 --noise-scale 1.5 \
+        --out benchmarks/results/faults_cell_b.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from collections import defaultdict
@@ -36,15 +40,17 @@ import numpy as np
 
 from lrbo_lib.evaluation.faults import FAULTS, ROT_TOL_DEG, TRANS_TOL_MM, evaluate_case, fault_set
 from lrbo_lib.jsonio import json_safe
+from lrbo_lib.sim.cell import CameraModel, NoiseModel
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTCOMES = ("refused", "flagged", "corrected", "wrong", "crashed")
 
 
-def run_unit(mode, seed, names):
-    """All cases of one (mode, seed): [row, ...] (in a worker process when --jobs > 1)."""
+def run_unit(mode, seed, names, cell=None):
+    """All cases of one (mode, seed): [row, ...] (in a worker process when --jobs > 1).
+    ``cell``: {"noise": NoiseModel, "camera": CameraModel} of another simulated cell."""
     rows, t0 = [], time.perf_counter()
-    for case in fault_set([mode], [seed], names):
+    for case in fault_set([mode], [seed], names, **(cell or {})):
         t = time.perf_counter()
         row = evaluate_case(case)
         row["wall_s"] = time.perf_counter() - t
@@ -68,6 +74,18 @@ def _seeds(text, seed0):
         a, _, b = part.partition("-")
         out += list(range(int(a), int(b) + 1)) if b else [int(a)]
     return out
+
+
+def camera_from_spec(text):
+    """``"640x480@74x50"`` (pixels, field of view in degrees) -> CameraModel; "default"."""
+    if text == "default":
+        return None
+    m = re.fullmatch(r"(\d+)x(\d+)@([\d.]+)x([\d.]+)", text)
+    if not m:
+        raise ValueError(f"--camera must be WIDTHxHEIGHT@HFOVxVFOV (pixels, degrees), e.g. "
+                         f"424x240@87x58; got {text!r}")
+    w, h, hf, vf = m.groups()
+    return CameraModel(width=int(w), height=int(h), hfov_deg=float(hf), vfov_deg=float(vf))
 
 
 def _num(v, w, p):
@@ -118,8 +136,21 @@ def main(argv=None):
     ap.add_argument("--modes", default="eye-in-hand,eye-to-hand")
     ap.add_argument("--faults", default="all", help=f"comma list of {list(FAULTS)} or 'all'")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes (one per mode+seed)")
+    ap.add_argument("--noise-scale", type=float, default=1.0,
+                    help="another simulated cell: the random depth noise times this")
+    ap.add_argument("--camera", default="default",
+                    help="another simulated cell's camera, WIDTHxHEIGHT@HFOVxVFOV (pixels, "
+                         "degrees), e.g. 424x240@87x58; default 640x480@74x50")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "faults.json"))
     args = ap.parse_args(argv)
+    try:
+        camera = camera_from_spec(args.camera)
+    except ValueError as exc:
+        ap.error(str(exc))
+    if not args.noise_scale > 0:
+        ap.error("--noise-scale must be > 0")
+    cell = {"noise": NoiseModel().scaled(args.noise_scale) if args.noise_scale != 1.0 else None,
+            "camera": camera}
     from tqdm import tqdm
 
     names = list(FAULTS) if args.faults == "all" else args.faults.split(",")
@@ -131,24 +162,27 @@ def main(argv=None):
     bar = tqdm(total=len(units), desc="mode x seed", unit="capture set", file=sys.stderr)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
-            futs = [ex.submit(run_unit, m, s, names) for m, s in units]
+            futs = [ex.submit(run_unit, m, s, names, cell) for m, s in units]
             for fut in as_completed(futs):
                 rows += fut.result()
                 bar.update()
     else:
         for m, s in units:
-            rows += run_unit(m, s, names)
+            rows += run_unit(m, s, names, cell)
             bar.update()
     bar.close()
     wall = time.perf_counter() - t0
     rows.sort(key=lambda r: (r["mode"], r["seed"], (["clean", *FAULTS]).index(r["fault"])))
     summary = summarise(rows)
     print_table(summary)
+    if args.noise_scale != 1.0 or args.camera != "default":
+        print(f"(another SIMULATED cell: camera {args.camera}, depth noise x{args.noise_scale:g})")
     print(f"\n{len(rows)} cases in {wall:.0f} s wall ({args.jobs} job(s)); median calibration "
           f"{np.median([r['timing_s']['total'] for r in rows if (r['timing_s'] or {}).get('total')]):.2f} s")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     doc = {"simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),
+           "cell": {"noise_scale": args.noise_scale, "camera": args.camera},
            "wall_s": wall, "tolerance": {"rotation_deg": ROT_TOL_DEG, "translation_mm":
                                          TRANS_TOL_MM},
            "summary": [{"fault": f, "mode": m, **s} for (f, m), s in summary.items()],

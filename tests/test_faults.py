@@ -21,7 +21,7 @@ from lrbo_lib.capture import CaptureError
 from lrbo_lib.evaluation import faults
 from lrbo_lib.evaluation.faults import FAULTS, FaultCase
 from lrbo_lib.robots import get_robot
-from lrbo_lib.sim.cell import simulate_capture
+from lrbo_lib.sim.cell import CameraModel, NoiseModel, simulate_capture
 from lrbo_lib.transforms import invert_transform, transform_from_ur_pose
 
 MODES = ("eye-in-hand", "eye-to-hand")
@@ -225,3 +225,21 @@ def test_fault_set_labels_and_subsets():
         ("clean", "eye-to-hand", 1000), ("mirrored", "eye-to-hand", 1000)]
     with pytest.raises(ValueError, match="unknown fault"):
         list(faults.fault_set(["eye-to-hand"], [1000], ["nope"]))
+
+
+def test_fault_set_of_another_cell_keeps_its_camera_and_noise():
+    """A fault set of another simulated cell (benchmarks/faults.py --camera/--noise-scale):
+    the depth fault re-renders through that cell's camera, not the default one."""
+    cam, noise = CameraModel(width=320, height=240, hfov_deg=80.0, vfov_deg=56.0), \
+        NoiseModel().scaled(1.5)
+    clean, biased = faults.fault_set(["eye-to-hand"], [1000], ["depth_scale_1.03"],
+                                     noise=noise, camera=cam)
+    assert clean.capture.meta["camera"]["width"] == 320
+    assert clean.capture.meta["noise"]["sigma_mm_at_0p5"] == pytest.approx(1.5)
+    assert biased.capture.meta["noise"]["depth_scale"] == 1.03
+    assert biased.capture.meta["noise"]["sigma_mm_at_0p5"] == pytest.approx(1.5)
+    # the same view through the same 320x240 camera: about as many points, not the
+    # default 640x480 camera's ~4x
+    n0, n1 = len(clean.capture.points_cam), len(biased.capture.points_cam)
+    assert 0.8 < n1 / n0 < 1.25, (n0, n1)
+    assert n0 <= cam.width * cam.height

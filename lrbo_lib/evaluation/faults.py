@@ -31,7 +31,7 @@ import numpy as np
 from ..calibration import calibrate_capture
 from ..capture import Capture, CaptureError, load_capture, save_capture
 from ..robots import get_robot
-from ..sim.cell import NoiseModel, SimulatedCapture, render, simulate_capture
+from ..sim.cell import CameraModel, NoiseModel, SimulatedCapture, render, simulate_capture
 from ..sim.poses import arm_clear, random_arm_q
 from ..transforms import make_transform, ur_pose_from_transform
 
@@ -92,9 +92,10 @@ def depth_bias(source, rng, *, scale: float = 1.0, offset_m: float = 0.0) -> Cap
     Parameters
     ----------
     source : SimulatedCapture
-        Its scene is re-rendered from the same ``T_base_cam`` (same view and ground truth),
-        new noise drawn from ``rng``. A simulated Capture is re-simulated from its
-        ``meta["seed"]`` / ``meta["rig_seed"]`` (default camera and clutter), which can
+        Its scene is re-rendered from the same ``T_base_cam`` and camera (``meta["camera"]``,
+        else the default; same view and ground truth), new noise drawn from ``rng``. A
+        simulated Capture is re-simulated from its ``meta["seed"]`` / ``meta["rig_seed"]``
+        (its camera, default clutter), which can
         pick another viewpoint when the bias changes which views pass the visibility check.
     rng : numpy.random.Generator (noise realisation; ignored for a plain Capture)
     scale, offset_m : s (dimensionless) and o (metres) in ``z' = s z + o``
@@ -104,15 +105,16 @@ def depth_bias(source, rng, *, scale: float = 1.0, offset_m: float = 0.0) -> Cap
     noise["correlated_grid"] = tuple(noise.get("correlated_grid", (12, 16)))
     model = replace(NoiseModel(**noise), depth_scale=scale, depth_offset_m=offset_m)
     fault = {"name": "depth_bias", "scale": scale, "offset_m": offset_m}
+    camera = CameraModel(**cap.meta["camera"]) if cap.meta.get("camera") else None
     if isinstance(source, SimulatedCapture):
-        scan = render(source.scene, source.T_base_cam, None, model, rng)
+        scan = render(source.scene, source.T_base_cam, camera, model, rng)
         out = _derive(source, fault, points_cam=scan.points_cam)
     else:
         if not cap.meta.get("simulated") or "seed" not in cap.meta:
             raise ValueError("depth_bias re-simulates: it needs a simulated capture with "
                              "meta['seed'] (or a SimulatedCapture)")
         sim = simulate_capture(cap.robot, cap.mode, int(cap.meta["seed"]), noise=model,
-                               rig_seed=cap.meta.get("rig_seed"))
+                               camera=camera, rig_seed=cap.meta.get("rig_seed"))
         out = _derive(sim.capture, fault)
     out.meta["noise"] = dict(model.__dict__)
     return out
@@ -248,14 +250,17 @@ class FaultCase(NamedTuple):
     error: Exception | None = None
 
 
-def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=None):
+def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=None, *,
+              noise: NoiseModel | None = None, camera: CameraModel | None = None):
     """Yield :class:`FaultCase` for every mode, seed, and fault that applies to the mode.
 
     For each (mode, seed) the clean capture ``simulate_capture(robot, mode, seed)`` comes
     first, named ``"clean"``, then each fault in ``faults`` (names of ``table``, default
     :data:`FAULTS`; default all) built from it with ``rng = default_rng([seed, i])`` (i: its
     index in ``table``), so a case is the same whatever subset is asked for. ``table``:
-    {name: (function(source, rng) -> Capture, modes)} for faults of one's own.
+    {name: (function(source, rng) -> Capture, modes)} for faults of one's own. ``noise`` /
+    ``camera``: another simulated cell's depth noise and camera (default: the standard ones),
+    for the clean captures and every fault built from them.
     """
     table = FAULTS if table is None else table
     names = list(table) if faults is None else list(faults)
@@ -264,7 +269,7 @@ def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=No
         raise ValueError(f"unknown fault(s) {unknown}; known: {list(table)}")
     for mode in modes:
         for seed in seeds:
-            sim = simulate_capture(robot, mode, int(seed))
+            sim = simulate_capture(robot, mode, int(seed), noise=noise, camera=camera)
             yield FaultCase("clean", mode, int(seed), sim.capture)
             for name in names:
                 if name == "clean" or mode not in table[name][1]:

@@ -404,6 +404,7 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
                   tcp_pose=ur_pose_from_transform(model.fk(q)), ground_truth=gt,
                   meta={"simulated": True, "seed": int(seed), "rig_seed": rig_seed,
                         "noise": noise.__dict__ if noise else NoiseModel().__dict__,
+                        **({"camera": dict(camera.__dict__)} if camera else {}),
                         "base_visible_fraction": round(base_visible_fraction(
                             scene, T_base_cam, camera), 4)})
     return SimulatedCapture(cap, scan, scene, T_base_cam)
