@@ -44,7 +44,7 @@ from .registration import (
 )
 from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
-from .uncertainty import combined_uncertainty, single_shot_uncertainty
+from .uncertainty import combined_uncertainty, point_to_plane_covariance, single_shot_uncertainty
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
            "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
@@ -310,8 +310,9 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     T = fit.T_cam_base
     free = free_space_check(raw, Am @ T[:3, :3].T + T[:3, 3], An @ T[:3, :3].T,
                             max_points=g.free_space_max_points)
-    pred = (predicted_error(fit.pose_covariance, X, capture.mode, capture.T_base_flange())
-            if fit.pose_covariance is not None else None)
+    cov = fit.pose_covariance if fit.pose_covariance is not None else \
+        point_to_plane_covariance(fit.fine, ref.model, ref.normals, fit.T_cam_base)
+    pred = predicted_error(cov, X, capture.mode, capture.T_base_flange())  # depth model known
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
@@ -333,9 +334,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
         sel = predicted_error(fit.pose_covariance_selected, X, capture.mode,
                               capture.T_base_flange())
         q["predicted_error_scale_only"] = {k: round(v, 4) for k, v in sel.items()}
-    if pred is not None:
-        q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
-        reasons.append(gates.gate_predicted_error(pred, g))
+    q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
+    reasons.append(gates.gate_predicted_error(pred, g))
     return reasons, q
 
 

@@ -16,9 +16,9 @@ that :func:`error_vector` measures against ground truth.
 
 Sources
 -------
-* A single shot (:func:`single_shot_covariance`): the final fit's Gauss-Newton covariance
-  ``var(r) (J^T W J)^-1`` of the point-to-plane residuals (the registration's information
-  matrix, :mod:`lrbo_lib.registration.depth`, already inflated there by its
+* A single shot (:func:`single_shot_covariance`): the final fit's covariance
+  of the point-to-plane residuals (the registration's sandwich covariance,
+  :mod:`lrbo_lib.registration.depth`, already inflated there by its
   ``SIGMA_INFLATION`` for spatially correlated depth noise) is a left perturbation of
   ``T_base_cam`` in the base frame. It is carried through the kinematics
   ``X = inv(T_base_flange) @ T_base_cam`` (eye-in-hand) by :func:`covariance_of_x`, and
@@ -49,11 +49,12 @@ __all__ = ["COVARIANCE_INFLATION", "FRAME_NOTE", "covariance_of_x", "single_shot
 #: single-shot multiplier on sigma, per mode, measured on the simulated cell by
 #: ``benchmarks/calibration_study.py --measure-inflation 40`` (seeds 5000-5039 eye-in-hand,
 #: 6000-6039 eye-to-hand; default noise): at factor 1 the 95% quantile of |error / sigma|
-#: over the trusted shots' 6 components was 0.58 x 1.96 (eye-in-hand, 40 shots) and
-#: 0.84 x 1.96 (eye-to-hand, 33 shots): the depth fit's covariance (already x3 in
-#: lrbo_lib.registration.depth for correlated noise, and marginalised over the depth scale)
-#: over-states the error, more so for the near eye-in-hand cameras. Rounded up.
-COVARIANCE_INFLATION = {"eye-in-hand": 0.6, "eye-to-hand": 0.85}
+#: over the trusted shots' 6 components was 0.72 x 1.96 (eye-in-hand, 40 shots) and
+#: 0.68 x 1.96 (eye-to-hand, 33 shots) with the depth fit's sandwich covariance (x2 in
+#: lrbo_lib.registration.depth for correlated noise, and marginalised over the depth
+#: scale). Rounded up. (With the earlier var(r) (J^T W J)^-1 x3 the two modes needed 0.58
+#: and 0.84: that estimate did not grow with the noise of the far eye-to-hand cameras.)
+COVARIANCE_INFLATION = {"eye-in-hand": 0.75, "eye-to-hand": 0.7}
 
 #: one line stored with every covariance, so a JSON reader knows the frame and units
 FRAME_NOTE = ("e = (rotation vector of R_est R_true^T [rad], t_est - t_true [m]) in the frame X "
@@ -185,12 +186,13 @@ def coverage(errors, covariances, level: float = 0.95) -> dict:
 
 def point_to_plane_covariance(points_cam, model_base, normals_base, T_cam_base, *,
                               inlier_m: float = 0.003) -> np.ndarray:
-    """(6, 6) Gauss-Newton covariance of the left update of ``T_base_cam`` (base frame) of a
-    point-to-plane fit at ``T_cam_base`` (the depth fit's model with the depth scale held,
-    inflated by its ``SIGMA_INFLATION``): for fits that ran without the depth model."""
+    """(6, 6) covariance of the left update of ``T_base_cam`` (base frame) of a Tukey
+    point-to-plane fit at ``T_cam_base``, the depth fit's sandwich with the depth model held
+    (:func:`lrbo_lib.registration.depth.tukey_sandwich_covariance`, inflated by its
+    ``SIGMA_INFLATION``): for fits that ran without the depth model."""
     from scipy.spatial import cKDTree
 
-    from .registration.depth import SIGMA_INFLATION
+    from .registration.depth import SIGMA_INFLATION, tukey_sandwich_covariance
     from .transforms import invert_transform, transform_points
 
     p = transform_points(invert_transform(T_cam_base), np.asarray(points_cam, np.float64))
@@ -200,12 +202,9 @@ def point_to_plane_covariance(points_cam, model_base, normals_base, T_cam_base, 
         return np.full((6, 6), np.inf)
     p, n = p[ok], np.asarray(normals_base)[j[ok]]
     r = np.einsum("ij,ij->i", p - np.asarray(model_base)[j[ok]], n)
-    w = (1.0 - np.minimum((r / (3 * inlier_m)) ** 2, 1.0)) ** 2
-    J = np.hstack([np.cross(p, n), n])
-    H = (J * w[:, None]).T @ J
-    var = float((w * r ** 2).sum() / max(w.sum() - 6, 1.0))
     try:
-        return np.linalg.inv(H) * var * SIGMA_INFLATION ** 2
+        return tukey_sandwich_covariance(np.hstack([np.cross(p, n), n]), r,
+                                         3 * inlier_m) * SIGMA_INFLATION ** 2
     except np.linalg.LinAlgError:
         return np.full((6, 6), np.inf)
 

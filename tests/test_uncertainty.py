@@ -151,3 +151,51 @@ def test_reported_one_sigma_is_honest_over_seeded_runs():
     E = [r["error_vector"] for r in use]
     C = np.array([r["covariance"] for r in use])
     assert U.coverage(E, C / 4)["all"] < 0.85 and U.coverage(E, C * 4)["all"] > 0.99
+
+
+def test_tukey_sandwich_matches_the_spread_when_the_window_truncates():
+    """The depth fit's covariance (an M-estimator sandwich) against Monte Carlo: a Tukey
+    location estimate with the window at 1 sigma of the noise. The sandwich follows the
+    estimator's real spread; the older ``var(r) (J^T W J)^-1`` (residuals inside the window
+    taken for the noise) under-states it, and the test tells the two apart."""
+    from lrbo_lib.registration.depth import tukey_sandwich_covariance
+
+    rng = np.random.default_rng(4)
+    n, sigma, c = 1500, 1.0, 1.0
+    J = np.ones((n, 1))
+    est, sand, old = [], [], []
+    for _ in range(300):
+        y = rng.normal(0.0, sigma, n)
+        theta = float(np.median(y))
+        for _ in range(40):  # IRLS to the Tukey M-estimate
+            r = y - theta
+            w = (1.0 - np.minimum((r / c) ** 2, 1.0)) ** 2
+            theta += float((w * r).sum() / w.sum())
+        r = y - theta
+        w = (1.0 - np.minimum((r / c) ** 2, 1.0)) ** 2
+        est.append(theta)
+        sand.append(tukey_sandwich_covariance(J, r, c)[0, 0])
+        old.append(float((w * r ** 2).sum() / (w.sum() - 1)) / w.sum())
+    empirical = np.var(est)
+    assert np.median(sand) == pytest.approx(empirical, rel=0.25)
+    assert np.median(old) < 0.6 * empirical  # what the depth fit used before
+    # a wide window: both agree with the classical sigma^2 / n
+    r = rng.normal(0.0, sigma, n)
+    assert tukey_sandwich_covariance(J, r, 20 * sigma)[0, 0] == pytest.approx(
+        sigma ** 2 / n, rel=0.15)
+
+
+def test_fixed_depth_scale_is_gated_on_its_predicted_error(eye_to_hand_sim):
+    """With the depth model known (``depth_scale`` fixed or a number) no depth fit runs;
+    the predicted error still comes (from the point-to-plane sandwich at the final pose)
+    and its gate still applies."""
+    from lrbo_lib.calibration import calibrate_capture
+    from lrbo_lib.config import CalibrationConfig
+
+    cfg = CalibrationConfig().replace(depth_scale="fixed")
+    res = calibrate_capture(eye_to_hand_sim.capture, cfg)
+    pe = res.quality["predicted_error"]
+    assert 0.05 < pe["translation_mm"] < 5.0 and 0.001 < pe["rotation_deg"] < 0.5
+    strict = calibrate_capture(eye_to_hand_sim.capture,
+                               cfg.replace(max_predicted_translation_mm=0.01))
+    assert not strict.ok and "predicted error of X too large" in strict.quality["reason"]

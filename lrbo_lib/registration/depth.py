@@ -13,10 +13,13 @@ surface. The scale is observable through the model's size (0.65 m tall with the 
 and the plane; the offset only through the depth spread across the object, so it is off
 by default.
 
-The 1-sigma of the estimate comes from the Gauss-Newton covariance, inflated by
-:data:`SIGMA_INFLATION` for the spatially correlated depth noise (which the independent-
-residual model ignores), chosen so that on clean simulated captures |s - 1| stays within
-about 2 sigma.
+The 1-sigma of the estimate comes from the Tukey M-estimator's sandwich covariance
+(:func:`tukey_sandwich_covariance`), inflated by :data:`SIGMA_INFLATION` for the spatially
+correlated depth noise (which no independent-residual model sees). The sandwich replaced
+``var(r) (J^T W J)^-1``, whose variance, read from the residuals inside the correspondence
+window, stops growing once the noise is wider than the window: on a camera with 1.5x the
+noise and a quarter of the pixels it under-stated the error 2-3x where the default cell's
+was right (``benchmarks/faults.py --camera``, README).
 """
 
 from __future__ import annotations
@@ -30,13 +33,18 @@ from scipy.spatial.transform import Rotation
 from ..pointcloud import stride_subsample
 from ..transforms import invert_transform, make_transform, transform_points
 
-__all__ = ["DepthFit", "refine_icp_depth", "apply_depth_model", "SIGMA_INFLATION"]
+__all__ = ["DepthFit", "refine_icp_depth", "apply_depth_model", "SIGMA_INFLATION",
+           "tukey_sandwich_covariance"]
 
 #: a stage of the fit ends once no update component exceeds this (m, rad, 1/s, m)
 STEP_TOL = 2e-5
 
-#: the Gauss-Newton 1-sigma is multiplied by this (correlated depth noise; see the docstring)
-SIGMA_INFLATION = 3.0
+#: the sandwich 1-sigma is multiplied by this (correlated depth noise; see the docstring).
+#: Chosen on the labelled fault sets of two simulated cells (the default one, seeds
+#: 2000-2019, and a 424x240 wide-angle camera with 1.5x the noise, seeds 3000-3011), as the
+#: predicted-error gate's classifier: at 1.5 one wrong answer passed the 3 mm gate on the
+#: second cell, at 1.75-3.0 none; 2.0 keeps a step of margin
+SIGMA_INFLATION = 2.0
 
 
 @dataclass
@@ -74,6 +82,39 @@ def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> 
         return P / scale
     z = P[:, 2:3]
     return P * ((z - offset_m) / (scale * z))
+
+
+def _jacobian(p, n, src, d, T, fit_offset) -> np.ndarray:
+    """(N, P) derivatives of the point-to-plane residuals: rotation, translation (left
+    update of T_base_cam), alpha = 1 / scale, and beta if fitted (module docstring)."""
+    cols = [np.cross(p, n), n, np.einsum("ij,ij->i", src @ T[:3, :3].T, n)[:, None]]
+    if fit_offset:
+        cols.append(np.einsum("ij,ij->i", d @ T[:3, :3].T, n)[:, None])
+    return np.hstack(cols)
+
+
+def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
+    """Covariance (P, P) of a Tukey-biweight least-squares solution, ``A^-1 B A^-1``.
+
+    ``J`` (N, P) are the residuals' derivatives, ``r`` (N,) the residuals at the solution,
+    ``c`` the Tukey width (residuals beyond it have no weight). With ``psi(r) = r (1 -
+    (r/c)^2)^2``: ``A = sum psi'(r) J^T J`` and ``B = sum psi(r)^2 J^T J`` (Huber's
+    asymptotic covariance of an M-estimator). Unlike ``var(r) (J^T W J)^-1`` it does not
+    take the residuals inside the window for the noise: when the noise is wide for the
+    window (a noisier or farther camera), ``A`` shrinks and the covariance grows with the
+    information the truncation lost. When ``A`` is not positive definite (most residuals
+    near the edge of the window) ``J^T W J`` stands in for it. Raises LinAlgError when
+    singular.
+    """
+    u2 = (np.asarray(r) / c) ** 2
+    inside = u2 < 1.0
+    psi = np.where(inside, r * (1.0 - u2) ** 2, 0.0)
+    dpsi = np.where(inside, (1.0 - u2) * (1.0 - 5.0 * u2), 0.0)
+    A = (J * dpsi[:, None]).T @ J
+    if np.linalg.eigvalsh(A).min() <= 0:
+        A = (J * np.where(inside, (1.0 - u2) ** 2, 0.0)[:, None]).T @ J
+    Ai = np.linalg.inv(A)
+    return Ai @ ((J * (psi ** 2)[:, None]).T @ J) @ Ai
 
 
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
@@ -116,10 +157,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             p, q, n = p[ok], model_base[j[ok]], normals_base[j[ok]]
             r = np.einsum("ij,ij->i", p - q, n)
             w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
-            cols = [np.cross(p, n), n, np.einsum("ij,ij->i", src[ok] @ T[:3, :3].T, n)[:, None]]
-            if fit_offset:
-                cols.append(np.einsum("ij,ij->i", d[ok] @ T[:3, :3].T, n)[:, None])
-            J = np.hstack(cols)
+            J = _jacobian(p, n, src[ok], d[ok], T, fit_offset)
             H = (J * w[:, None]).T @ J + 1e-9 * np.eye(n_par)
             x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
             T = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]) @ T
@@ -128,17 +166,16 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                 beta += x[7]
             if np.max(np.abs(x)) < STEP_TOL:  # every update below 20 um / 20 urad / 2e-5
                 break
-    # covariance at the solution: robust residual variance x (J^T W J)^-1
+    # covariance at the solution: the M-estimator's sandwich (module docstring)
     c = alpha * src + beta * d
     p = transform_points(T, c)
     dd, j = tree.query(p, distance_upper_bound=dist)
     ok = np.isfinite(dd)
-    r = np.einsum("ij,ij->i", p[ok] - model_base[j[ok]], normals_base[j[ok]])
-    w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2
-    dof = max(float(w.sum()) - n_par, 1.0)
-    var = float((w * r ** 2).sum() / dof)
+    p, n = p[ok], normals_base[j[ok]]
+    r = np.einsum("ij,ij->i", p - model_base[j[ok]], n)
     try:
-        cov = np.linalg.inv(H) * var * SIGMA_INFLATION ** 2
+        cov = tukey_sandwich_covariance(_jacobian(p, n, src[ok], d[ok], T, fit_offset), r,
+                                        dist) * SIGMA_INFLATION ** 2
     except np.linalg.LinAlgError:
         return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf, False,
                         "depth fit: degenerate geometry", np.full((6, 6), np.inf), n_match)
