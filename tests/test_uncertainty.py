@@ -199,3 +199,15 @@ def test_fixed_depth_scale_is_gated_on_its_predicted_error(eye_to_hand_sim):
     strict = calibrate_capture(eye_to_hand_sim.capture,
                                cfg.replace(max_predicted_translation_mm=0.01))
     assert not strict.ok and "predicted error of X too large" in strict.quality["reason"]
+
+
+def test_tukey_sandwich_is_inf_when_the_window_is_far_too_narrow():
+    """Residuals crowded at the window's edge (noise far wider than the window): the
+    precision is unknown, so the covariance is inf (the gate flags), not a small number."""
+    from lrbo_lib.registration.depth import tukey_sandwich_covariance
+
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(500, 6))
+    r = rng.choice([-1.0, 1.0], 500) * rng.uniform(0.6, 0.99, 500)  # all beyond c / sqrt(5)
+    assert np.all(np.isinf(tukey_sandwich_covariance(J, r, 1.0)))
+    assert np.all(np.isfinite(tukey_sandwich_covariance(J, 0.1 * r, 1.0)))

@@ -103,8 +103,9 @@ def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
     take the residuals inside the window for the noise: when the noise is wide for the
     window (a noisier or farther camera), ``A`` shrinks and the covariance grows with the
     information the truncation lost. When ``A`` is not positive definite (most residuals
-    near the edge of the window) ``J^T W J`` stands in for it. Raises LinAlgError when
-    singular.
+    near the edge of the window: the noise is far wider than it) the precision is unknown
+    and every entry is inf, so that the predicted-error gate flags the result. Raises
+    LinAlgError when singular.
     """
     u2 = (np.asarray(r) / c) ** 2
     inside = u2 < 1.0
@@ -112,7 +113,7 @@ def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
     dpsi = np.where(inside, (1.0 - u2) * (1.0 - 5.0 * u2), 0.0)
     A = (J * dpsi[:, None]).T @ J
     if np.linalg.eigvalsh(A).min() <= 0:
-        A = (J * np.where(inside, (1.0 - u2) ** 2, 0.0)[:, None]).T @ J
+        return np.full((J.shape[1], J.shape[1]), np.inf)
     Ai = np.linalg.inv(A)
     return Ai @ ((J * (psi ** 2)[:, None]).T @ J) @ Ai
 
@@ -179,6 +180,10 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     except np.linalg.LinAlgError:
         return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf, False,
                         "depth fit: degenerate geometry", np.full((6, 6), np.inf), n_match)
+    if not np.all(np.isfinite(cov)):
+        return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf, False,
+                        "depth fit: the depth noise is far wider than the correspondence "
+                        "window, its uncertainty is unknown", cov[:6, :6], n_match)
     s = 1.0 / alpha
     s_sigma = float(np.sqrt(cov[6, 6])) / alpha ** 2  # ds = -dalpha / alpha^2
     o = -beta / alpha
