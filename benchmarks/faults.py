@@ -21,8 +21,12 @@ Usage::
     python benchmarks/faults.py --seeds 1 --seed0 2005      # one seed
     python benchmarks/faults.py --seeds 2000,2005 --modes eye-in-hand --jobs 2
     # another simulated cell: a sparser wide-angle camera, 1.5x the depth noise
-    python benchmarks/faults.py --seeds 10 --camera 424x240@87x58 --noise-scale 1.5 \
+    python benchmarks/faults.py --seeds 12 --seed0 3000 --camera 424x240@87x58 --noise-scale 1.5 \
         --out benchmarks/results/faults_cell_b.json
+    # the depth model held (a camera taken for perfect): the depth faults must be flagged
+    python benchmarks/faults.py --seeds 20 --depth-scale fixed --faults depth_scale_1.03,\
+depth_scale_0.97,depth_offset_+15mm,depth_offset_-15mm,depth_offset_+20mm,points_scale_1.03 \
+        --out benchmarks/results/faults_depth_fixed.json
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation.faults import FAULTS, ROT_TOL_DEG, TRANS_TOL_MM, evaluate_case, fault_set
 from lrbo_lib.jsonio import json_safe
 from lrbo_lib.sim.cell import CameraModel, NoiseModel
@@ -46,13 +51,14 @@ ROOT = Path(__file__).resolve().parents[1]
 OUTCOMES = ("refused", "flagged", "corrected", "wrong", "crashed")
 
 
-def run_unit(mode, seed, names, cell=None):
+def run_unit(mode, seed, names, cell=None, config=None):
     """All cases of one (mode, seed): [row, ...] (in a worker process when --jobs > 1).
-    ``cell``: {"noise": NoiseModel, "camera": CameraModel} of another simulated cell."""
+    ``cell``: {"noise": NoiseModel, "camera": CameraModel} of another simulated cell;
+    ``config``: the CalibrationConfig every case is calibrated with (default: defaults)."""
     rows, t0 = [], time.perf_counter()
     for case in fault_set([mode], [seed], names, **(cell or {})):
         t = time.perf_counter()
-        row = evaluate_case(case)
+        row = evaluate_case(case, config)
         row["wall_s"] = time.perf_counter() - t
         if case.name == "clean" and case.capture is not None:
             row["base_distance_m"] = float(np.linalg.norm(case.capture.T_cam_base_gt()[:3, 3]))
@@ -141,8 +147,17 @@ def main(argv=None):
     ap.add_argument("--camera", default="default",
                     help="another simulated cell's camera, WIDTHxHEIGHT@HFOVxVFOV (pixels, "
                          "degrees), e.g. 424x240@87x58; default 640x480@74x50")
+    ap.add_argument("--depth-scale", default="auto",
+                    help="calibrate every case with this depth model held: fixed, or S (a "
+                         "camera taken for perfect, or a stale scale); default auto")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "faults.json"))
     args = ap.parse_args(argv)
+    try:
+        held = args.depth_scale if args.depth_scale in ("auto", "fixed") else \
+            float(args.depth_scale)
+    except ValueError:
+        ap.error(f"--depth-scale must be auto, fixed or a number, got {args.depth_scale!r}")
+    config = CalibrationConfig().replace(depth_scale=held)
     try:
         camera = camera_from_spec(args.camera)
     except ValueError as exc:
@@ -162,13 +177,13 @@ def main(argv=None):
     bar = tqdm(total=len(units), desc="mode x seed", unit="capture set", file=sys.stderr)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
-            futs = [ex.submit(run_unit, m, s, names, cell) for m, s in units]
+            futs = [ex.submit(run_unit, m, s, names, cell, config) for m, s in units]
             for fut in as_completed(futs):
                 rows += fut.result()
                 bar.update()
     else:
         for m, s in units:
-            rows += run_unit(m, s, names, cell)
+            rows += run_unit(m, s, names, cell, config)
             bar.update()
     bar.close()
     wall = time.perf_counter() - t0
@@ -177,12 +192,15 @@ def main(argv=None):
     print_table(summary)
     if args.noise_scale != 1.0 or args.camera != "default":
         print(f"(another SIMULATED cell: camera {args.camera}, depth noise x{args.noise_scale:g})")
+    if held != "auto":
+        print(f"(every case calibrated with --depth-scale {held}: the depth model held)")
     print(f"\n{len(rows)} cases in {wall:.0f} s wall ({args.jobs} job(s)); median calibration "
           f"{np.median([r['timing_s']['total'] for r in rows if (r['timing_s'] or {}).get('total')]):.2f} s")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     doc = {"simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),
            "cell": {"noise_scale": args.noise_scale, "camera": args.camera},
+           "depth_scale": held,
            "wall_s": wall, "tolerance": {"rotation_deg": ROT_TOL_DEG, "translation_mm":
                                          TRANS_TOL_MM},
            "summary": [{"fault": f, "mode": m, **s} for (f, m), s in summary.items()],

@@ -44,7 +44,7 @@ from .registration import (
 )
 from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
-from .uncertainty import combined_uncertainty, point_to_plane_covariance, single_shot_uncertainty
+from .uncertainty import combined_uncertainty, single_shot_uncertainty
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
            "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
@@ -148,7 +148,7 @@ class _Fit:
     icp_reason: str = ""
     depth: dict = field(default_factory=dict)  # the depth model's entries of the quality report
     depth_model: tuple = (1.0, 0.0)  # (scale, offset m) applied to the cloud
-    pose_covariance: np.ndarray | None = None  # (6, 6) of the final fit (depth fit), if any
+    pose_covariance: np.ndarray | None = None  # (6, 6) of the depth fit (every depth mode)
     #: (6, 6) of the scale-only refit when the offset was dropped (reported, not gated on)
     pose_covariance_selected: np.ndarray | None = None
 
@@ -310,9 +310,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     T = fit.T_cam_base
     free = free_space_check(raw, Am @ T[:3, :3].T + T[:3, 3], An @ T[:3, :3].T,
                             max_points=g.free_space_max_points)
-    cov = fit.pose_covariance if fit.pose_covariance is not None else \
-        point_to_plane_covariance(fit.fine, ref.model, ref.normals, fit.T_cam_base)
-    pred = predicted_error(cov, X, capture.mode, capture.T_base_flange())  # depth model known
+    cov = fit.pose_covariance  # the depth fit's: it runs in every depth_scale mode
+    pred = predicted_error(cov, X, capture.mode, capture.T_base_flange())
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
@@ -328,8 +327,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                gates.gate_camera_pose(capture.mode, X, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
-        fit.pose_covariance, X, capture.mode, capture.T_base_flange(), points_cam=fit.fine,
-        model_base=ref.model, normals_base=ref.normals, T_cam_base=fit.T_cam_base)
+        cov, X, capture.mode, capture.T_base_flange())
     if fit.pose_covariance_selected is not None:
         sel = predicted_error(fit.pose_covariance_selected, X, capture.mode,
                               capture.T_base_flange())

@@ -91,6 +91,10 @@ class RegistrationConfig:
     #: windows the fit saw only the core of the 4-6 mm noise of a base 1.0-1.15 m away
     depth_window_range_m: float = 0.8
     depth_window_max_grow: float = 2.5
+    #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
+    #: further model that is significant (as auto would apply it) and moves the base's depth
+    #: by more than this (mm), or is implausible
+    depth_check_mm: float = 2.0
     #: the correction applies when s differs from 1 (o from 0) by more than 2 x max(its
     #: 1-sigma, this floor); beyond max_depth_* the model is implausible and flagged
     depth_scale_floor: float = 0.001

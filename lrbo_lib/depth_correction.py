@@ -1,10 +1,18 @@
 """The depth-model step of a single-shot calibration (``depth_scale`` auto / fixed / given).
 
-With ``fit_depth_offset`` the scale and offset are fitted together first; the offset is
-kept only when it is significant (:func:`lrbo_lib.quality.offset_is_significant`),
-otherwise the scale is refitted alone, which is 2-4x better conditioned at one range
-(scale and offset trade off there). The pose covariance reported for the predicted-error
-gate stays the two-parameter fit's (the conservative one, on which the gate was chosen).
+The camera's depth model ``z' = s z + o`` is fitted with the pose against the base and the
+mounting surface in every mode. With ``fit_depth_offset`` the scale and offset are fitted
+together first; the offset is kept only when it is significant
+(:func:`lrbo_lib.quality.offset_is_significant`), otherwise the scale is refitted alone,
+which is 2-4x better conditioned at one range (scale and offset trade off there). The pose
+covariance reported for the predicted-error gate stays the two-parameter fit's (the
+conservative one, on which the gate was chosen).
+
+* ``auto``: the cloud is corrected when the fitted model differs from 1 (0 mm) by more than
+  its uncertainty (:func:`lrbo_lib.quality.depth_model_verdict`).
+* ``fixed`` or a given model: the cloud is not corrected, but the fit checks the model held:
+  a stale or another camera's ``--depth-scale`` (or a camera taken for perfect that is not)
+  leaves a further scale or offset that the base geometry sees, and the result is flagged.
 """
 
 from __future__ import annotations
@@ -16,20 +24,39 @@ from .registration import apply_depth_model, refine_icp_depth
 
 __all__ = ["correct_depth"]
 
+_WITHIN = ("within its uncertainty of 1", "within its uncertainty of 1 / 0 mm")
+
 
 def correct_depth(fit, table, ref, cfg):
-    """``depth_scale="auto"``: fit the depth scale (and offset) with the pose on the ROI and
-    the mounting surface; correct when the estimate differs from 1 (0 mm) by more than its
-    1-sigma. The quality report says what was estimated and whether it was applied."""
+    """Fit the depth model with the pose on the ROI and the mounting surface; with
+    ``depth_scale="auto"`` correct the cloud when the estimate differs from 1 (0 mm) by
+    more than its 1-sigma, otherwise check the model held. The quality report says what was
+    estimated and whether it was applied."""
     rc = cfg.registration
-    if rc.depth_scale == "fixed":
-        fit.depth = {"depth_correction": "none (depth_scale fixed)"}
+    dfit, range_m, scale_only = _fit_model(fit, table, ref, rc)
+    if rc.depth_scale != "auto":
+        return _check_held_model(fit, dfit, range_m, scale_only, rc)
+    if not dfit.ok:
+        fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
         return fit
-    if rc.depth_scale != "auto":  # applied to the cloud before detection
-        fit.depth_model = (float(rc.depth_scale), rc.depth_offset_m)
-        fit.depth = {"depth_correction": f"given: scale {float(rc.depth_scale):g}, offset "
-                                         f"{1000 * rc.depth_offset_m:g} mm"}
+    verdict, reason = gates.depth_model_verdict(
+        dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
+        scale_only=scale_only)
+    if verdict != "apply":
+        fit.depth["depth_correction"] = f"not applied ({verdict})"
+        fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
         return fit
+    fit.depth["depth_correction"] = (f"applied: scale {dfit.scale:.4f}, offset "
+                                     f"{1000 * dfit.offset_m:.1f} mm")
+    fit.T_cam_base = dfit.T_cam_base
+    fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
+    fit.depth_model = (dfit.scale, dfit.offset_m)
+    return fit
+
+
+def _fit_model(fit, table, ref, rc):
+    """The depth fit of ``fit.fine`` (and the mounting surface): sets ``fit.depth`` and the
+    covariances; returns (the selected DepthFit, range m, scale only)."""
     M, N, tree = ref.with_plane() if len(table) else (ref.model, ref.normals, ref.tree)
     P = np.vstack([fit.fine, table])
     range_m = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
@@ -40,10 +67,9 @@ def correct_depth(fit, table, ref, cfg):
                             schedule=schedule, max_points=rc.depth_max_points)
     fit.pose_covariance = dfit.pose_covariance  # the two-parameter fit's: the conservative one
     fit.depth = _depth_report(dfit)
-    if not dfit.ok:
-        fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
-        return fit
     scale_only = not rc.fit_depth_offset
+    if not dfit.ok:
+        return dfit, range_m, scale_only
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc)[0] == "implausible"
@@ -59,18 +85,46 @@ def correct_depth(fit, table, ref, cfg):
             fit.pose_covariance_selected = sfit.pose_covariance
     fit.depth.setdefault("depth_model_fitted", "scale only" if scale_only else
                          "scale and offset")
+    return dfit, range_m, scale_only
+
+
+def _check_held_model(fit, dfit, range_m, scale_only, rc):
+    """``depth_scale`` fixed or given: the pose stays the held model's; the fit (on the
+    cloud with that model applied) must find nothing further. The report gives the camera's
+    whole model (the held one composed with the fit's) so that it can be reused."""
+    s0, o0 = (1.0, 0.0) if rc.depth_scale == "fixed" else (float(rc.depth_scale),
+                                                           rc.depth_offset_m)
+    fit.depth_model = (s0, o0)
+    held = ("none (depth_scale fixed)" if rc.depth_scale == "fixed" else
+            f"given: scale {s0:g}, offset {1000 * o0:g} mm")
+    if not dfit.ok:
+        fit.depth = {"depth_correction": held,
+                     "depth_check": f"not run ({dfit.reason})"}
+        return fit
+    # measured z' = s0 (s z + o) + o0 for the fit's s, o on the cloud corrected by (s0, o0)
+    fit.depth.update(depth_scale=round(s0 * dfit.scale, 5),
+                     depth_scale_sigma=round(s0 * dfit.scale_sigma, 5),
+                     depth_offset_mm=round(1000 * (s0 * dfit.offset_m + o0), 2),
+                     depth_offset_sigma_mm=round(1000 * s0 * dfit.offset_sigma_m, 2),
+                     depth_correction=held)
     verdict, reason = gates.depth_model_verdict(
         dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
         scale_only=scale_only)
-    if verdict != "apply":
-        fit.depth["depth_correction"] = f"not applied ({verdict})"
-        fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
+    # what the further model changes where it matters, at the base's range
+    change_mm = 1000 * abs((dfit.scale - 1.0) * range_m + dfit.offset_m)
+    further = (f"a further scale {dfit.scale:.4f}, offset {1000 * dfit.offset_m:.1f} mm, "
+               f"{change_mm:.1f} mm of depth at the base")
+    if verdict in _WITHIN or (verdict != "implausible" and change_mm <= rc.depth_check_mm):
+        fit.depth["depth_check"] = f"consistent ({further}: {verdict})"
         return fit
-    fit.depth["depth_correction"] = (f"applied: scale {dfit.scale:.4f}, offset "
-                                     f"{1000 * dfit.offset_m:.1f} mm")
-    fit.T_cam_base = dfit.T_cam_base
-    fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
-    fit.depth_model = (dfit.scale, dfit.offset_m)
+    verdict = "significant" if verdict == "apply" else verdict
+    fit.depth["depth_check"] = f"disagrees ({further}: {verdict})"
+    what = ("the depth model held fixed (a perfect camera)" if rc.depth_scale == "fixed" else
+            f"the given depth model (scale {s0:g}, offset {1000 * o0:g} mm)")
+    msg = (f"{what} disagrees with the base geometry: {further} fits the cloud ({verdict}); "
+           "the camera's depth model is not the one held (stale, or another camera's): run "
+           "with --depth-scale auto")
+    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, msg, reason) if r)
     return fit
 
 

@@ -34,9 +34,30 @@ def test_depth_model_is_recovered_and_corrected(mode, seed, scale, offset_m):
 def test_known_depth_model_is_applied_and_reported():
     cap = _sim("eye-to-hand", 1002, depth_scale=1.03)
     r = calibrate_capture(cap, CalibrationConfig().replace(depth_scale=1.03))
-    assert r.error["translation_mm"] < 1.5
+    assert r.ok and r.error["translation_mm"] < 1.5
     assert r.extra["depth_model"] == {"scale": 1.03, "offset_m": 0.0, "estimated": False}
     assert r.quality["depth_correction"].startswith("given")
+    assert r.quality["depth_check"].startswith("consistent")
+    assert abs(r.quality["depth_scale"] - 1.03) < 0.002  # the camera's whole model
+
+
+@pytest.mark.parametrize("mode,seed", [("eye-to-hand", 1002), ("eye-in-hand", 1004)])
+@pytest.mark.parametrize("scale,offset_m,held", [(1.03, 0.0, "fixed"), (1.03, 0.0, 1.0),
+                                                 (1.03, 0.0, 1.02), (1.0, 0.015, "fixed")])
+def test_a_stale_or_wrong_held_depth_model_is_flagged(mode, seed, scale, offset_m, held):
+    """``--depth-scale fixed`` on a camera that is not perfect, or a stale / another camera's
+    VALUE: the pose is the held model's and badly off (simulated: 5.9-19 mm, all reported ok
+    before the check). The depth fit still runs on the cloud as held and finds a further
+    scale or offset: flagged, and the camera's whole model is reported for reuse."""
+    cap = _sim(mode, seed, depth_scale=scale, depth_offset_m=offset_m)
+    r = calibrate_capture(cap, CalibrationConfig().replace(depth_scale=held))
+    q = r.quality
+    assert r.error["translation_mm"] > 4.0  # the mistake is real
+    assert not r.ok and "disagrees with the base geometry" in q["reason"]
+    assert "--depth-scale auto" in q["reason"] and q["depth_check"].startswith("disagrees")
+    assert abs(q["depth_scale"] - scale) < 0.002
+    assert abs(q["depth_offset_mm"] - 1000 * offset_m) < 3.0
+    assert r.extra["depth_model"]["estimated"] is False
 
 
 def test_apply_depth_model_round_trip():

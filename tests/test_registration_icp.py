@@ -98,3 +98,34 @@ def test_support_plane_points_and_model():
     rr = np.hypot(pts[:, 0], pts[:, 1])
     assert np.all(pts[:, 2] == 0) and np.all(nrm == [0, 0, 1])
     assert rr.min() >= 0.08 - 1e-9 and rr.max() <= 0.37 + 1e-9
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-13, 1e-7, 1e-3, 0.5, 3.0])
+def test_se3_left_update_matches_the_rotation_vector(angle):
+    """The ICP's closed-form update equals scipy's rotation vector, down to tiny angles."""
+    from lrbo_lib.registration.icp import se3_left_update
+
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    x = np.r_[angle * axis, 0.01, -0.02, 0.03, 99.0]  # entries after the sixth are ignored
+    T = se3_left_update(x)
+    assert np.allclose(T[:3, :3], Rotation.from_rotvec(x[:3]).as_matrix(), atol=1e-14)
+    assert np.allclose(T[:3, 3], [0.01, -0.02, 0.03]) and np.allclose(T[3], [0, 0, 0, 1])
+
+
+def test_point_plane_jacobian_matches_finite_differences():
+    from lrbo_lib.registration.icp import point_plane_jacobian, se3_left_update
+
+    rng = np.random.default_rng(3)
+    p, q = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
+    n = rng.normal(size=(20, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    J = point_plane_jacobian(p, n, extra=2)
+    assert J.shape == (20, 8)
+    h = 1e-7
+    for k in range(6):
+        x = np.zeros(6)
+        x[k] = h
+        T = se3_left_update(x)
+        r1 = np.einsum("ij,ij->i", p @ T[:3, :3].T + T[:3, 3] - q, n)
+        r0 = np.einsum("ij,ij->i", p - q, n)
+        assert np.allclose((r1 - r0) / h, J[:, k], atol=1e-5)

@@ -75,3 +75,29 @@ def test_no_scan_near_any_hypothesis_is_a_failure(reference_model, render_refere
     far = P + [3.0, 0.0, 0.0]
     res = register_yaw_search([(far, T[:3, 3], T[:3, 2])], model, normals)
     assert not res.ok and "no hypothesis explains any scan point" in res.reason
+
+
+def test_batched_yaw_scores_equal_one_call_per_pose(reference_model, render_reference):
+    """The yaw search scores every yaw of a candidate in one batch: the same numbers as
+    :func:`coverage_score` called once per pose, including poses that face no model point."""
+    from lrbo_lib.pointcloud import axis_frame, voxel_down
+    from lrbo_lib.registration import coverage_score, prepare_yaw_model
+    from lrbo_lib.registration.yaw_search import _coverage_scores
+    from lrbo_lib.transforms import make_transform, rotation_z
+
+    _, model, normals = reference_model
+    P, T = render_reference(40.0, 30.0, seed=0)
+    ym = prepare_yaw_model(model, normals)
+    coarse, _ = voxel_down(P, 0.02)
+    poses = [(axis_frame(T[:3, 2]) @ rotation_z(np.radians(y))[:3, :3], T[:3, 3])
+             for y in range(0, 360, 12)]
+    poses.append((np.eye(3), np.array([0.0, 0.0, -5.0])))  # the camera inside / behind
+    got = _coverage_scores(coarse, poses, ym.coarse, ym.coarse_normals, ym.coarse_tree, 0.015)
+    from scipy.spatial import cKDTree
+
+    tree_s = cKDTree(coarse)
+    want = [coverage_score((coarse - c) @ R, ym.coarse, ym.coarse_normals, -(c @ R),
+                           ym.coarse_tree, 0.015, tree_s, make_transform(R, c))[0]
+            for R, c in poses]
+    assert np.allclose(got, want, rtol=0, atol=1e-12)
+    assert max(want) > 0.3  # the true yaw's neighbourhood scores

@@ -119,8 +119,9 @@ def test_calibration_reports_its_covariance_in_quality_and_json(eye_to_hand_sim)
 
 
 def test_fixed_depth_scale_still_reports_a_covariance(eye_to_hand_sim):
-    """Without the depth fit (depth_scale fixed) the covariance comes from the final
-    point-to-plane fit instead of being missing."""
+    """With depth_scale fixed the depth fit still runs (it checks the held model), and the
+    covariance is its own, as with auto; the point-to-plane one is the API's fallback when
+    no fit covariance is given."""
     from lrbo_lib.calibration import calibrate_capture
     from lrbo_lib.config import CalibrationConfig
 
@@ -128,8 +129,19 @@ def test_fixed_depth_scale_still_reports_a_covariance(eye_to_hand_sim):
                             CalibrationConfig().replace(depth_scale="fixed"))
     u = res.quality["uncertainty"]
     C = np.array(u["covariance"], dtype=float)
-    assert "point-to-plane" in u["method"] and np.all(np.isfinite(C))
+    assert "depth fit" in u["method"] and np.all(np.isfinite(C))
     assert 0.005 < max(u["sigma_translation_mm"]) < 5.0
+    assert res.quality["depth_check"].startswith("consistent")
+
+
+def test_without_a_fit_covariance_the_point_to_plane_one_is_used(reference_model,
+                                                                 render_reference):
+    _, model, normals = reference_model
+    P, T = render_reference(30.0, 40.0, seed=0)
+    u = U.single_shot_uncertainty(None, np.linalg.inv(T), "eye-to-hand", points_cam=P,
+                                  model_base=model, normals_base=normals, T_cam_base=T)
+    assert "point-to-plane" in u["method"] and u["inflation"] == 1.0
+    assert 0.001 < max(u["sigma_translation_mm"]) < 5.0
 
 
 def test_reported_one_sigma_is_honest_over_seeded_runs():

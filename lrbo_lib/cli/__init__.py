@@ -333,9 +333,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "cuda/auto need torch)")
     c.add_argument("--depth-scale", default=None, metavar="auto|fixed|S[,OFFSET_MM]|result.json",
                    help="the camera's depth model z' = S z + offset (default auto: estimated "
-                        "against the base and corrected when significant; fixed: none; a "
-                        "number, or a trusted earlier result.json's estimate from the SAME camera, is "
-                        "applied as known)")
+                        "against the base and corrected when significant; fixed: a perfect "
+                        "camera; a number, or a trusted earlier result.json's estimate from the "
+                        "SAME camera, is applied as known; fixed and known models are still "
+                        "checked against the base, and flagged when it disagrees)")
     c.set_defaults(func=cmd_calibrate)
 
     d = sub.add_parser("demo", help="simulate and calibrate both modes (SIMULATED)")

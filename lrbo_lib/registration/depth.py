@@ -28,10 +28,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from ..pointcloud import stride_subsample
-from ..transforms import invert_transform, make_transform, transform_points
+from ..transforms import invert_transform, transform_points
+from .icp import gauss_newton_step, point_plane_jacobian, se3_left_update
 
 __all__ = ["DepthFit", "refine_icp_depth", "apply_depth_model", "SIGMA_INFLATION",
            "tukey_sandwich_covariance"]
@@ -87,10 +87,11 @@ def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> 
 def _jacobian(p, n, src, d, T, fit_offset) -> np.ndarray:
     """(N, P) derivatives of the point-to-plane residuals: rotation, translation (left
     update of T_base_cam), alpha = 1 / scale, and beta if fitted (module docstring)."""
-    cols = [np.cross(p, n), n, np.einsum("ij,ij->i", src @ T[:3, :3].T, n)[:, None]]
+    J = point_plane_jacobian(p, n, 2 if fit_offset else 1)
+    J[:, 6] = np.einsum("ij,ij->i", src @ T[:3, :3].T, n)
     if fit_offset:
-        cols.append(np.einsum("ij,ij->i", d @ T[:3, :3].T, n)[:, None])
-    return np.hstack(cols)
+        J[:, 7] = np.einsum("ij,ij->i", d @ T[:3, :3].T, n)
+    return J
 
 
 def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
@@ -142,7 +143,6 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     T = invert_transform(T_cam_base_init)  # T_base_cam
     alpha, beta = 1.0 / float(scale_init), 0.0
     n_par = 8 if fit_offset else 7
-    H = np.eye(n_par)
     n_match, dist = 0, schedule[-1][0]
     for dist, iters in schedule:
         for _ in range(iters):
@@ -159,9 +159,8 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             r = np.einsum("ij,ij->i", p - q, n)
             w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
             J = _jacobian(p, n, src[ok], d[ok], T, fit_offset)
-            H = (J * w[:, None]).T @ J + 1e-9 * np.eye(n_par)
-            x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
-            T = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:6]) @ T
+            x = gauss_newton_step(J, r, w)
+            T = se3_left_update(x) @ T
             alpha += x[6]
             if fit_offset:
                 beta += x[7]

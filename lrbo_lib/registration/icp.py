@@ -11,13 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from ..pointcloud import stride_subsample
-from ..transforms import invert_transform, make_transform, transform_points
+from ..transforms import invert_transform, transform_points
 
 __all__ = ["IcpResult", "refine_icp", "support_plane_points", "support_plane_model",
-           "MIN_ICP_MATCHES"]
+           "point_plane_jacobian", "gauss_newton_step", "se3_left_update", "MIN_ICP_MATCHES"]
 
 #: fewer correspondences than this in an ICP iteration (6 unknowns) is a failure
 MIN_ICP_MATCHES = 6
@@ -67,17 +66,50 @@ def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
                                  f"ICP: only {n_match} scan points within {1000 * dist:.0f} mm "
                                  f"of the model (< {MIN_ICP_MATCHES})", n_match, its)
             its += 1
-            p, q, n = p[ok], model_base[j[ok]], normals_base[j[ok]]
-            r = np.einsum("ij,ij->i", p - q, n)
+            jj = j[ok]
+            p, n = p[ok], normals_base[jj]
+            r = np.einsum("ij,ij->i", p - model_base[jj], n)
             w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
-            J = np.hstack([np.cross(p, n), n])
-            H = (J * w[:, None]).T @ J + 1e-9 * np.eye(6)
-            x = -np.linalg.solve(H, (J * w[:, None]).T @ r)
-            dT = make_transform(Rotation.from_rotvec(x[:3]).as_matrix(), x[3:])
-            T = dT @ T
-            if np.linalg.norm(x) < step_tol:
+            x = gauss_newton_step(point_plane_jacobian(p, n), r, w)
+            T = se3_left_update(x) @ T
+            if np.sqrt(x @ x) < step_tol:
                 break
     return IcpResult(invert_transform(T), True, "", n_match, its)
+
+
+def point_plane_jacobian(p, n, extra: int = 0) -> np.ndarray:
+    """(N, 6 + extra) derivatives of point-to-plane residuals ``n . (p - q)`` with respect
+    to a left update [rotation vector, translation] of the pose that maps to ``p``:
+    [p x n, n]; ``extra`` trailing columns are left for the caller to fill."""
+    J = np.empty((len(p), 6 + extra))
+    J[:, 0] = p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]
+    J[:, 1] = p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]
+    J[:, 2] = p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]
+    J[:, 3:6] = n
+    return J
+
+
+def gauss_newton_step(J, r, w, damping: float = 1e-9) -> np.ndarray:
+    """The weighted Gauss-Newton update ``-(J^T W J + damping I)^-1 J^T W r``."""
+    Jw = J * w[:, None]
+    H = Jw.T @ J
+    H.flat[:: H.shape[0] + 1] += damping
+    return -np.linalg.solve(H, Jw.T @ r)
+
+
+def se3_left_update(x) -> np.ndarray:
+    """(4, 4) transform of an update ``x`` = [rotation vector (rad), translation (m), ...]
+    (entries after the sixth are ignored): Rodrigues' formula, no scipy object."""
+    w = np.asarray(x[:3], dtype=np.float64)
+    T = np.eye(4)
+    theta = float(np.sqrt(w @ w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-12:
+        T[:3, :3] += K
+    else:
+        T[:3, :3] += np.sin(theta) / theta * K + (1.0 - np.cos(theta)) / theta ** 2 * (K @ K)
+    T[:3, 3] = x[3:6]
+    return T
 
 
 def support_plane_points(points_cam, planes_cam, T_cam_base, *, radius_m=(0.10, 0.35),

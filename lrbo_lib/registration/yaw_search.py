@@ -50,6 +50,30 @@ def prepare_yaw_model(model_base, normals_base, coarse_voxel_m: float = 0.02,
     return YawModel(mc, nc, mf, nf, cKDTree(mc), cKDTree(mf))
 
 
+def _coverage_scores(coarse_cam, poses, mc, nc, tree_c, tol):
+    """fitness x coverage (:func:`coverage_score`) of every pose (R, centre) of the base in
+    the camera frame, with one KD-tree query per direction for all of them (the same
+    numbers as one call per pose, without its per-call overhead)."""
+    if not len(coarse_cam):
+        return np.zeros(len(poses))
+    srcs, models, facing_n = [], [], []
+    for R, centre in poses:
+        srcs.append((coarse_cam - centre) @ R)  # the scan in the base frame
+        facing = np.einsum("ij,ij->i", nc, -(centre @ R) - mc) > 0  # camera at -R^T c
+        models.append(transform_points(make_transform(R, centre), mc[facing]))
+        facing_n.append(int(facing.sum()))
+    d1, _ = tree_c.query(np.vstack(srcs), distance_upper_bound=tol)
+    fit = np.isfinite(d1).reshape(len(poses), len(coarse_cam)).mean(axis=1)
+    n_facing = np.array(facing_n)
+    hit = np.zeros(len(poses))
+    if n_facing.sum():
+        d2, _ = cKDTree(coarse_cam).query(np.vstack(models), distance_upper_bound=tol)
+        counts = np.bincount(np.repeat(np.arange(len(poses)), n_facing),
+                             weights=np.isfinite(d2), minlength=len(poses))
+        np.divide(counts, n_facing, out=hit, where=n_facing > 0)
+    return fit * hit
+
+
 def register_yaw_search(candidates, model_base, normals_base, *,
                         yaw_step_deg: float = 12.0, n_refine: int = 4,
                         coarse_voxel_m: float = 0.02, icp_voxel_m: float = 0.005,
@@ -87,13 +111,9 @@ def register_yaw_search(candidates, model_base, normals_base, *,
 
     for k, cand in enumerate(candidates):
         coarse, _ = voxel_down(np.asarray(cand[0], dtype=np.float64), coarse_voxel_m)
-        tree_s = cKDTree(coarse)
-        for yaw in yaws:
-            R, centre = pose(k, yaw)
-            src = (coarse - centre) @ R  # into the base frame
-            sc = coverage_score(src, mc, nc, -(centre @ R), tree_c, 0.015, tree_s,
-                                 make_transform(R, centre))[0]
-            pool.append((sc, k, yaw))
+        poses = [pose(k, yaw) for yaw in yaws]
+        scores = _coverage_scores(coarse, poses, mc, nc, tree_c, 0.015)
+        pool.extend((sc, k, yaw) for sc, yaw in zip(scores, yaws))
     pool.sort(key=lambda p: -p[0])
     picked = []
     for sc, k, yaw in pool:  # non-maximum suppression over yaw, per candidate
