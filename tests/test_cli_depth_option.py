@@ -55,3 +55,28 @@ def test_results_without_a_usable_depth_model(tmp_path, doc, words):
 def test_bad_depth_scale_text(text):
     with pytest.raises(ValueError, match="depth-scale"):
         config_from_args(_args(text))
+
+
+def test_calibrate_with_a_wrong_held_depth_model_exits_untrusted(tmp_path, capsys):
+    """End to end: a SIMULATED capture of a camera whose depths read 3% long, calibrated
+    with ``--depth-scale fixed`` (a perfect camera assumed): exit 3 (untrusted), and the
+    output says that the held model disagrees with the base; with auto it is corrected."""
+    from dataclasses import replace
+
+    from lrbo_lib.capture import save_capture
+    from lrbo_lib.cli import main
+    from lrbo_lib.sim import NoiseModel
+    from lrbo_lib.sim.cell import simulate_capture
+
+    cap = simulate_capture("ur5e", "eye-in-hand", 1004,
+                           noise=replace(NoiseModel(), depth_scale=1.03)).capture
+    folder = save_capture(cap, tmp_path / "capture")
+    rc = main(["calibrate", str(folder), "--depth-scale", "fixed", "--out",
+               str(tmp_path / "fixed.json")])
+    out = capsys.readouterr().out
+    assert rc == 3 and "disagrees with the base geometry" in out
+    assert "depth model held, checked against the base: disagrees" in out
+    doc = json.loads((tmp_path / "fixed.json").read_text())
+    assert doc["quality"]["ok"] is False and doc["depth_model"]["scale"] == 1.0
+    assert abs(doc["quality"]["depth_scale"] - 1.03) < 0.002  # the camera's, for reuse
+    assert main(["calibrate", str(folder), "--out", str(tmp_path / "auto.json")]) == 0

@@ -167,6 +167,8 @@ def _print_summary(captures, result, method) -> None:
               f"{q.get('depth_correction', '')}")
     elif q.get("depth_correction"):
         print(f"  depth model: {q['depth_correction']}")
+    if q.get("depth_check"):
+        print(f"  depth model held, checked against the base: {q['depth_check']}")
     for pc in result.extra.get("per_capture", []):
         err = pc.get("error") or {}
         e = (f", error {_fmt(err.get('rotation_deg'))} deg / "
