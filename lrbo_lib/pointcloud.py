@@ -39,12 +39,20 @@ def voxel_down(points, voxel_m: float):
     P = np.asarray(points, dtype=np.float64)
     if len(P) == 0:
         return P.copy(), np.zeros(0, dtype=np.int64)
-    ijk = np.floor(P / voxel_m).astype(np.int64)
-    ijk -= ijk.min(0)
-    dims = ijk.max(0) + 1
-    keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    _, idx = np.unique(keys, return_index=True)
+    ijk = np.floor(P / voxel_m)
+    if np.abs(ijk).max() < _KEY_HALF:  # 21 bits per axis: one key without min / max passes
+        ijk = ijk.astype(np.int64) + _KEY_HALF
+        keys = (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+    else:  # the same (i, j, k) order with keys from the extent
+        ijk = ijk.astype(np.int64)
+        ijk -= ijk.min(0)
+        dims = ijk.max(0) + 1
+        keys = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    _, idx = np.unique(keys, return_index=True)  # first point of each voxel, (i, j, k) order
     return P[idx], idx
+
+
+_KEY_HALF = 1 << 20  # voxel indices within +-2^20 of 0 pack into 63 bits
 
 
 def stride_subsample(n: int, max_points: int) -> np.ndarray:

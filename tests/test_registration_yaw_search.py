@@ -101,3 +101,19 @@ def test_batched_yaw_scores_equal_one_call_per_pose(reference_model, render_refe
             for R, c in poses]
     assert np.allclose(got, want, rtol=0, atol=1e-12)
     assert max(want) > 0.3  # the true yaw's neighbourhood scores
+
+
+@pytest.mark.parametrize("offset_m", [0.0, -3.7, 5e4])  # the last: beyond the packed keys
+def test_voxel_down_keeps_the_first_point_of_each_voxel_in_ijk_order(offset_m):
+    """lrbo_lib.pointcloud.voxel_down, against a plain lexicographic reference."""
+    from lrbo_lib.pointcloud import voxel_down
+
+    rng = np.random.default_rng(5)
+    P = rng.uniform(-0.4, 0.4, size=(5000, 3)) + offset_m
+    pts, idx = voxel_down(P, 0.02)
+    ijk = np.floor(P / 0.02).astype(np.int64)
+    order = np.lexsort((np.arange(len(P)), ijk[:, 2], ijk[:, 1], ijk[:, 0]))
+    s = ijk[order]
+    first = order[np.r_[True, np.any(s[1:] != s[:-1], axis=1)]]
+    assert np.array_equal(idx, first) and np.array_equal(pts, P[first])
+    assert len(voxel_down(np.zeros((0, 3)), 0.02)[1]) == 0

@@ -236,11 +236,15 @@ def detect_rois(points_cam, candidates, roi_radius_m, roi_height_m, min_height_m
     P = np.asarray(points_cam, dtype=np.float64)
     out = []
     for c in candidates:
-        rel = P - c.centre_cam
-        h = rel @ c.normal_cam
-        radial = np.linalg.norm(rel - h[:, None] * c.normal_cam, axis=1)
-        out.append(np.nonzero((h > min_height_m) & (h < roi_height_m) &
-                              (radial < roi_radius_m))[0])
+        centre, normal = np.asarray(c.centre_cam, float), np.asarray(c.normal_cam, float)
+        # a cheap pass over the whole cloud (1 mm of slack for rounding), then the exact
+        # test on the few points left: most of a cloud is the table, below min_height_m
+        h0 = P @ normal - centre @ normal
+        near = np.flatnonzero((h0 > min_height_m - 1e-3) & (h0 < roi_height_m + 1e-3))
+        rel = P[near] - centre
+        h = rel @ normal
+        radial = np.linalg.norm(rel - h[:, None] * normal, axis=1)
+        out.append(near[(h > min_height_m) & (h < roi_height_m) & (radial < roi_radius_m)])
     return out
 
 

@@ -130,11 +130,11 @@ def support_plane_points(points_cam, planes_cam, T_cam_base, *, radius_m=(0.10, 
         n, d = np.asarray(pl[:3], dtype=np.float64), float(pl[3])
         if abs(n @ z_axis) < np.cos(np.radians(max_tilt_deg)) or abs(n @ origin + d) > max_offset_m:
             continue
-        rel = P - origin
+        on = np.flatnonzero(np.abs(P @ n + d) < tol_m)  # on the plane, then in the annulus
+        rel = P[on] - origin
         h = rel @ z_axis
         r = np.linalg.norm(rel - h[:, None] * z_axis, axis=1)
-        idx = np.flatnonzero((np.abs(P @ n + d) < tol_m) & (r > radius_m[0]) & (r < radius_m[1]))
-        return idx, np.concatenate([n, [d]])
+        return on[(r > radius_m[0]) & (r < radius_m[1])], np.concatenate([n, [d]])
     return np.zeros(0, dtype=np.int64), None
 
 

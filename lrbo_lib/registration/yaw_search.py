@@ -104,9 +104,11 @@ def register_yaw_search(candidates, model_base, normals_base, *,
         model_base, normals_base, coarse_voxel_m, icp_voxel_m)
     yaws = np.radians(np.arange(0.0, 360.0, yaw_step_deg))
     pool = []  # (score, candidate index, yaw)
+    frames = [axis_frame(c[2]) for c in candidates]  # the plane frame of each candidate
+
     def pose(k, yaw):
         P, centre, normal, *off = candidates[k]
-        R = axis_frame(normal) @ rotation_z(yaw)[:3, :3]
+        R = frames[k] @ rotation_z(yaw)[:3, :3]
         return R, (np.asarray(centre) - R @ off[0]) if off else np.asarray(centre)
 
     for k, cand in enumerate(candidates):
