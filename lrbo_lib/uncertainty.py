@@ -214,10 +214,9 @@ def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
                             T_cam_base=None) -> dict:
     """The ``quality["uncertainty"]`` entry of one capture's calibration.
 
-    ``fit_covariance``: the final depth fit's (6, 6) pose covariance, or None when that fit
-    did not run (``depth_scale`` fixed or given); then it is computed from the final fit's
-    points (``points_cam`` at ``T_cam_base`` on the model) by
-    :func:`point_to_plane_covariance`."""
+    ``fit_covariance``: the final depth fit's (6, 6) pose covariance (calibration passes it
+    in every ``depth_scale`` mode), or None; then it is computed from the final fit's points
+    (``points_cam`` at ``T_cam_base`` on the model) by :func:`point_to_plane_covariance`."""
     src, f = "information matrix (depth fit)", COVARIANCE_INFLATION.get(mode, 1.0)
     if fit_covariance is None:
         fit_covariance = point_to_plane_covariance(points_cam, model_base, normals_base,

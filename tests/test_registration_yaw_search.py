@@ -83,7 +83,7 @@ def test_batched_yaw_scores_equal_one_call_per_pose(reference_model, render_refe
     from lrbo_lib.pointcloud import axis_frame, voxel_down
     from lrbo_lib.registration import coverage_score, prepare_yaw_model
     from lrbo_lib.registration.yaw_search import _coverage_scores
-    from lrbo_lib.transforms import make_transform, rotation_z
+    from lrbo_lib.transforms import rotation_z
 
     _, model, normals = reference_model
     P, T = render_reference(40.0, 30.0, seed=0)
@@ -93,12 +93,8 @@ def test_batched_yaw_scores_equal_one_call_per_pose(reference_model, render_refe
              for y in range(0, 360, 12)]
     poses.append((np.eye(3), np.array([0.0, 0.0, -5.0])))  # the camera inside / behind
     got = _coverage_scores(coarse, poses, ym.coarse, ym.coarse_normals, ym.coarse_tree, 0.015)
-    from scipy.spatial import cKDTree
-
-    tree_s = cKDTree(coarse)
     want = [coverage_score((coarse - c) @ R, ym.coarse, ym.coarse_normals, -(c @ R),
-                           ym.coarse_tree, 0.015, tree_s, make_transform(R, c))[0]
-            for R, c in poses]
+                           ym.coarse_tree, 0.015)[0] for R, c in poses]
     assert np.allclose(got, want, rtol=0, atol=1e-12)
     assert max(want) > 0.3  # the true yaw's neighbourhood scores
 

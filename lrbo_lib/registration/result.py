@@ -75,24 +75,19 @@ def alignment_quality(points_roi_cam, model_base, normals_base, T_cam_base, *,
             "n_inliers": int(inl.sum()), "overlap": overlap}
 
 
-def coverage_score(src_base, model_c, normals_c, cam_base, tree_model, tol,
-                   tree_src=None, T_cam_base=None):
+def coverage_score(src_base, model_c, normals_c, cam_base, tree_model, tol):
     """(fitness x coverage, fitness, coverage): both directions must agree, so clutter and
     gaps both cost.
 
     ``src_base``: scan points in the base frame; ``cam_base``: the camera centre there.
-    ``tree_src`` (a KD-tree of the scan in the camera frame) with ``T_cam_base`` avoids
-    rebuilding a tree of the transformed scan for every hypothesis.
+    (The yaw search scores many poses of one scan at once with its batched copy,
+    ``registration.yaw_search._coverage_scores``, tested equal to this.)
     """
     d1, _ = tree_model.query(src_base, distance_upper_bound=tol)
     fit = float(np.mean(np.isfinite(d1)))
     facing = np.einsum("ij,ij->i", normals_c, cam_base - model_c) > 0
     if not facing.any():
         return 0.0, fit, 0.0
-    if tree_src is None:
-        d2, _ = cKDTree(src_base).query(model_c[facing], distance_upper_bound=tol)
-    else:
-        d2, _ = tree_src.query(transform_points(T_cam_base, model_c[facing]),
-                               distance_upper_bound=tol)
+    d2, _ = cKDTree(src_base).query(model_c[facing], distance_upper_bound=tol)
     cov = float(np.mean(np.isfinite(d2)))
     return fit * cov, fit, cov
