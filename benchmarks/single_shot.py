@@ -110,7 +110,7 @@ def main(argv=None):
     print("\nSingle-shot calibration, SIMULATED UR5e cell "
           f"(success = rotation < {ROT_OK_DEG} deg and translation < {TRANS_OK_MM} mm)\n")
     hdr = (f"{'mode / method':44s} {'N':>4s} {'success':>8s} {'N vis':>5s} {'succ vis':>8s} "
-           f"{'unflagged':>9s} "
+           f"{'trusted vis':>11s} {'unflagged':>9s} "
            f"{'flag-ok':>7s} {'med rot°':>9s} {'med mm':>7s} {'p90 rot°':>9s} {'p90 mm':>7s} "
            f"{'med t(s)':>8s}")
     print(hdr)
@@ -119,13 +119,16 @@ def main(argv=None):
         if not isinstance(s, dict):
             continue
         print(f"{key:44s} {s['n']:4d} {100 * s['success_rate']:7.1f}% {s['n_visible']:5d} "
-              f"{100 * s['success_rate_visible']:7.1f}% {s['unflagged_failures']:9d} "
+              f"{100 * s['success_rate_visible']:7.1f}% "
+              f"{100 * s['trusted_right_rate_visible']:10.1f}% {s['unflagged_failures']:9d} "
               f"{s['flagged_but_correct']:7d} {s['median_rot_deg_accepted']:9.3f} "
               f"{s['median_trans_mm_accepted']:7.2f} {s['p90_rot_deg_accepted']:9.3f} "
               f"{s['p90_trans_mm_accepted']:7.2f} {s['median_time_s']:8.2f}")
     print(f"\n('vis' = captures with >= {100 * VISIBLE_FRACTION:.0f}% of the base's image footprint "
-          "unoccluded; median/p90 errors over accepted results, i.e. quality ok; 'unflagged' = wrong "
-          "answers reported as ok; 'flag-ok' = correct answers flagged as untrusted)")
+          "unoccluded; 'success' = the answer is right, trusted or not; 'trusted vis' = right "
+          "AND reported ok, of the visible ones (the issue's acceptance bar); median/p90 errors "
+          "over accepted results, i.e. quality ok; 'unflagged' = wrong answers reported as ok; "
+          "'flag-ok' = correct answers flagged as untrusted)")
     print("\nMedian per-stage time (s):")
     for key, s in summary.items():
         if isinstance(s, dict):

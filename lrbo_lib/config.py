@@ -15,6 +15,7 @@ Quick overrides by field name, whatever the stage::
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -223,6 +224,26 @@ def _stage_from_dict(cls, d, where):
     return cls(**{k: _tuple(v) for k, v in d.items()})
 
 
+#: numeric fields that may be negative (a given depth offset)
+_SIGNED = frozenset({"depth_offset_m"})
+
+
+def _check_numbers(cfg) -> None:
+    """Every number of every stage is a real number, and >= 0 unless in ``_SIGNED``: a NaN
+    threshold would make its gate pass everything (``x < nan`` is false) or nothing."""
+    for stage in (cfg.detection, cfg.registration, cfg.gates):
+        for f in dataclasses.fields(stage):
+            v = getattr(stage, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            flat = [x for e in vals for x in (e if isinstance(e, tuple) else (e,))]
+            for x in flat:
+                if isinstance(x, bool) or not isinstance(x, (int, float)):
+                    continue
+                if math.isnan(x) or (x < 0 and f.name not in _SIGNED):
+                    raise ValueError(f"config {type(stage).__name__}.{f.name} must be a "
+                                     f"number >= 0, got {v!r}")
+
+
 @dataclass(frozen=True)
 class CalibrationConfig:
     """The whole pipeline's configuration: one frozen dataclass per stage."""
@@ -243,6 +264,7 @@ class CalibrationConfig:
                                             and not isinstance(ds, bool) and 0.5 < ds < 2.0)):
             raise ValueError(f"depth_scale must be 'auto', 'fixed' or a number in (0.5, 2), "
                              f"got {ds!r}")
+        _check_numbers(self)
         for stage in (self.detection, self.registration):
             if stage.device not in DEVICES:
                 raise ValueError(f"unknown device {stage.device!r}; "

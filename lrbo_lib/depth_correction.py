@@ -24,9 +24,6 @@ from .registration import apply_depth_model, refine_icp_depth
 
 __all__ = ["correct_depth"]
 
-_WITHIN = ("within its uncertainty of 1", "within its uncertainty of 1 / 0 mm")
-
-
 def correct_depth(fit, table, ref, cfg):
     """Fit the depth model with the pose on the ROI and the mounting surface; with
     ``depth_scale="auto"`` correct the cloud when the estimate differs from 1 (0 mm) by
@@ -42,7 +39,7 @@ def correct_depth(fit, table, ref, cfg):
     verdict, reason = gates.depth_model_verdict(
         dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
         scale_only=scale_only)
-    if verdict != "apply":
+    if verdict != gates.APPLY:
         fit.depth["depth_correction"] = f"not applied ({verdict})"
         fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
         return fit
@@ -72,7 +69,7 @@ def _fit_model(fit, table, ref, rc):
         return dfit, range_m, scale_only
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
-                                      dfit.offset_sigma_m, range_m, rc)[0] == "implausible"
+                                      dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE
             or gates.offset_is_significant(dfit.offset_m, dfit.offset_sigma_m, range_m, rc)):
         # start at the two-parameter fit (its pose, its model's scale at the base's range)
         sfit = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=False,
@@ -114,10 +111,11 @@ def _check_held_model(fit, dfit, range_m, scale_only, rc):
     change_mm = 1000 * abs((dfit.scale - 1.0) * range_m + dfit.offset_m)
     further = (f"a further scale {dfit.scale:.4f}, offset {1000 * dfit.offset_m:.1f} mm, "
                f"{change_mm:.1f} mm of depth at the base")
-    if verdict in _WITHIN or (verdict != "implausible" and change_mm <= rc.depth_check_mm):
+    if verdict in gates.WITHIN_VERDICTS or (verdict != gates.IMPLAUSIBLE
+                                            and change_mm <= rc.depth_check_mm):
         fit.depth["depth_check"] = f"consistent ({further}: {verdict})"
         return fit
-    verdict = "significant" if verdict == "apply" else verdict
+    verdict = "significant" if verdict == gates.APPLY else verdict
     fit.depth["depth_check"] = f"disagrees ({further}: {verdict})"
     what = ("the depth model held fixed (a perfect camera)" if rc.depth_scale == "fixed" else
             f"the given depth model (scale {s0:g}, offset {1000 * o0:g} mm)")

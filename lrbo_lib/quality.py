@@ -15,7 +15,8 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose",
-           "gate_predicted_error", "verdict", "depth_model_verdict"]
+           "gate_predicted_error", "verdict", "depth_model_verdict", "APPLY", "IMPLAUSIBLE",
+           "WITHIN_VERDICTS"]
 
 
 def gate_roi_points(n_points: int, cfg: GateConfig) -> str:
@@ -203,6 +204,17 @@ def verdict(reasons) -> tuple[bool, str]:
     return not failed, "; ".join(failed)
 
 
+#: the verdicts of :func:`depth_model_verdict` that callers act on (compared by these names,
+#: never by their wording): correct the cloud; a model beyond max_depth_* (flagged) ...
+APPLY = "apply"
+IMPLAUSIBLE = "implausible"
+#: ... and the two that mean "no model beyond the fit's uncertainty" (scale only; scale and
+#: offset), on which the held-model check (lrbo_lib.depth_correction) passes
+WITHIN_SCALE = "within its uncertainty of 1"
+WITHIN_SCALE_OFFSET = "within its uncertainty of 1 / 0 mm"
+WITHIN_VERDICTS = frozenset({WITHIN_SCALE, WITHIN_SCALE_OFFSET})
+
+
 def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
                         offset_sigma_m: float, range_m: float, rc, *,
                         scale_only: bool = False) -> tuple[str, str]:
@@ -225,12 +237,12 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
     ``depth_offset_confident_sigma`` of its floored 1-sigma. A correction that would apply
     to a base beyond ``max_depth_correction_range_m`` is flagged instead."""
     if abs(scale - 1.0) > rc.max_depth_scale_error or abs(offset_m) > rc.max_depth_offset_m:
-        return "implausible", (f"implausible depth model (scale {scale:.3f}, offset "
+        return IMPLAUSIBLE, (f"implausible depth model (scale {scale:.3f}, offset "
                                f"{1000 * offset_m:.0f} mm): the joint state or the camera is "
                                "not what the capture says")
     verdict, reason = _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m,
                                            range_m, rc, scale_only)
-    if verdict == "apply" and range_m > rc.max_depth_correction_range_m:
+    if verdict == APPLY and range_m > rc.max_depth_correction_range_m:
         return "too far to correct", (
             f"the depth model (scale {scale:.4f}, offset {1000 * offset_m:.1f} mm) differs "
             f"from the camera's, but the base is {range_m:.2f} m away (> "
@@ -245,12 +257,12 @@ def _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m, range_m, 
     if scale_only:  # its spread grows about linearly with range (RegistrationConfig)
         lin = max(1.0, range_m / rc.depth_floor_range_m)
         if abs(scale - 1.0) > max(scale_sigma, rc.depth_scale_only_floor * lin):
-            return "apply", ""
-        return "within its uncertainty of 1", ""
+            return APPLY, ""
+        return WITHIN_SCALE, ""
     s_sig = max(scale_sigma, rc.depth_scale_floor * grow)
     o_sig = max(offset_sigma_m, rc.depth_offset_floor_m * grow)
     if not (abs(scale - 1.0) > 2 * s_sig or (rc.fit_depth_offset and abs(offset_m) > 2 * o_sig)):
-        return "within its uncertainty of 1 / 0 mm", ""
+        return WITHIN_SCALE_OFFSET, ""
     tilt_mm = 1000 * (scale - 1.0) * range_m  # the scale's share of the depth change there
     if abs(tilt_mm) > rc.depth_cancel_mm and abs(tilt_mm + 1000 * offset_m) < 0.5 * abs(tilt_mm):
         return "scale and offset cancel at the base", (
@@ -267,7 +279,7 @@ def _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m, range_m, 
             f"(< {rc.depth_offset_confident_sigma:g}) at {range_m:.2f} m, where scale "
             f"{scale:.4f} and offset trade off; capture closer, or give the camera's depth "
             "model (--depth-scale)")
-    return "apply", ""
+    return APPLY, ""
 
 
 def offset_is_significant(offset_m: float, offset_sigma_m: float, range_m: float, rc) -> bool:

@@ -75,6 +75,38 @@ def test_invalid_choices_raise(override, match):
                                                         **override)})
 
 
+@pytest.mark.parametrize("override", [
+    {"min_fitness": float("nan")},  # fitness < nan is false: the gate would pass everything
+    {"max_predicted_translation_mm": float("nan")},
+    {"depth_check_mm": -1.0},
+    {"min_roi_points": -5},
+    {"support_radius_m": (0.1, -0.3)},
+    {"icp_final": ((0.006, 30), (float("nan"), 30))},
+])
+def test_nan_or_negative_numbers_are_refused_naming_the_field(override):
+    name = next(iter(override))
+    with pytest.raises(ValueError, match=rf"\.{name} must be a number >= 0"):
+        CalibrationConfig().replace(**override)
+
+
+def test_a_negative_depth_offset_and_an_infinite_limit_are_allowed():
+    cfg = CalibrationConfig().replace(depth_scale=1.01, depth_offset_m=-0.005,
+                                      max_camera_range_m=float("inf"))
+    assert cfg.registration.depth_offset_m == -0.005
+    assert cfg.gates.max_camera_range_m == float("inf")
+
+
+def test_cli_nan_threshold_in_a_config_file_is_a_one_line_error(capture_folder, tmp_path,
+                                                                 capsys):
+    from lrbo_lib.cli import main
+
+    bad = tmp_path / "nan.yaml"
+    bad.write_text("gates:\n  min_fitness: .nan\n")
+    rc = main(["calibrate", str(capture_folder), "--config", str(bad)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and "min_fitness" in err
+
+
 def test_the_old_keyword_constructor_is_gone():
     with pytest.raises(TypeError):
         CalibrationConfig(method="learned")

@@ -214,6 +214,17 @@ def test_depth_model_verdict(scale, offset_m, range_m, verdict):
                                       RegistrationConfig())
     assert got.startswith(verdict) if verdict != "cancel" else "cancel" in got
     assert bool(reason) == (verdict in ("cancel", "implausible", "offset not clear"))
+    _assert_named_verdict(got, verdict)
+
+
+def _assert_named_verdict(got, verdict):
+    """The verdicts callers act on are the named constants (the held-model check passes on
+    WITHIN_VERDICTS: a reworded verdict must not turn every held model into a flag)."""
+    from lrbo_lib import quality
+
+    assert (got in quality.WITHIN_VERDICTS) == (verdict == "within")
+    assert (got == quality.APPLY) == (verdict == "apply")
+    assert (got == quality.IMPLAUSIBLE) == (verdict == "implausible")
 
 
 def test_small_depth_scale_error_is_corrected_near():
@@ -255,6 +266,7 @@ def test_scale_only_verdict(scale, range_m, verdict):
                                       scale_only=True)
     assert got.startswith(verdict)
     assert bool(reason) == (verdict in ("implausible", "too far"))
+    _assert_named_verdict(got, verdict)
     if verdict == "too far":
         assert "capture closer" in reason and f"{range_m:.2f} m" in reason
 

@@ -101,6 +101,9 @@ def test_summarise_single_shot_counts_flagged_and_unflagged_failures():
     assert s["n"] == 5 and s["accepted"] == 3 and s["n_visible"] == 3
     assert s["success_rate"] == pytest.approx(3 / 5)
     assert s["success_rate_visible"] == pytest.approx(1.0)
+    # right and trusted: rows 1 and 2 (row 4 is right but flagged)
+    assert s["trusted_right_rate"] == pytest.approx(2 / 5)
+    assert s["trusted_right_rate_visible"] == pytest.approx(2 / 3)
     assert s["unflagged_failures"] == 1 and s["flagged_but_correct"] == 1
     assert s["median_rot_deg_accepted"] == pytest.approx(0.3)
     assert s["median_trans_mm_all"] == pytest.approx(1.75)  # NaN rows left out

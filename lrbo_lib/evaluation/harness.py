@@ -203,6 +203,10 @@ def summarise_single_shot(rows) -> dict:
     return {
         "n": n, "success_rate": float(correct.mean()), "n_visible": int(vis.sum()),
         "success_rate_visible": float(correct[vis].mean()) if vis.any() else float("nan"),
+        # what the bar counts: right and trusted (a flagged right answer is no use)
+        "trusted_right_rate": float((ok & correct).mean()) if n else float("nan"),
+        "trusted_right_rate_visible": (float((ok & correct)[vis].mean()) if vis.any()
+                                       else float("nan")),
         "accepted": int(ok.sum()), "unflagged_failures": int(np.sum(ok & ~correct)),
         "flagged_but_correct": int(np.sum(~ok & correct)),
         "median_rot_deg_all": stat(np.median, rot, fin),
