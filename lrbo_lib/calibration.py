@@ -297,7 +297,11 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     mirrored cloud, parts that disagree with θ1/θ2, an implausible camera pose.
     Returns (gate reasons, quality entries)."""
     g = cfg.gates
-    parts = part_consistency(fit.fine, ref.parts, fit.T_cam_base, max_points=g.check_max_points)
+    cloud = capture.points_cam  # as measured: the fit's depth model is applied where used
+    dense = apply_depth_model(cloud[stride_subsample(len(cloud), cfg.detection.max_cloud_points)],
+                              *fit.depth_model)
+    parts = part_consistency(fit.fine, ref.parts, fit.T_cam_base, max_points=g.check_max_points,
+                             cloud_cam=dense)
     # always: a mirrored cloud written bottom row first has a right-handed pixel order
     s_model, s_mirror = mirror_fit(fit.fine, fit.T_cam_base[:3, 3], fit.T_cam_base[:3, 2],
                                    ref.model, ref.normals, fit.T_cam_base,

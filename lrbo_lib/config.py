@@ -172,6 +172,11 @@ class GateConfig:
     #: the base and shoulder alone turn by more than max_part_rotation_deg
     max_base_yaw_deg: float = 6.0
     base_yaw_min_gain: float = 0.02
+    #: ... or its fine estimate (point-to-plane on the base link alone) turns by more than
+    #: max(this, base_yaw_sigmas x its 1-sigma): θ1 a few degrees off, which the grid above
+    #: does not see (set from clean and θ1-faulted simulated captures, README)
+    max_base_yaw_fine_deg: float = 1.5
+    base_yaw_sigmas: float = 5.0
     max_part_rotation_deg: float = 5.0
     #: every method: the final base axis against the normal of the plane the base was
     #: detected on, and its height above it (lrbo_lib.quality.gate_standing)

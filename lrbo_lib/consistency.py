@@ -26,8 +26,8 @@ from .pointcloud import stride_subsample
 from .registration import coverage_score, prepare_yaw_model, refine_icp, register_yaw_search
 from .transforms import invert_transform, rotation_error_deg, rotation_z, transform_points
 
-__all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "free_space_check",
-           "predicted_error"]
+__all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "base_link_yaw",
+           "free_space_check", "predicted_error"]
 
 
 def pixel_order_handedness(points_cam, min_pairs: int = 2000) -> tuple[float, int]:
@@ -101,7 +101,7 @@ def _yaw_about_base(T_a, T_b) -> float:
 
 def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: float = 40.0,
                      yaw_step_deg: float = 2.0, tol_m: float = 0.006,
-                     max_points: int = 2000) -> dict:
+                     max_points: int = 2000, cloud_cam=None) -> dict:
     """How far the base alone and the upper arm alone want to move from ``T_cam_base``.
 
     ``parts``: {"base", "base_shoulder", "upper_arm_link"}: (points, normals) of the posed
@@ -110,19 +110,26 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
     first one, the first two, the third; the last two are skipped when absent). Returns ``base_yaw_deg`` (the base link's best
     yaw offset about its axis, searched within +-``yaw_range_deg``; the UR5e base repeats
     every 90 deg, so offsets of multiples of 90 deg cannot be seen), ``base_yaw_gain``
-    (its fitness gain over offset 0), and ``arm_rotation_deg`` / ``base_rotation_deg``
-    (how far an ICP of the upper arm alone / of the base and shoulder alone turns away)."""
+    (its fitness gain over offset 0), ``base_yaw_fine_deg`` / ``base_yaw_sigma_deg`` (that
+    offset refined from the grid's best by :func:`base_link_yaw`, and its 1-sigma: a few
+    degrees of θ1 error, which the grid's fitness hardly sees, turn the base link by
+    about as much against the shoulder), and ``arm_rotation_deg`` / ``base_rotation_deg``
+    (how far an ICP of the upper arm alone / of the base and shoulder alone turns away).
+    ``cloud_cam``: the whole cloud at full density (its depth model applied), from which
+    the fine yaw takes every point in the base link's cylinder (default: ``points_cam``)."""
     P = np.asarray(points_cam, dtype=np.float64)
     Tbc = invert_transform(T_cam_base)
     Pb = transform_points(Tbc, P)
-    bm, _, tree, T_base_bm = _part(parts["base"])
+    bm, bnrm, tree, T_base_bm = _part(parts["base"])
     top = float(transform_points(T_base_bm, bm)[:, 2].max())
     base_pts = P[(Pb[:, 2] > 0.005) & (Pb[:, 2] < top)]
     base_pts = base_pts[stride_subsample(len(base_pts), max_points)]
     out = {"base_yaw_deg": float("nan"), "base_yaw_gain": float("nan"),
+           "base_yaw_fine_deg": float("nan"), "base_yaw_sigma_deg": float("nan"),
            "arm_rotation_deg": float("nan"), "base_rotation_deg": float("nan")}
     # into the base link's own frame (its axis is the base z axis)
-    low = transform_points(invert_transform(T_base_bm) @ Tbc, base_pts)
+    T_bm_cam = invert_transform(T_base_bm) @ Tbc
+    low = transform_points(T_bm_cam, base_pts)
     if len(low) >= 100:
         def fit(y):
             return float(np.mean(tree.query(transform_points(rotation_z(np.radians(-y)), low),
@@ -138,6 +145,14 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
         best = max(scores, key=scores.get)
         out["base_yaw_deg"] = float(best)
         out["base_yaw_gain"] = float(scores[best] - scores.get(0.0, fit(0.0)))
+        # the fine estimate, from the grid's best: point-to-plane on the base link alone
+        # on every base point at full density: its features are a small share of them
+        dense = transform_points(T_bm_cam, P if cloud_cam is None else cloud_cam)
+        rmax = float(np.hypot(bm[:, 0], bm[:, 1]).max()) + 0.01
+        inside = ((dense[:, 2] > 0.005) & (dense[:, 2] < float(bm[:, 2].max()))
+                  & (np.hypot(dense[:, 0], dense[:, 1]) < rmax))
+        yaw, sigma = base_link_yaw(dense[inside], bm, bnrm, tree, yaw0_deg=best)
+        out["base_yaw_fine_deg"], out["base_yaw_sigma_deg"] = yaw, sigma
     for key, name, sel in (("arm_rotation_deg", "upper_arm_link", Pb[:, 2] > 0.2),
                            ("base_rotation_deg", "base_shoulder", Pb[:, 2] < 0.25)):
         if name not in parts:  # a robot whose reference_links have no separate upper arm
@@ -150,6 +165,58 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
             if icp.ok:
                 out[key] = float(rotation_error_deg(icp.T_cam_base, T0))
     return out
+
+
+def base_link_yaw(points_link, model, normals, tree, *, yaw0_deg: float = 0.0,
+                  window_m: float | None = None, iters: int = 20,
+                  min_points: int = 100) -> tuple[float, float]:
+    """(yaw offset, its 1-sigma), degrees: how far the base link alone wants to turn about
+    its own axis, by point-to-plane Gauss-Newton in (yaw, x, y) from ``yaw0_deg``.
+
+    ``points_link``: scan points on the base link, in the base link's frame (its axis is
+    z); ``model`` / ``normals`` / ``tree``: the link's surface there. The sign is that of
+    ``base_yaw_deg`` in :func:`part_consistency` (the model turned by +yaw fits best). Only
+    surfaces whose normal has a part along the turn (the link's features, not its
+    cylinder) carry the yaw; the sigma is the residual spread through the yaw's
+    information (tilt and height held at the whole fit's), which leaves out correlated
+    depth noise: gate on it with a floor. ``window_m``: the correspondence window, by
+    default 3x the residuals' robust spread at the start, within 4-15 mm (the depth noise
+    grows with range, and a window narrower than the noise pulls the answer towards the
+    start). NaN when fewer than ``min_points`` points are within the window."""
+    Q = np.asarray(points_link, dtype=np.float64)
+    x = np.array([-np.radians(yaw0_deg), 0.0, 0.0])  # rotation of the points, x, y shift
+    nan = (float("nan"), float("nan"))
+    if window_m is None:
+        c, s = np.cos(x[0]), np.sin(x[0])
+        q = Q @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        d, idx = tree.query(q, distance_upper_bound=0.02)
+        hit = np.isfinite(d)
+        if hit.sum() < min_points:
+            return nan
+        res = np.einsum("ij,ij->i", normals[idx[hit]], q[hit] - model[idx[hit]])
+        window_m = float(np.clip(3 * 1.4826 * np.median(np.abs(res)), 0.004, 0.015))
+    for _ in range(iters):
+        c, s = np.cos(x[0]), np.sin(x[0])
+        q = Q @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        q[:, :2] += x[1:]
+        d, idx = tree.query(q, distance_upper_bound=window_m)
+        hit = np.isfinite(d)
+        if hit.sum() < min_points:
+            return nan
+        q, n = q[hit], normals[idx[hit]]
+        res = np.einsum("ij,ij->i", n, q - model[idx[hit]])
+        # d(n . q) / d(yaw) = n . (z x q); then the x and y shifts
+        J = np.stack([n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1]], axis=1)
+        H = J.T @ J
+        if not np.linalg.cond(H) < 1e12:
+            return nan
+        step = -np.linalg.solve(H, J.T @ res)
+        x += step
+        if abs(step[0]) < 1e-6 and np.all(np.abs(step[1:]) < 1e-6):
+            break
+    var = float(np.sum(res ** 2)) / max(1, len(res) - 3)
+    sigma = float(np.sqrt(var * np.linalg.inv(H)[0, 0]))
+    return float(np.degrees(-x[0])), float(np.degrees(sigma))
 
 
 def _part(entry):

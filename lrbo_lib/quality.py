@@ -159,6 +159,13 @@ def gate_parts(parts: dict, cfg: GateConfig) -> list:
     if abs(yaw) >= cfg.max_base_yaw_deg and gain >= cfg.base_yaw_min_gain:
         out.append(f"the base's own features fit {yaw:+.0f} deg about its axis away from the "
                    "pose the joints give: θ1 in joints_rad does not belong to this cloud?")
+    fine, sig = parts.get("base_yaw_fine_deg", np.nan), parts.get("base_yaw_sigma_deg", np.nan)
+    limit = max(cfg.max_base_yaw_fine_deg, cfg.base_yaw_sigmas * sig)
+    if not out and np.isfinite(fine) and abs(fine) > limit:
+        out.append(f"the base link alone fits {fine:+.1f} deg about its axis (1 sigma "
+                   f"{sig:.2f} deg; limit {limit:.1f}) away from the pose the joints give "
+                   "the shoulder: θ1 in joints_rad does not belong to this cloud, or the "
+                   "robot's joint-1 zero is off")
     for key, part in (("arm_rotation_deg", "upper arm"), ("base_rotation_deg",
                                                          "base and shoulder")):
         rot = parts.get(key, np.nan)

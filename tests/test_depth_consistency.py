@@ -317,3 +317,40 @@ def test_part_consistency_takes_the_robots_own_link_names():
     r = calibrate_capture(two)
     assert r.quality.get("arm_rotation_deg") is None or np.isnan(r.quality["arm_rotation_deg"])
     assert np.isfinite(r.quality["base_yaw_deg"])
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 2.0, -3.5])
+def test_base_link_yaw_recovers_a_turn_of_the_link_alone(yaw_deg):
+    """The fine base-link yaw on the link's own surface turned by a known angle (0.5 mm
+    noise along the normals, a 2 mm shift): the turn back within 0.1 deg, a finite sigma;
+    too few points give NaN, never a number."""
+    from lrbo_lib.consistency import base_link_yaw
+    from lrbo_lib.robots import get_robot, link_part
+    from lrbo_lib.transforms import rotation_z, transform_points
+
+    P, N, tree = link_part(get_robot("ur5e"), "base")
+    rng = np.random.default_rng(0)
+    keep = rng.random(len(P)) < 0.5
+    pts = P[keep] + N[keep] * rng.normal(0.0, 0.0005, (keep.sum(), 1)) + [0.002, -0.001, 0.0]
+    # the scan is the link turned by +yaw: the model must turn by +yaw to fit it
+    scan = transform_points(rotation_z(np.radians(yaw_deg)), pts)
+    got, sigma = base_link_yaw(scan, P, N, tree, yaw0_deg=round(yaw_deg / 2) * 2)
+    assert abs(got - yaw_deg) < 0.1 and 0 < sigma < 0.1
+    assert all(np.isnan(base_link_yaw(scan[:50], P, N, tree)))
+
+
+@pytest.mark.parametrize("offset_deg", [3.0, -5.0])
+def test_theta1_a_few_degrees_off_is_flagged_by_the_base_link(offset_deg):
+    """θ1 a few degrees off (tcp_pose consistent): the shoulder and arm carry the whole
+    model along, X is 30-70 mm off, and only the base link's own features see it. Before
+    the fine yaw this was reported ok on 7 of 8 simulated seeds."""
+    from lrbo_lib.evaluation.faults import joint_offset
+
+    cap = _sim("eye-to-hand", 2003)
+    r = calibrate_capture(joint_offset(cap, None, joint=0, offset_deg=offset_deg))
+    assert r.error["translation_mm"] > 20  # the fault makes X wrong ...
+    assert not r.ok and "θ1 in joints_rad does not belong" in r.quality["reason"]  # flagged
+    assert abs(r.quality["base_yaw_fine_deg"] - offset_deg) < 1.0
+    clean = calibrate_capture(cap)
+    assert "base link alone" not in clean.quality["reason"]
+    assert abs(clean.quality["base_yaw_fine_deg"]) < 1.0

@@ -236,6 +236,9 @@ FAULTS = {
     "mirrored_y": (partial(mirrored, axis=1), BOTH),
     "theta2_-10deg": (partial(joint_offset, joint=1, offset_deg=-10.0), ("eye-to-hand",)),
     "joints_other_moment": (joints_other_moment, ("eye-to-hand",)),
+    # a few degrees of θ1: 30-60 mm of X at 1 m, and the shoulder alone hides it
+    "theta1_+3deg": (partial(joint_offset, joint=0, offset_deg=3.0), ("eye-to-hand",)),
+    "theta1_-5deg": (partial(joint_offset, joint=0, offset_deg=-5.0), ("eye-to-hand",)),
 }
 
 
