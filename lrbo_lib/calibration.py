@@ -327,7 +327,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     q["standing_tilt_deg"], q["standing_offset_mm"] = round(tilt, 3), round(1000 * offset, 2)
     q["free_space_violations"] = free["violations"]
     q["free_space_fraction"] = round(free["fraction"], 3)
-    reasons = [*gates.gate_parts(parts, g), gates.gate_mirror(s_model, s_mirror, handed, g),
+    reasons = [*gates.gate_parts(parts, g, capture.mode), gates.gate_mirror(s_model, s_mirror, handed, g),
                gates.gate_camera_pose(capture.mode, X, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)

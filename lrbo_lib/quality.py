@@ -151,9 +151,13 @@ def gate_mirror(model_score: float, mirror_score: float, pixel_order_reversed: f
             f"better ({mirror_score:.2f} vs {model_score:.2f}); check the camera's axes")
 
 
-def gate_parts(parts: dict, cfg: GateConfig) -> list:
+def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
     """The base alone and the upper arm alone must agree with the whole model's pose (posed
-    with the capture's θ1, θ2). See :func:`lrbo_lib.consistency.part_consistency`."""
+    with the capture's θ1, θ2). See :func:`lrbo_lib.consistency.part_consistency`.
+
+    The base link's fine yaw gates eye-to-hand only: there a θ1 off by a few degrees turns
+    X = T_base_cam by as much. Eye-in-hand, the same θ1 turns the flange pose (from the
+    joints or a consistent ``tcp_pose``) and the fitted base together, and X is right."""
     out = []
     yaw, gain = parts.get("base_yaw_deg", np.nan), parts.get("base_yaw_gain", np.nan)
     if abs(yaw) >= cfg.max_base_yaw_deg and gain >= cfg.base_yaw_min_gain:
@@ -161,7 +165,7 @@ def gate_parts(parts: dict, cfg: GateConfig) -> list:
                    "pose the joints give: θ1 in joints_rad does not belong to this cloud?")
     fine, sig = parts.get("base_yaw_fine_deg", np.nan), parts.get("base_yaw_sigma_deg", np.nan)
     limit = max(cfg.max_base_yaw_fine_deg, cfg.base_yaw_sigmas * sig)
-    if not out and np.isfinite(fine) and abs(fine) > limit:
+    if mode == "eye-to-hand" and not out and np.isfinite(fine) and abs(fine) > limit:
         out.append(f"the base link alone fits {fine:+.1f} deg about its axis (1 sigma "
                    f"{sig:.2f} deg; limit {limit:.1f}) away from the pose the joints give "
                    "the shoulder: θ1 in joints_rad does not belong to this cloud, or the "

@@ -354,3 +354,21 @@ def test_theta1_a_few_degrees_off_is_flagged_by_the_base_link(offset_deg):
     clean = calibrate_capture(cap)
     assert "base link alone" not in clean.quality["reason"]
     assert abs(clean.quality["base_yaw_fine_deg"]) < 1.0
+
+
+def test_theta1_a_few_degrees_off_eye_in_hand_leaves_x_right_and_trusted():
+    """Eye-in-hand, θ1 off by 3 deg with a consistent tcp_pose turns the flange pose and the
+    fitted base together: X is right, so the base link's fine yaw (which sees the 3 deg) is
+    reported but does not flag it."""
+    from lrbo_lib.robots import get_robot
+    from lrbo_lib.transforms import ur_pose_from_transform
+
+    cap = _sim("eye-in-hand", 1004)
+    q = cap.joints_rad.copy()
+    q[0] += np.radians(3.0)
+    bad = Capture(**{**cap.__dict__, "joints_rad": q,
+                     "tcp_pose": ur_pose_from_transform(get_robot(cap.robot).fk(q))})
+    r = calibrate_capture(bad)
+    assert r.error["translation_mm"] < 2.0 and r.error["rotation_deg"] < 0.2
+    assert r.ok, r.quality["reason"]
+    assert abs(r.quality["base_yaw_fine_deg"] - 3.0) < 1.0
