@@ -151,7 +151,7 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
         rmax = float(np.hypot(bm[:, 0], bm[:, 1]).max()) + 0.01
         inside = ((dense[:, 2] > 0.005) & (dense[:, 2] < float(bm[:, 2].max()))
                   & (np.hypot(dense[:, 0], dense[:, 1]) < rmax))
-        yaw, sigma = base_link_yaw(dense[inside], bm, bnrm, tree, yaw0_deg=best)
+        yaw, sigma = base_link_yaw(dense[inside], bm, bnrm, tree, starts_deg=(0.0, best))
         out["base_yaw_fine_deg"], out["base_yaw_sigma_deg"] = yaw, sigma
     for key, name, sel in (("arm_rotation_deg", "upper_arm_link", Pb[:, 2] > 0.2),
                            ("base_rotation_deg", "base_shoulder", Pb[:, 2] < 0.25)):
@@ -167,11 +167,30 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
     return out
 
 
-def base_link_yaw(points_link, model, normals, tree, *, yaw0_deg: float = 0.0,
+def _turned(Q, x):
+    """The points turned by x[0] about z, then shifted by (x[1], x[2]) in x / y."""
+    c, s = np.cos(x[0]), np.sin(x[0])
+    q = Q @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    q[:, :2] += x[1:]
+    return q
+
+
+def _plane_residuals(q, model, normals, tree, window_m):
+    """Point-to-plane residuals of the points within ``window_m`` of the surface, their
+    normals, and which points those are."""
+    d, idx = tree.query(q, distance_upper_bound=window_m)
+    hit = np.isfinite(d)
+    n = normals[idx[hit]]
+    return np.einsum("ij,ij->i", n, q[hit] - model[idx[hit]]), n, hit
+
+
+def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
                   window_m: float | None = None, iters: int = 20,
                   min_points: int = 100) -> tuple[float, float]:
     """(yaw offset, its 1-sigma), degrees: how far the base link alone wants to turn about
-    its own axis, by point-to-plane Gauss-Newton in (yaw, x, y) from ``yaw0_deg``.
+    its own axis, by point-to-plane Gauss-Newton in (yaw, x, y) from each of
+    ``starts_deg``; the answer with the lowest truncated cost (every point's squared
+    residual, at most the window's square) is kept.
 
     ``points_link``: scan points on the base link, in the base link's frame (its axis is
     z); ``model`` / ``normals`` / ``tree``: the link's surface there. The sign is that of
@@ -180,43 +199,47 @@ def base_link_yaw(points_link, model, normals, tree, *, yaw0_deg: float = 0.0,
     cylinder) carry the yaw; the sigma is the residual spread through the yaw's
     information (tilt and height held at the whole fit's), which leaves out correlated
     depth noise: gate on it with a floor. ``window_m``: the correspondence window, by
-    default 3x the residuals' robust spread at the start, within 4-15 mm (the depth noise
-    grows with range, and a window narrower than the noise pulls the answer towards the
-    start). NaN when fewer than ``min_points`` points are within the window."""
+    default 3x the residuals' robust spread at the first start, within 4-15 mm (the depth
+    noise grows with range, and a window narrower than the noise pulls the answer towards
+    the start). On a base mostly hidden the cost is flat and a start far out can stay in
+    its own minimum: starting at 0 as well keeps the nearer answer unless the far one fits
+    better. NaN when fewer than ``min_points`` points are within the window."""
     Q = np.asarray(points_link, dtype=np.float64)
-    x = np.array([-np.radians(yaw0_deg), 0.0, 0.0])  # rotation of the points, x, y shift
     nan = (float("nan"), float("nan"))
+    starts = [-np.radians(float(y)) for y in dict.fromkeys(starts_deg)]  # point rotations
     if window_m is None:
-        c, s = np.cos(x[0]), np.sin(x[0])
-        q = Q @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-        d, idx = tree.query(q, distance_upper_bound=0.02)
-        hit = np.isfinite(d)
+        res, _, hit = _plane_residuals(_turned(Q, np.array([starts[0], 0.0, 0.0])), model,
+                                       normals, tree, 0.02)
         if hit.sum() < min_points:
             return nan
-        res = np.einsum("ij,ij->i", normals[idx[hit]], q[hit] - model[idx[hit]])
         window_m = float(np.clip(3 * 1.4826 * np.median(np.abs(res)), 0.004, 0.015))
-    for _ in range(iters):
-        c, s = np.cos(x[0]), np.sin(x[0])
-        q = Q @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-        q[:, :2] += x[1:]
-        d, idx = tree.query(q, distance_upper_bound=window_m)
-        hit = np.isfinite(d)
+    best = None
+    for start in starts:
+        x = np.array([start, 0.0, 0.0])
+        for _ in range(iters):
+            res, n, hit = _plane_residuals(_turned(Q, x), model, normals, tree, window_m)
+            if hit.sum() < min_points:
+                break
+            q = _turned(Q, x)[hit]
+            # d(n . q) / d(yaw) = n . (z x q); then the x and y shifts
+            J = np.stack([n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1]], axis=1)
+            H = J.T @ J
+            if not np.linalg.cond(H) < 1e12:
+                hit = np.zeros(0, bool)
+                break
+            step = -np.linalg.solve(H, J.T @ res)
+            x = x + step
+            if abs(step[0]) < 1e-6 and np.all(np.abs(step[1:]) < 1e-6):
+                break
         if hit.sum() < min_points:
-            return nan
-        q, n = q[hit], normals[idx[hit]]
-        res = np.einsum("ij,ij->i", n, q - model[idx[hit]])
-        # d(n . q) / d(yaw) = n . (z x q); then the x and y shifts
-        J = np.stack([n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1]], axis=1)
-        H = J.T @ J
-        if not np.linalg.cond(H) < 1e12:
-            return nan
-        step = -np.linalg.solve(H, J.T @ res)
-        x += step
-        if abs(step[0]) < 1e-6 and np.all(np.abs(step[1:]) < 1e-6):
-            break
-    var = float(np.sum(res ** 2)) / max(1, len(res) - 3)
-    sigma = float(np.sqrt(var * np.linalg.inv(H)[0, 0]))
-    return float(np.degrees(-x[0])), float(np.degrees(sigma))
+            continue
+        res, n, hit = _plane_residuals(_turned(Q, x), model, normals, tree, window_m)
+        cost = (float(np.sum(res ** 2)) + (len(Q) - len(res)) * window_m ** 2) / len(Q)
+        if best is None or cost < best[0]:
+            var = float(np.sum(res ** 2)) / max(1, len(res) - 3)
+            sigma = float(np.sqrt(var * np.linalg.inv(H)[0, 0]))
+            best = (cost, float(np.degrees(-x[0])), float(np.degrees(sigma)))
+    return nan if best is None else best[1:]
 
 
 def _part(entry):

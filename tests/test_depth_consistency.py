@@ -334,7 +334,7 @@ def test_base_link_yaw_recovers_a_turn_of_the_link_alone(yaw_deg):
     pts = P[keep] + N[keep] * rng.normal(0.0, 0.0005, (keep.sum(), 1)) + [0.002, -0.001, 0.0]
     # the scan is the link turned by +yaw: the model must turn by +yaw to fit it
     scan = transform_points(rotation_z(np.radians(yaw_deg)), pts)
-    got, sigma = base_link_yaw(scan, P, N, tree, yaw0_deg=round(yaw_deg / 2) * 2)
+    got, sigma = base_link_yaw(scan, P, N, tree, starts_deg=(0.0, round(yaw_deg / 2) * 2))
     assert abs(got - yaw_deg) < 0.1 and 0 < sigma < 0.1
     assert all(np.isnan(base_link_yaw(scan[:50], P, N, tree)))
 
