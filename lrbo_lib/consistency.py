@@ -111,7 +111,7 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
     yaw offset about its axis, searched within +-``yaw_range_deg``; the UR5e base repeats
     every 90 deg, so offsets of multiples of 90 deg cannot be seen), ``base_yaw_gain``
     (its fitness gain over offset 0), ``base_yaw_fine_deg`` / ``base_yaw_sigma_deg`` (that
-    offset refined from the grid's best by :func:`base_link_yaw`, and its 1-sigma: a few
+    offset refined from 0 and the grid's best by :func:`base_link_yaw`, its 1-sigma: a few
     degrees of θ1 error, which the grid's fitness hardly sees, turn the base link by
     about as much against the shoulder), and ``arm_rotation_deg`` / ``base_rotation_deg``
     (how far an ICP of the upper arm alone / of the base and shoulder alone turns away).
@@ -145,8 +145,8 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
         best = max(scores, key=scores.get)
         out["base_yaw_deg"] = float(best)
         out["base_yaw_gain"] = float(scores[best] - scores.get(0.0, fit(0.0)))
-        # the fine estimate, from the grid's best: point-to-plane on the base link alone
-        # on every base point at full density: its features are a small share of them
+        # the fine estimate, point-to-plane on the base link alone, from 0 and the grid's
+        # best, on every base point at full density: its features are a small share
         dense = transform_points(T_bm_cam, P if cloud_cam is None else cloud_cam)
         rmax = float(np.hypot(bm[:, 0], bm[:, 1]).max()) + 0.01
         inside = ((dense[:, 2] > 0.005) & (dense[:, 2] < float(bm[:, 2].max()))
@@ -217,10 +217,11 @@ def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
     for start in starts:
         x = np.array([start, 0.0, 0.0])
         for _ in range(iters):
-            res, n, hit = _plane_residuals(_turned(Q, x), model, normals, tree, window_m)
+            q = _turned(Q, x)
+            res, n, hit = _plane_residuals(q, model, normals, tree, window_m)
             if hit.sum() < min_points:
                 break
-            q = _turned(Q, x)[hit]
+            q = q[hit]
             # d(n . q) / d(yaw) = n . (z x q); then the x and y shifts
             J = np.stack([n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1], n[:, 0], n[:, 1]], axis=1)
             H = J.T @ J
