@@ -29,7 +29,7 @@ from .consistency import (
     pixel_order_handedness,
     predicted_error,
 )
-from .depth_correction import correct_depth
+from .depth_correction import correct_depth, with_correction_doubt
 from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
 from .pointcloud import stride_subsample, voxel_down
 from .registration import (
@@ -315,7 +315,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     free = free_space_check(raw, Am @ T[:3, :3].T + T[:3, 3], An @ T[:3, :3].T,
                             max_points=g.free_space_max_points)
     cov = fit.pose_covariance  # the depth fit's: it runs in every depth_scale mode
-    pred = predicted_error(cov, X, capture.mode, capture.T_base_flange())
+    pred = with_correction_doubt(predicted_error(cov, X, capture.mode, capture.T_base_flange()),
+                                 fit.depth)
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}

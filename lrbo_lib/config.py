@@ -129,6 +129,11 @@ class RegistrationConfig:
     #: depth_scale.py: scale-only estimates up to 0.37% off, and 3 of 40 answers 5.3-6.5
     #: mm off with a predicted error of 1.9-2.2 mm; up to 1.0 m: max 0.18%, 1.9 mm)
     max_depth_correction_range_m: float = 1.0
+    #: a correction applied at less than this many times its threshold is a weak decision:
+    #: its move of X is added to the predicted error (a 1%-scale / -9 mm-offset camera at
+    #: 0.98 m, second simulated cell: a 1.0x scale-only correction moved X 2.6 mm the wrong
+    #: way, 6.7 mm off with 2.9 mm predicted)
+    depth_weak_margin: float = 2.0
     max_depth_scale_error: float = 0.05
     max_depth_offset_m: float = 0.03
     device: str = "cpu"
@@ -231,22 +236,63 @@ def _stage_from_dict(cls, d, where):
 
 #: numeric fields that may be negative (a given depth offset)
 _SIGNED = frozenset({"depth_offset_m"})
+#: shares and scores (0-1): a value above 1 is a percentage given for a fraction
+_FRACTIONS = frozenset({
+    "score_threshold", "stop_score", "keep_score_ratio", "min_fitness", "min_overlap",
+    "min_yaw_margin", "max_reversed_order", "max_righthanded_order", "base_yaw_min_gain",
+    "max_free_space_fraction", "depth_scale_floor", "depth_scale_only_floor",
+    "max_depth_scale_error"})
+#: lengths that are tolerances (mm-sized, in metres): above TOLERANCE_MAX_M is a length
+#: given in mm (``max_inlier_rmse_m: 3.2`` would make that gate pass every fit)
+_TOLERANCES_M = frozenset({
+    "roi_margin_m", "min_height_m", "final_trim_m", "final_voxel_m", "quality_inlier_m",
+    "depth_offset_m", "depth_offset_floor_m", "max_depth_offset_m", "max_inlier_rmse_m",
+    "max_plane_offset_m", "cross_check_max_m", "max_standing_offset_m"})
+#: (distance m, iterations) schedules: the distances are tolerances
+_SCHEDULES = frozenset({"icp_final", "depth_schedule"})
+TOLERANCE_MAX_M = 0.1
+#: any other length (``_m``) above this is taken for millimetres; angles (``_deg``) above
+#: 180 for a slip too
+LENGTH_MAX_M = 20.0
+
+
+def _plausible(name, x):
+    """None, or why ``x`` is not a plausible value of field ``name`` (a unit slip). An
+    infinite limit is a gate switched off on purpose and passes."""
+    if math.isinf(x):
+        return None
+    if name in _FRACTIONS and x > 1:
+        return f"a share from 0 to 1, not a percentage ({x:g}% is {x / 100:g})"
+    tolerance = name in _TOLERANCES_M or name in _SCHEDULES
+    limit = TOLERANCE_MAX_M if tolerance else LENGTH_MAX_M
+    if (tolerance or name.endswith("_m")) and abs(x) > limit:
+        return f"in metres, at most {limit:g} (lengths are metres: {x:g} mm is {x / 1000:g})"
+    if name.endswith("_deg") and x > 180:
+        return "in degrees, at most 180"
+    return None
 
 
 def _check_numbers(cfg) -> None:
     """Every number of every stage is a real number, and >= 0 unless in ``_SIGNED``: a NaN
-    threshold would make its gate pass everything (``x < nan`` is false) or nothing."""
+    threshold would make its gate pass everything (``x < nan`` is false) or nothing. Values
+    that can only be a unit slip (:func:`_plausible`) are refused as well."""
     for stage in (cfg.detection, cfg.registration, cfg.gates):
         for f in dataclasses.fields(stage):
             v = getattr(stage, f.name)
             vals = v if isinstance(v, tuple) else (v,)
-            flat = [x for e in vals for x in (e if isinstance(e, tuple) else (e,))]
-            for x in flat:
+            # (value, whether it carries the field's unit): a schedule's iterations do not
+            flat = [(x, f.name not in _SCHEDULES or j == 0) for e in vals
+                    for j, x in enumerate(e if isinstance(e, tuple) else (e,))]
+            for x, unit in flat:
                 if isinstance(x, bool) or not isinstance(x, (int, float)):
                     continue
                 if math.isnan(x) or (x < 0 and f.name not in _SIGNED):
                     raise ValueError(f"config {type(stage).__name__}.{f.name} must be a "
                                      f"number >= 0, got {v!r}")
+                why = _plausible(f.name, x) if unit else None
+                if why:
+                    raise ValueError(f"config {type(stage).__name__}.{f.name} = {v!r} is not "
+                                     f"plausible: it must be {why}")
 
 
 @dataclass(frozen=True)

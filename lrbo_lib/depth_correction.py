@@ -21,8 +21,9 @@ import numpy as np
 
 from . import quality as gates
 from .registration import apply_depth_model, refine_icp_depth
+from .transforms import invert_transform, rotation_error_deg, translation_error_mm
 
-__all__ = ["correct_depth"]
+__all__ = ["correct_depth", "with_correction_doubt"]
 
 def correct_depth(fit, table, ref, cfg):
     """Fit the depth model with the pose on the ROI and the mounting surface; with
@@ -39,16 +40,49 @@ def correct_depth(fit, table, ref, cfg):
     verdict, reason = gates.depth_model_verdict(
         dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
         scale_only=scale_only)
+    shift_deg, shift_mm = _shift(fit.T_cam_base, dfit.T_cam_base)
+    if verdict in gates.AMBIGUOUS_VERDICTS or verdict == gates.APPLY:
+        fit.depth["depth_correction_shift"] = {"rotation_deg": round(shift_deg, 4),
+                                               "translation_mm": round(shift_mm, 3)}
     if verdict != gates.APPLY:
         fit.depth["depth_correction"] = f"not applied ({verdict})"
+        if verdict in gates.AMBIGUOUS_VERDICTS:  # how much the undecided model matters
+            reason += f" (applying it would move X by {shift_mm:.1f} mm / {shift_deg:.2f} deg)"
         fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
         return fit
     fit.depth["depth_correction"] = (f"applied: scale {dfit.scale:.4f}, offset "
-                                     f"{1000 * dfit.offset_m:.1f} mm")
+                                     f"{1000 * dfit.offset_m:.1f} mm (X moved "
+                                     f"{shift_mm:.1f} mm / {shift_deg:.2f} deg)")
+    margin = gates.depth_model_margin(dfit.scale, dfit.scale_sigma, dfit.offset_m,
+                                      dfit.offset_sigma_m, range_m, rc, scale_only=scale_only)
+    if margin < rc.depth_weak_margin:
+        # a weak decision: the model is barely clear of its threshold, so applying it may be
+        # the mistake. The predicted error of X takes the move in (with_correction_doubt)
+        fit.depth["depth_correction"] += (f"; a weak correction ({margin:.1f}x its "
+                                          "threshold): its move counts in the predicted error")
+        fit.depth["depth_correction_doubt"] = dict(fit.depth["depth_correction_shift"])
     fit.T_cam_base = dfit.T_cam_base
     fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
     fit.depth_model = (dfit.scale, dfit.offset_m)
     return fit
+
+
+def with_correction_doubt(predicted: dict, depth: dict) -> dict:
+    """The predicted 1-sigma error of X (``{"rotation_deg", "translation_mm"}``) with a weak
+    correction's move added in quadrature (``depth["depth_correction_doubt"]``): whether
+    that correction was right one capture cannot tell, so its move is part of the doubt."""
+    doubt = depth.get("depth_correction_doubt")
+    if not doubt:
+        return predicted
+    return {k: float(np.hypot(predicted[k], doubt[k])) for k in ("rotation_deg",
+                                                                 "translation_mm")}
+
+
+def _shift(T_cam_base, T_cam_base_corrected) -> tuple[float, float]:
+    """How far the correction moves X: (deg, mm) between the camera poses in the base frame
+    (the same for eye-in-hand, whose X adds the fixed flange pose on the base side)."""
+    A, B = invert_transform(T_cam_base), invert_transform(T_cam_base_corrected)
+    return rotation_error_deg(A, B), translation_error_mm(A, B)
 
 
 def _fit_model(fit, table, ref, rc):
@@ -76,8 +110,11 @@ def _fit_model(fit, table, ref, rc):
                                 schedule=schedule[-1:], max_points=rc.depth_max_points,
                                 scale_init=dfit.scale + dfit.offset_m / range_m)
         if sfit.ok:
+            sel_deg, sel_mm = _shift(dfit.T_cam_base, sfit.T_cam_base)
             fit.depth = {**_depth_report(sfit), "depth_model_fitted": "scale (offset not "
-                         f"significant: {1000 * dfit.offset_m:.1f} mm)"}
+                         f"significant: {1000 * dfit.offset_m:.1f} mm)",
+                         "depth_selection_shift": {"rotation_deg": round(sel_deg, 4),
+                                                   "translation_mm": round(sel_mm, 3)}}
             dfit, scale_only = sfit, True
             fit.pose_covariance_selected = sfit.pose_covariance
     fit.depth.setdefault("depth_model_fitted", "scale only" if scale_only else

@@ -15,8 +15,8 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose",
-           "gate_predicted_error", "verdict", "depth_model_verdict", "APPLY", "IMPLAUSIBLE",
-           "WITHIN_VERDICTS"]
+           "gate_predicted_error", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
+           "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR"]
 
 
 def gate_roi_points(n_points: int, cfg: GateConfig) -> str:
@@ -224,6 +224,12 @@ IMPLAUSIBLE = "implausible"
 WITHIN_SCALE = "within its uncertainty of 1"
 WITHIN_SCALE_OFFSET = "within its uncertainty of 1 / 0 mm"
 WITHIN_VERDICTS = frozenset({WITHIN_SCALE, WITHIN_SCALE_OFFSET})
+#: a model the fit finds but one capture cannot pin down: flagged, the reason saying how far
+#: applying it would move X (lrbo_lib.depth_correction)
+CANCEL = "scale and offset cancel at the base"
+UNCLEAR_OFFSET = "offset not clear of its uncertainty"
+TOO_FAR = "too far to correct"
+AMBIGUOUS_VERDICTS = frozenset({CANCEL, UNCLEAR_OFFSET, TOO_FAR})
 
 
 def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
@@ -243,18 +249,19 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
     1-sigma, and a scale that moves the base's depth by more than ``depth_cancel_mm`` while
     the offset cancels over half of it is ambiguous: scale and offset trade off at one
     range, so the split is not trusted (flagged; a clean simulated capture at 1.02 m fitted
-    1.0083 / -8.7 mm and its correction gave an 8.6 mm answer). So is an offset that the
+    1.0083 / -8.7 mm and its correction gave an 8.6 mm answer), unless both are at least
+    ``depth_offset_confident_sigma`` of their floored 1-sigma. So is an offset that the
     model selection kept (above ``depth_offset_select_sigma``) but that stays below
     ``depth_offset_confident_sigma`` of its floored 1-sigma. A correction that would apply
     to a base beyond ``max_depth_correction_range_m`` is flagged instead."""
     if abs(scale - 1.0) > rc.max_depth_scale_error or abs(offset_m) > rc.max_depth_offset_m:
         return IMPLAUSIBLE, (f"implausible depth model (scale {scale:.3f}, offset "
-                               f"{1000 * offset_m:.0f} mm): the joint state or the camera is "
-                               "not what the capture says")
+                             f"{1000 * offset_m:.0f} mm): the joint state or the camera is "
+                             "not what the capture says")
     verdict, reason = _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m,
                                            range_m, rc, scale_only)
     if verdict == APPLY and range_m > rc.max_depth_correction_range_m:
-        return "too far to correct", (
+        return TOO_FAR, (
             f"the depth model (scale {scale:.4f}, offset {1000 * offset_m:.1f} mm) differs "
             f"from the camera's, but the base is {range_m:.2f} m away (> "
             f"{rc.max_depth_correction_range_m:g} m), too far for one capture to correct it "
@@ -264,19 +271,23 @@ def depth_model_verdict(scale: float, scale_sigma: float, offset_m: float,
 
 def _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m, range_m, rc,
                          scale_only):
-    grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
-    if scale_only:  # its spread grows about linearly with range (RegistrationConfig)
-        lin = max(1.0, range_m / rc.depth_floor_range_m)
-        if abs(scale - 1.0) > max(scale_sigma, rc.depth_scale_only_floor * lin):
-            return APPLY, ""
-        return WITHIN_SCALE, ""
-    s_sig = max(scale_sigma, rc.depth_scale_floor * grow)
-    o_sig = max(offset_sigma_m, rc.depth_offset_floor_m * grow)
-    if not (abs(scale - 1.0) > 2 * s_sig or (rc.fit_depth_offset and abs(offset_m) > 2 * o_sig)):
+    margin = depth_model_margin(scale, scale_sigma, offset_m, offset_sigma_m, range_m, rc,
+                                scale_only=scale_only)
+    if scale_only:
+        return (APPLY, "") if margin > 1.0 else (WITHIN_SCALE, "")
+    if not margin > 1.0:
         return WITHIN_SCALE_OFFSET, ""
+    s_sig, o_sig = _floored_sigmas(scale_sigma, offset_sigma_m, range_m, rc)
     tilt_mm = 1000 * (scale - 1.0) * range_m  # the scale's share of the depth change there
-    if abs(tilt_mm) > rc.depth_cancel_mm and abs(tilt_mm + 1000 * offset_m) < 0.5 * abs(tilt_mm):
-        return "scale and offset cancel at the base", (
+    # ... unless both stand clear of their floored 1-sigma: a camera with 1% / -9 mm (fault
+    # depth_scale_1.01_offset_-9mm) fitted 5-11 sigma each at 0.6-0.9 m, and applied, 40 of
+    # 40 such answers were right (0.1-3.0 mm, simulated); the clean capture that split
+    # 1.0083 / -8.7 mm at 1.02 m was 3 sigma
+    confident = min(abs(scale - 1.0) / s_sig, abs(offset_m) / o_sig) >= \
+        rc.depth_offset_confident_sigma
+    if abs(tilt_mm) > rc.depth_cancel_mm and abs(tilt_mm + 1000 * offset_m) < 0.5 * abs(tilt_mm) \
+            and not confident:
+        return CANCEL, (
             f"ambiguous depth model: scale {scale:.4f} and offset {1000 * offset_m:.1f} mm "
             "nearly cancel at the base's range, which one capture cannot separate; capture "
             "closer, or give the camera's depth model (--depth-scale)")
@@ -285,7 +296,7 @@ def _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m, range_m, 
             rc.depth_offset_confident_sigma:
         # kept by the model selection, but close enough to it that the split between scale
         # and offset may be wrong: the two models' answers differ by several mm there
-        return "offset not clear of its uncertainty", (
+        return UNCLEAR_OFFSET, (
             f"ambiguous depth model: offset {1000 * offset_m:.1f} mm is {ratio:.1f} sigma "
             f"(< {rc.depth_offset_confident_sigma:g}) at {range_m:.2f} m, where scale "
             f"{scale:.4f} and offset trade off; capture closer, or give the camera's depth "
@@ -293,10 +304,32 @@ def _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m, range_m, 
     return APPLY, ""
 
 
+def depth_model_margin(scale, scale_sigma, offset_m, offset_sigma_m, range_m, rc, *,
+                       scale_only: bool = False) -> float:
+    """How many times its own apply threshold (:func:`depth_model_verdict`) the fitted
+    model exceeds: below 1 it is within its uncertainty; just above 1 the decision to apply
+    it is a weak one (the larger of the scale's and the offset's ratios)."""
+    if scale_only:  # its spread grows about linearly with range (RegistrationConfig)
+        lin = max(1.0, range_m / rc.depth_floor_range_m)
+        return float(abs(scale - 1.0) / max(scale_sigma, rc.depth_scale_only_floor * lin))
+    s_sig, o_sig = _floored_sigmas(scale_sigma, offset_sigma_m, range_m, rc)
+    ratio = abs(scale - 1.0) / (2 * s_sig)
+    if rc.fit_depth_offset:
+        ratio = max(ratio, abs(offset_m) / (2 * o_sig))
+    return float(ratio)
+
+
+def _floored_sigmas(scale_sigma, offset_sigma_m, range_m, rc):
+    """The scale's and the offset's 1-sigma, at least their floors, which grow with
+    (range / depth_floor_range_m)^2 beyond that range."""
+    grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
+    return (max(scale_sigma, rc.depth_scale_floor * grow),
+            max(offset_sigma_m, rc.depth_offset_floor_m * grow))
+
+
 def offset_is_significant(offset_m: float, offset_sigma_m: float, range_m: float, rc) -> bool:
     """Model selection for the depth fit: keep the fitted offset only when it exceeds
     ``depth_offset_select_sigma`` of its floored 1-sigma (see RegistrationConfig)."""
-    grow = max(1.0, (range_m / rc.depth_floor_range_m) ** 2)
-    sig = max(offset_sigma_m, rc.depth_offset_floor_m * grow)
+    _, sig = _floored_sigmas(0.0, offset_sigma_m, range_m, rc)
     return abs(offset_m) > rc.depth_offset_select_sigma * sig
 

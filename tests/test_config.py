@@ -89,6 +89,40 @@ def test_nan_or_negative_numbers_are_refused_naming_the_field(override):
         CalibrationConfig().replace(**override)
 
 
+@pytest.mark.parametrize("override, match", [
+    # a tolerance in mm, not m: the RMSE gate would pass every fit
+    ({"max_inlier_rmse_m": 3.2}, r"max_inlier_rmse_m = 3.2 is not plausible.*3.2 mm is 0.0032"),
+    ({"min_fitness": 20}, r"min_fitness = 20 is not plausible.*not a percentage \(20% is 0.2\)"),
+    ({"min_overlap": 25.0}, r"min_overlap = 25.0 is not plausible"),
+    ({"icp_final": ((6, 30), (3, 30))}, r"icp_final = .* is not plausible.*6 mm is 0.006"),
+    ({"max_flange_cam_m": 300.0}, r"max_flange_cam_m = 300.0 is not plausible.*at most 20"),
+    ({"max_standing_tilt_deg": 250.0}, r"max_standing_tilt_deg = 250.0.*at most 180"),
+    ({"depth_scale": 1.0, "depth_offset_m": -15.0}, r"depth_offset_m = -15.0 is not plaus"),
+])
+def test_a_threshold_in_the_wrong_unit_is_refused_naming_the_field(override, match):
+    with pytest.raises(ValueError, match=match):
+        CalibrationConfig().replace(**override)
+
+
+def test_plausible_values_at_the_edges_pass():
+    cfg = CalibrationConfig().replace(min_fitness=1.0, max_inlier_rmse_m=0.1,
+                                      icp_final=((0.1, 300),),  # iterations carry no unit
+                                      max_base_yaw_fine_deg=float("inf"),  # gate off
+                                      max_camera_range_m=20.0, max_axis_tilt_deg=180.0)
+    assert cfg.registration.icp_final == ((0.1, 300),)
+
+
+def test_cli_mm_threshold_in_a_config_file_is_a_one_line_error(capture_folder, tmp_path,
+                                                               capsys):
+    from lrbo_lib.cli import main
+
+    bad = tmp_path / "mm.yaml"
+    bad.write_text("gates:\n  max_inlier_rmse_m: 3.2\n")
+    rc = main(["calibrate", str(capture_folder), "--config", str(bad)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and "max_inlier_rmse_m" in err and "mm" in err
+
+
 def test_a_negative_depth_offset_and_an_infinite_limit_are_allowed():
     cfg = CalibrationConfig().replace(depth_scale=1.01, depth_offset_m=-0.005,
                                       max_camera_range_m=float("inf"))

@@ -201,6 +201,8 @@ def test_wrong_mode_is_named():
     (1.03, 0.0, 1.0, "apply"),
     (1.0, 0.015, 1.0, "apply"),
     (1.0083, -0.0087, 1.02, "cancel"),  # scale and offset trade off at this range
+    (1.0077, -0.0053, 0.76, "cancel"),  # a clean capture: 4.8 and 3.3 floored sigma
+    (1.0105, -0.0092, 0.65, "apply"),   # a real 1% / -9 mm camera near: 9 and 8 sigma
     (1.041, -0.0112, 1.01, "offset not clear"),  # 4.0 floored sigma: a 3% scale, mis-split
     (1.0, 0.009, 1.01, "offset not clear"),  # 9 mm at 1 m: 3.2 floored sigma
     (1.0, 0.015, 0.7, "apply"),  # 15 mm at 0.7 m: 11 floored sigma
@@ -372,3 +374,97 @@ def test_theta1_a_few_degrees_off_eye_in_hand_leaves_x_right_and_trusted():
     assert r.error["translation_mm"] < 2.0 and r.error["rotation_deg"] < 0.2
     assert r.ok, r.quality["reason"]
     assert abs(r.quality["base_yaw_fine_deg"] - 3.0) < 1.0
+
+
+def _cell_b_camera():
+    from lrbo_lib.sim.cell import CameraModel
+
+    return CameraModel(width=424, height=240, hfov_deg=87.0, vfov_deg=58.0)
+
+
+def _cell_b(mode, seed):
+    """A capture of the second simulated cell of benchmarks/faults.py (a 424 x 240 camera
+    with an 87 x 58 degree view, 1.5x the depth noise)."""
+    return simulate_capture("ur5e", mode, seed, noise=NoiseModel().scaled(1.5),
+                            camera=_cell_b_camera()).capture
+
+
+def test_an_ambiguous_depth_model_is_flagged_saying_how_much_it_matters():
+    """Clean, eye-to-hand (second cell): the fit trades scale against offset (about 1.007 /
+    -5..-8 mm), which one capture cannot split. Flagged, not applied, and the reason says
+    how far applying it would move X. At 0.76 m that is about 1.5 mm, at 0.98 m about 5 mm.
+    A small move does not clear the flag: on the fault sets small moves came with wrong
+    answers as often as right ones (a θ1 +90° capture moved 1.2 mm)."""
+    for seed, low, high in ((3004, 0.5, 3.0), (3009, 3.0, 8.0)):
+        r = calibrate_capture(_cell_b("eye-to-hand", seed))
+        q = r.quality
+        assert q["depth_correction"].startswith("not applied (scale and offset cancel")
+        assert not r.ok and "ambiguous depth model" in q["reason"]
+        assert "applying it would move X by" in q["reason"]
+        assert low < q["depth_correction_shift"]["translation_mm"] < high
+        assert r.error["translation_mm"] < 2.0  # the answer itself is right
+
+
+def test_an_applied_correction_says_how_far_it_moved_x():
+    cap = _sim("eye-to-hand", 1002, depth_scale=1.03)
+    q = calibrate_capture(cap).quality
+    assert q["depth_correction"].startswith("applied") and "X moved" in q["depth_correction"]
+    assert q["depth_correction_shift"]["translation_mm"] > 10.0  # 3% of the ~0.9 m range
+
+
+def test_a_weak_correction_counts_its_move_in_the_predicted_error():
+    """A camera with a 1% scale and a -9 mm offset (they nearly cancel at 0.9 m), second
+    simulated cell, base at 0.98 m: the offset is not significant, the scale alone is
+    refitted and applied at 1.0x its threshold. It moved X 2.6 mm the wrong way (6.7 mm
+    off, 2.9 mm predicted: reported ok before). A decision that weak may be the mistake,
+    so its move joins the predicted error, which the gate then refuses."""
+    from lrbo_lib.evaluation.faults import FAULTS
+
+    source = simulate_capture("ur5e", "eye-to-hand", 3009, noise=NoiseModel().scaled(1.5),
+                              camera=_cell_b_camera())
+    rng = np.random.default_rng([3009, list(FAULTS).index("depth_scale_1.01_offset_-9mm")])
+    cap = FAULTS["depth_scale_1.01_offset_-9mm"][0](source, rng)
+    r = calibrate_capture(cap)
+    q = r.quality
+    assert r.error["translation_mm"] > 5.0  # the answer is wrong ...
+    assert not r.ok and "predicted error of X too large" in q["reason"]  # ... and flagged
+    assert "a weak correction" in q["depth_correction"]
+    doubt = q["depth_correction_doubt"]["translation_mm"]
+    cov_only = q["uncertainty"]["sigma_translation_mm"]
+    assert doubt > 1.5 and q["predicted_error"]["translation_mm"] > np.linalg.norm(cov_only)
+
+
+def test_depth_model_margin_and_the_doubt_it_adds():
+    from lrbo_lib.config import RegistrationConfig
+    from lrbo_lib.depth_correction import with_correction_doubt
+    from lrbo_lib.quality import depth_model_margin
+
+    rc = RegistrationConfig()
+    # scale only: threshold max(sigma, 0.1% x range / 0.6 m) = 0.2% at 1.2 m
+    assert depth_model_margin(1.003, 0.0005, 0.0, 0.0, 1.2, rc, scale_only=True) == \
+        pytest.approx(1.5)
+    assert depth_model_margin(0.996, 0.004, 0.0, 0.0, 0.6, rc, scale_only=True) == \
+        pytest.approx(1.0)
+    # scale and offset: the larger of |s - 1| / 2 sigma and |o| / 2 sigma (floored)
+    assert depth_model_margin(1.0, 0.0001, 0.006, 0.0001, 0.6, rc) == pytest.approx(3.0)
+    pred = {"rotation_deg": 0.3, "translation_mm": 3.0}
+    assert with_correction_doubt(pred, {}) == pred
+    got = with_correction_doubt(pred, {"depth_correction_doubt": {"rotation_deg": 0.4,
+                                                                  "translation_mm": 4.0}})
+    assert got == pytest.approx({"rotation_deg": 0.5, "translation_mm": 5.0})
+
+
+@pytest.mark.parametrize("mode,seed", [("eye-in-hand", 1000), ("eye-to-hand", 1002)])
+def test_a_near_camera_with_both_scale_and_offset_is_corrected(mode, seed):
+    """A camera with a 1% scale and a -9 mm offset, base at about 0.6-0.7 m: the two nearly
+    cancel at the base's depth, but near the base tells them apart (6-11 floored sigma
+    each on the simulated fault set), so the model is applied, not flagged as ambiguous
+    (before: flagged with "capture closer" at 0.6 m). Uncorrected, X is 5-8 mm off."""
+    cap = _sim(mode, seed, depth_scale=1.01, depth_offset_m=-0.009)
+    r = calibrate_capture(cap)
+    q = r.quality
+    assert q["depth_correction"].startswith("applied"), q["depth_correction"]
+    assert abs(q["depth_scale"] - 1.01) < 0.002 and abs(q["depth_offset_mm"] + 9.0) < 2.0
+    assert r.ok and r.error["translation_mm"] < 1.5 and r.error["rotation_deg"] < 0.15
+    fixed = calibrate_capture(cap, CalibrationConfig().replace(depth_scale="fixed"))
+    assert fixed.error["translation_mm"] > 4.0  # the fault is real

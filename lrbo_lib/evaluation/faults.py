@@ -239,6 +239,9 @@ FAULTS = {
     # a few degrees of θ1: 30-60 mm of X at 1 m, and the shoulder alone hides it
     "theta1_+3deg": (partial(joint_offset, joint=0, offset_deg=3.0), ("eye-to-hand",)),
     "theta1_-5deg": (partial(joint_offset, joint=0, offset_deg=-5.0), ("eye-to-hand",)),
+    # scale and offset that nearly cancel at 0.9 m: the base's depth is about right there
+    # and its size is 1% off, which one capture barely tells apart from a perfect camera
+    "depth_scale_1.01_offset_-9mm": (partial(depth_bias, scale=1.01, offset_m=-0.009), BOTH),
 }
 
 
