@@ -280,7 +280,7 @@ def _depth_model_verdict(scale, scale_sigma, offset_m, offset_sigma_m, range_m, 
     s_sig, o_sig = _floored_sigmas(scale_sigma, offset_sigma_m, range_m, rc)
     tilt_mm = 1000 * (scale - 1.0) * range_m  # the scale's share of the depth change there
     # ... unless both stand clear of their floored 1-sigma: a camera with 1% / -9 mm (fault
-    # depth_scale_1.01_offset_-9mm) fitted 5-11 sigma each at 0.6-0.9 m, and applied, 40 of
+    # depth_scale_1.01_offset_-9mm) fitted 5-12 sigma each at 0.6-0.9 m, and applied, 40 of
     # 40 such answers were right (0.1-3.0 mm, simulated); the clean capture that split
     # 1.0083 / -8.7 mm at 1.02 m was 3 sigma
     confident = min(abs(scale - 1.0) / s_sig, abs(offset_m) / o_sig) >= \

@@ -457,7 +457,7 @@ def test_depth_model_margin_and_the_doubt_it_adds():
 @pytest.mark.parametrize("mode,seed", [("eye-in-hand", 1000), ("eye-to-hand", 1002)])
 def test_a_near_camera_with_both_scale_and_offset_is_corrected(mode, seed):
     """A camera with a 1% scale and a -9 mm offset, base at about 0.6-0.7 m: the two nearly
-    cancel at the base's depth, but near the base tells them apart (6-11 floored sigma
+    cancel at the base's depth, but near the base tells them apart (5-12 floored sigma
     each on the simulated fault set), so the model is applied, not flagged as ambiguous
     (before: flagged with "capture closer" at 0.6 m). Uncorrected, X is 5-8 mm off."""
     cap = _sim(mode, seed, depth_scale=1.01, depth_offset_m=-0.009)
