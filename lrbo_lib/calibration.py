@@ -44,7 +44,7 @@ from .registration import (
 )
 from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
-from .uncertainty import combined_uncertainty, single_shot_uncertainty
+from .uncertainty import combined_uncertainty, fused_shot_covariance, single_shot_uncertainty
 
 __all__ = ["CalibrationConfig", "CalibrationResult", "calibrate_capture", "calibrate",
            "hand_eye_from_base_pose", "METHODS", "DETECTORS"]
@@ -314,7 +314,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     T = fit.T_cam_base
     free = free_space_check(raw, Am @ T[:3, :3].T + T[:3, 3], An @ T[:3, :3].T,
                             max_points=g.free_space_max_points)
-    cov = fit.pose_covariance  # the depth fit's: it runs in every depth_scale mode
+    cov = fused_shot_covariance(fit.pose_covariance, capture.meta)  # depth fit's, per shot
     pred = with_correction_doubt(predicted_error(cov, X, capture.mode, capture.T_base_flange()),
                                  fit.depth)
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
@@ -326,16 +326,16 @@ def _consistency(capture, fit, X, cand, ref, cfg):
         centre = apply_depth_model(np.asarray(centre)[None], *fit.depth_model)[0]
     _, tilt, offset = gates.gate_support_plane(fit.T_cam_base, centre, cand.normal_cam, g)
     q["standing_tilt_deg"], q["standing_offset_mm"] = round(tilt, 3), round(1000 * offset, 2)
-    q["free_space_violations"] = free["violations"]
-    q["free_space_fraction"] = round(free["fraction"], 3)
+    q.update(free_space_violations=free["violations"],
+             free_space_fraction=round(free["fraction"], 3))
     reasons = [*gates.gate_parts(parts, g, capture.mode), gates.gate_mirror(s_model, s_mirror, handed, g),
                gates.gate_camera_pose(capture.mode, X, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
-        cov, X, capture.mode, capture.T_base_flange())
+        cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"))
     if fit.pose_covariance_selected is not None:
-        sel = predicted_error(fit.pose_covariance_selected, X, capture.mode,
-                              capture.T_base_flange())
+        sel = predicted_error(fused_shot_covariance(fit.pose_covariance_selected, capture.meta),
+                              X, capture.mode, capture.T_base_flange())
         q["predicted_error_scale_only"] = {k: round(v, 4) for k, v in sel.items()}
     q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
     reasons.append(gates.gate_predicted_error(pred, g))

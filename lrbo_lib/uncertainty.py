@@ -44,7 +44,7 @@ from .transforms import check_transform, mean_transform
 __all__ = ["COVARIANCE_INFLATION", "FRAME_NOTE", "covariance_of_x", "single_shot_covariance",
            "bootstrap_covariance", "uncertainty_report", "error_vector", "coverage",
            "sigmas", "point_to_plane_covariance", "single_shot_uncertainty",
-           "combined_uncertainty"]
+           "combined_uncertainty", "fused_shot_covariance"]
 
 #: single-shot multiplier on sigma, per mode, measured on the simulated cell by
 #: ``benchmarks/calibration_study.py --measure-inflation 40`` (seeds 5000-5039 eye-in-hand,
@@ -209,14 +209,37 @@ def point_to_plane_covariance(points_cam, model_base, normals_base, T_cam_base, 
         return np.full((6, 6), np.inf)
 
 
+def fused_shot_covariance(fit_covariance, meta):
+    """The fit covariance of a cloud fused from ``meta["n_clouds_fused"]`` shots
+    (:func:`lrbo_lib.cameras.capture_fused`), put back at one shot's: times n.
+
+    Fusing averages the random depth noise, so the residuals, and with them the sandwich
+    covariance, shrink about n-fold. A real camera's low-frequency depth error (the
+    correlated noise the inflation stands for) is largely the same in every shot and does
+    not average. On 22 far eye-to-hand simulated captures (0.96-1.19 m) fused from 10 shots
+    with one such field, the predicted error fell about 3x while the true error stayed
+    0.6-3.2 mm (its ratio to the prediction up to 4.3x). The inflation was measured on
+    single shots, so a fused cloud is predicted as one: conservative (the random part did
+    shrink), never more optimistic than the gates were chosen for. None passes through;
+    a missing, non-numeric or < 1 count is taken as one shot."""
+    if fit_covariance is None:
+        return None
+    n = (meta or {}).get("n_clouds_fused", 1)
+    if isinstance(n, bool) or not isinstance(n, (int, float)) or not np.isfinite(n) or n < 1:
+        n = 1
+    return np.asarray(fit_covariance, dtype=np.float64) * float(n)
+
+
 def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
                             points_cam=None, model_base=None, normals_base=None,
-                            T_cam_base=None) -> dict:
+                            T_cam_base=None, n_shots=None) -> dict:
     """The ``quality["uncertainty"]`` entry of one capture's calibration.
 
     ``fit_covariance``: the final depth fit's (6, 6) pose covariance (calibration passes it
     in every ``depth_scale`` mode), or None; then it is computed from the final fit's points
-    (``points_cam`` at ``T_cam_base`` on the model) by :func:`point_to_plane_covariance`."""
+    (``points_cam`` at ``T_cam_base`` on the model) by :func:`point_to_plane_covariance`.
+    ``n_shots``: the capture's fused shot count, recorded (the covariance passed in is
+    already :func:`fused_shot_covariance`'s)."""
     src, f = "information matrix (depth fit)", COVARIANCE_INFLATION.get(mode, 1.0)
     if fit_covariance is None:
         fit_covariance = point_to_plane_covariance(points_cam, model_base, normals_base,
@@ -224,7 +247,10 @@ def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
         src, f = ("information matrix (point-to-plane at the final pose; its coverage was "
                   "not measured)"), 1.0
     C = single_shot_covariance(fit_covariance, X, mode, T_base_flange, inflation=f)
-    return uncertainty_report(C, src, inflation=f)
+    extra = {"n_shots_fused": n_shots} if n_shots and n_shots != 1 else {}
+    if extra:  # the caller passed the fit covariance through fused_shot_covariance
+        src += f", put back at one shot's (x{n_shots} for {n_shots} fused shots)"
+    return uncertainty_report(C, src, inflation=f, **extra)
 
 
 def combined_uncertainty(transforms, *, n_boot: int = 200, seed: int = 0) -> dict:

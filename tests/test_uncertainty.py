@@ -223,3 +223,71 @@ def test_tukey_sandwich_is_inf_when_the_window_is_far_too_narrow():
     r = rng.choice([-1.0, 1.0], 500) * rng.uniform(0.6, 0.99, 500)  # all beyond c / sqrt(5)
     assert np.all(np.isinf(tukey_sandwich_covariance(J, r, 1.0)))
     assert np.all(np.isfinite(tukey_sandwich_covariance(J, 0.1 * r, 1.0)))
+
+
+def test_a_fused_cloud_is_predicted_as_one_shot(eye_to_hand_sim):
+    """A cloud fused from n shots (``meta["n_clouds_fused"]``, written by capture sessions)
+    has n-fold smaller residuals, but a real camera's low-frequency depth error does not
+    average over shots: the fit covariance is put back at one shot's (x n). The same cloud
+    with and without the count: the same X, the predicted error sqrt(n) larger, and the
+    count recorded. A count that is not a number >= 1 is one shot."""
+    from dataclasses import replace
+
+    from lrbo_lib.calibration import calibrate_capture
+
+    cap = eye_to_hand_sim.capture
+    one = calibrate_capture(cap)
+    four = calibrate_capture(replace(cap, meta={**cap.meta, "n_clouds_fused": 4}))
+    assert np.allclose(one.X, four.X, atol=1e-12)
+    for k in ("rotation_deg", "translation_mm"):
+        assert four.quality["predicted_error"][k] == pytest.approx(
+            2.0 * one.quality["predicted_error"][k], rel=1e-3)
+    u = four.quality["uncertainty"]
+    assert u["n_shots_fused"] == 4 and "4 fused shots" in u["method"]
+    assert "n_shots_fused" not in one.quality["uncertainty"]
+    C = np.eye(6) * 1e-6
+    assert np.allclose(U.fused_shot_covariance(C, {"n_clouds_fused": 25}), 25 * C)
+    for bad in ({}, None, {"n_clouds_fused": "ten"}, {"n_clouds_fused": -3},
+                {"n_clouds_fused": True}, {"n_clouds_fused": float("nan")}):
+        assert np.array_equal(U.fused_shot_covariance(C, bad), C)
+    assert U.fused_shot_covariance(None, {"n_clouds_fused": 4}) is None
+
+
+def test_a_fused_far_capture_is_not_trusted_on_its_shrunken_residuals():
+    """Eye-to-hand at 1.09 m, 10 shots fused with one low-frequency depth field for all of
+    them (``NoiseModel(correlated_seed=...)``: a structured-light camera's static wobble;
+    SIMULATED). Fusing shrank the predicted error about 3x while the error stayed (3.0 mm
+    against 0.7 mm predicted); counted as one shot the prediction is honest again."""
+    from dataclasses import replace
+
+    from lrbo_lib.calibration import calibrate_capture
+    from lrbo_lib.cameras import fuse_clouds
+    from lrbo_lib.sim.cell import NoiseModel, render, simulate_capture
+
+    sim = simulate_capture("ur5e", "eye-to-hand", 1035)
+    noise = NoiseModel(correlated_seed=11035)
+    shots = [render(sim.scene, sim.T_base_cam, None, noise,
+                    np.random.default_rng([1035, k])).points_cam for k in range(10)]
+    cap = replace(sim.capture, points_cam=fuse_clouds(shots),
+                  meta={**sim.capture.meta, "n_clouds_fused": 10})
+    r = calibrate_capture(cap)
+    err, pred = r.error["translation_mm"], r.quality["predicted_error"]["translation_mm"]
+    assert err / pred < 1.5, (err, pred)
+    naive = calibrate_capture(replace(cap, meta={**cap.meta, "n_clouds_fused": 1}))
+    assert err / naive.quality["predicted_error"]["translation_mm"] > 3.0  # what it mends
+
+
+def test_a_static_correlated_field_is_the_same_in_every_shot():
+    from lrbo_lib.sim.cell import NoiseModel, render, simulate_capture
+
+    sim = simulate_capture("ur5e", "eye-to-hand", 1002)
+    quiet = dict(sigma_mm_at_0p5=0.0, flying_pixel_prob=0.0, dropout_prob=0.0,
+                 dropout_black_prob=0.0)
+    shots = {}
+    for name, seed in (("static", 7), ("fresh", None)):
+        noise = NoiseModel(correlated_seed=seed, **quiet)
+        shots[name] = [render(sim.scene, sim.T_base_cam, None, noise,
+                              np.random.default_rng(k)).points_cam for k in (1, 2)]
+    assert np.array_equal(shots["static"][0], shots["static"][1])
+    a, b = shots["fresh"]
+    assert a.shape == b.shape and np.abs(a[:, 2] - b[:, 2]).max() > 1e-4

@@ -17,7 +17,9 @@ Noise model (:class:`NoiseModel`, defaults = "L215u-like")
 2. **Spatially correlated noise**: a smooth random field (Gaussian on a coarse
    ``correlated_grid`` upsampled bilinearly over the image), also scaled with z^2;
    ``correlated_sigma_mm`` at 0.5 m. It mimics the low-frequency wobble of
-   structured-light depth maps.
+   structured-light depth maps: drawn afresh for every shot, or, with
+   ``correlated_seed``, the same in every shot (a static error that fusing does not
+   average).
 3. **Flying pixels**: at depth discontinuities larger than ``edge_jump_m`` a pixel
    is, with probability ``flying_pixel_prob``, moved to a random depth between the
    foreground and background surfaces.
@@ -126,6 +128,9 @@ class NoiseModel:
     grazing_cos: float = 0.12
     depth_scale: float = 1.0
     depth_offset_m: float = 0.0
+    #: None: a fresh correlated field (2) in every shot; a seed: the same field in every
+    #: shot, as a real camera's static low-frequency error (fused shots do not average it)
+    correlated_seed: int | None = None
 
     @classmethod
     def ideal(cls) -> "NoiseModel":
@@ -316,8 +321,10 @@ def render(scene: Scene, T_base_cam, camera: CameraModel | None = None,
     if noise.sigma_mm_at_0p5 > 0:
         z = z + 1e-3 * noise.sigma_mm_at_0p5 * scale * rng.normal(size=z.shape)
     if noise.correlated_sigma_mm > 0:
+        frng = rng if noise.correlated_seed is None else np.random.default_rng(
+            noise.correlated_seed)
         z = z + 1e-3 * noise.correlated_sigma_mm * scale * _smooth_field(
-            rng, noise.correlated_grid, z.shape)
+            frng, noise.correlated_grid, z.shape)
     # 5. systematic error
     z = noise.depth_scale * z + noise.depth_offset_m
     # 4. dropouts
