@@ -112,17 +112,6 @@ def test_plausible_values_at_the_edges_pass():
     assert cfg.registration.icp_final == ((0.1, 300),)
 
 
-def test_cli_mm_threshold_in_a_config_file_is_a_one_line_error(capture_folder, tmp_path,
-                                                               capsys):
-    from lrbo_lib.cli import main
-
-    bad = tmp_path / "mm.yaml"
-    bad.write_text("gates:\n  max_inlier_rmse_m: 3.2\n")
-    rc = main(["calibrate", str(capture_folder), "--config", str(bad)])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and err.count("\n") == 0 and "max_inlier_rmse_m" in err and "mm" in err
-
-
 def test_a_negative_depth_offset_and_an_infinite_limit_are_allowed():
     cfg = CalibrationConfig().replace(depth_scale=1.01, depth_offset_m=-0.005,
                                       max_camera_range_m=float("inf"))
@@ -130,15 +119,19 @@ def test_a_negative_depth_offset_and_an_infinite_limit_are_allowed():
     assert cfg.gates.max_camera_range_m == float("inf")
 
 
-def test_cli_nan_threshold_in_a_config_file_is_a_one_line_error(capture_folder, tmp_path,
-                                                                 capsys):
+@pytest.mark.parametrize("text, field, said", [
+    ("gates:\n  min_fitness: .nan\n", "min_fitness", ""),
+    ("gates:\n  max_inlier_rmse_m: 3.2\n", "max_inlier_rmse_m", "mm"),  # mm given as m
+])
+def test_cli_bad_threshold_in_a_config_file_is_a_one_line_error(capture_folder, tmp_path,
+                                                                capsys, text, field, said):
     from lrbo_lib.cli import main
 
-    bad = tmp_path / "nan.yaml"
-    bad.write_text("gates:\n  min_fitness: .nan\n")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text)
     rc = main(["calibrate", str(capture_folder), "--config", str(bad)])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and err.count("\n") == 0 and "min_fitness" in err
+    assert rc == 2 and err.count("\n") == 0 and field in err and said in err
 
 
 def test_the_old_keyword_constructor_is_gone():
