@@ -44,7 +44,7 @@ from .transforms import check_transform, mean_transform
 __all__ = ["COVARIANCE_INFLATION", "FRAME_NOTE", "covariance_of_x", "single_shot_covariance",
            "bootstrap_covariance", "uncertainty_report", "error_vector", "coverage",
            "sigmas", "point_to_plane_covariance", "single_shot_uncertainty",
-           "combined_uncertainty", "fused_shot_covariance"]
+           "combined_uncertainty", "fused_shot_covariance", "fused_shot_count"]
 
 #: single-shot multiplier on sigma, per mode, measured on the simulated cell by
 #: ``benchmarks/calibration_study.py --measure-inflation 40`` (seeds 5000-5039 eye-in-hand,
@@ -224,10 +224,15 @@ def fused_shot_covariance(fit_covariance, meta):
     a missing, non-numeric or < 1 count is taken as one shot."""
     if fit_covariance is None:
         return None
+    return np.asarray(fit_covariance, dtype=np.float64) * float(fused_shot_count(meta))
+
+
+def fused_shot_count(meta) -> int | float:
+    """``meta["n_clouds_fused"]`` when it is a number >= 1, else 1 (one shot)."""
     n = (meta or {}).get("n_clouds_fused", 1)
     if isinstance(n, bool) or not isinstance(n, (int, float)) or not np.isfinite(n) or n < 1:
-        n = 1
-    return np.asarray(fit_covariance, dtype=np.float64) * float(n)
+        return 1
+    return n
 
 
 def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
@@ -247,7 +252,8 @@ def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
         src, f = ("information matrix (point-to-plane at the final pose; its coverage was "
                   "not measured)"), 1.0
     C = single_shot_covariance(fit_covariance, X, mode, T_base_flange, inflation=f)
-    extra = {"n_shots_fused": n_shots} if n_shots and n_shots != 1 else {}
+    n_shots = fused_shot_count({"n_clouds_fused": n_shots})  # as fused_shot_covariance read it
+    extra = {"n_shots_fused": n_shots} if n_shots != 1 else {}
     if extra:  # the caller passed the fit covariance through fused_shot_covariance
         src += f", put back at one shot's (x{n_shots} for {n_shots} fused shots)"
     return uncertainty_report(C, src, inflation=f, **extra)

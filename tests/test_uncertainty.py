@@ -251,6 +251,10 @@ def test_a_fused_cloud_is_predicted_as_one_shot(eye_to_hand_sim):
                 {"n_clouds_fused": True}, {"n_clouds_fused": float("nan")}):
         assert np.array_equal(U.fused_shot_covariance(C, bad), C)
     assert U.fused_shot_covariance(None, {"n_clouds_fused": 4}) is None
+    X = make_transform(np.eye(3), [0.5, 0.0, 0.5])
+    for bad in ("ten", -3, None):  # the report reads the count as the covariance did
+        assert "n_shots_fused" not in U.single_shot_uncertainty(C, X, "eye-to-hand",
+                                                                n_shots=bad)
 
 
 def test_a_fused_far_capture_is_not_trusted_on_its_shrunken_residuals():
