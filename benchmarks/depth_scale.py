@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation import faults as F
 from lrbo_lib.jsonio import json_safe
 
@@ -39,12 +40,13 @@ def _cases(scales, offsets_mm):
     return out
 
 
-def run_unit(mode, seed, scales, offsets_mm):
+def run_unit(mode, seed, scales, offsets_mm, association="nearest"):
     """Every depth case of one (mode, seed): [row, ...] (in a worker process)."""
+    config = CalibrationConfig().replace(depth_association=association)
     table = {name: (fn, F.BOTH) for name, fn in _cases(scales, offsets_mm).items()}
     rows = []
     for case in F.fault_set([mode], [seed], table=table):
-        r = F.evaluate_case(case, roundtrip=False)
+        r = F.evaluate_case(case, config, roundtrip=False)
         q = r.get("quality") or {}
         truth = (float(case.name.split("_")[1]) if case.name.startswith("scale_") else 1.0)
         rows.append({"case": case.name, "mode": mode, "seed": seed, "outcome": r["outcome"],
@@ -101,6 +103,9 @@ def main(argv=None):
     ap.add_argument("--scales", default="0.97,0.985,0.995,1.005,1.015,1.03")
     ap.add_argument("--offsets-mm", default="-15,15")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--depth-association", default="nearest", choices=("nearest", "ray"),
+                    help="the depth fit's correspondences (RegistrationConfig."
+                         "depth_association); default nearest")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "depth_scale.json"))
     args = ap.parse_args(argv)
     from tqdm import tqdm
@@ -111,12 +116,14 @@ def main(argv=None):
              range(args.seed0, args.seed0 + args.seeds)]
     t0, rows = time.perf_counter(), []
     with ProcessPoolExecutor(args.jobs) as ex:
-        futs = [ex.submit(run_unit, m, s, scales, offsets) for m, s in units]
+        futs = [ex.submit(run_unit, m, s, scales, offsets, args.depth_association)
+                for m, s in units]
         for fut in tqdm(futs, desc="mode x seed", file=sys.stderr):
             rows += fut.result()
     wall = time.perf_counter() - t0
     summary = summarise(rows)
-    print("Depth scale / offset with --depth-scale auto, SIMULATED UR5e cell "
+    print(f"Depth scale / offset with --depth-scale auto ({args.depth_association} depth "
+          "association), SIMULATED UR5e cell "
           f"(scales {scales}, offsets {offsets} mm; seeds {args.seed0}-"
           f"{args.seed0 + args.seeds - 1})\n")
     print(f"{'mode':12s} {'band (m)':>10s} {'N':>4s} {'scale err % med/max':>20s} "

@@ -150,6 +150,9 @@ def main(argv=None):
     ap.add_argument("--depth-scale", default="auto",
                     help="calibrate every case with this depth model held: fixed, or S (a "
                          "camera taken for perfect, or a stale scale); default auto")
+    ap.add_argument("--depth-association", default="nearest", choices=("nearest", "ray"),
+                    help="the depth fit's correspondences (RegistrationConfig."
+                         "depth_association); default nearest")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "faults.json"))
     args = ap.parse_args(argv)
     try:
@@ -157,7 +160,8 @@ def main(argv=None):
             float(args.depth_scale)
     except ValueError:
         ap.error(f"--depth-scale must be auto, fixed or a number, got {args.depth_scale!r}")
-    config = CalibrationConfig().replace(depth_scale=held)
+    config = CalibrationConfig().replace(depth_scale=held,
+                                         depth_association=args.depth_association)
     try:
         camera = camera_from_spec(args.camera)
     except ValueError as exc:

@@ -18,7 +18,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
@@ -30,19 +29,17 @@ from .consistency import (
     predicted_error,
 )
 from .depth_correction import correct_depth, with_correction_doubt
-from .detection import BaseCandidate, detect_base, detect_rois, roi_size, shape_signature_score
+from .detection import BaseCandidate, detect_base, detect_rois, shape_signature_score
 from .pointcloud import stride_subsample, voxel_down
+from .reference import reference_model
 from .registration import (
     alignment_quality,
     apply_depth_model,
-    prepare_yaw_model,
     refine_icp,
     register,
     register_yaw_search,
-    support_plane_model,
     support_plane_points,
 )
-from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
 from .uncertainty import combined_uncertainty, fused_shot_covariance, single_shot_uncertainty
 
@@ -107,39 +104,6 @@ def hand_eye_from_base_pose(mode: str, T_cam_base, T_base_flange=None) -> np.nda
 
 
 @dataclass
-class _Reference:
-    """The posed reference model of one capture and what the steps derive from it."""
-
-    robot: object
-    model: np.ndarray
-    normals: np.ndarray
-    tree: cKDTree
-    roi_radius_m: float
-    roi_height_m: float
-    housing_offset: np.ndarray  # base-frame horizontal offset of the shoulder-lift housing
-    plane_model: np.ndarray  # the mounting-surface annulus (base frame, z = 0) and normals
-    plane_normals: np.ndarray
-    parts: dict  # "base", "base_shoulder", "upper_arm_link": (points, normals), base frame
-    arm: tuple  # the links beyond the reference (forearm, wrists) posed by all joints, base
-    _with_plane: tuple | None = None
-    _yaw_model: tuple | None = None
-
-    def yaw_model(self):
-        """The model voxel-filtered for the yaw search (built once; the mirror check
-        reuses it)."""
-        if self._yaw_model is None:
-            self._yaw_model = prepare_yaw_model(self.model, self.normals)
-        return self._yaw_model
-
-    def with_plane(self):
-        """(points, normals, KD-tree) of the model plus the mounting surface (built once)."""
-        if self._with_plane is None:
-            M = np.vstack([self.model, self.plane_model])
-            self._with_plane = (M, np.vstack([self.normals, self.plane_normals]), cKDTree(M))
-        return self._with_plane
-
-
-@dataclass
 class _Fit:
     T_cam_base: np.ndarray
     roi_index: np.ndarray
@@ -159,25 +123,6 @@ def _failed(capture, cfg, reason, timing, **quality):
     return CalibrationResult(capture.mode, nan, nan, {"ok": False, "reason": reason, **quality},
                              timing, config=cfg.to_dict(),
                              extra={"simulated": bool(capture.meta.get("simulated", False))})
-
-
-def _reference_model(capture, cfg) -> _Reference:
-    robot = get_robot(capture.robot)
-    model, normals = reference_cloud(robot, capture.joints_rad)
-    rr, hh = roi_size(model, cfg.detection.roi_margin_m)
-    links = tuple(robot.reference_links)  # base, shoulder, upper arm (the robot's own names)
-    off = robot.link_transforms(robot.reference_q(capture.joints_rad))[links[-1]]
-    tm, tn = support_plane_model(cfg.registration.support_radius_m)
-    # the base link and the upper arm are rigid links: their surfaces and KD-trees in their
-    # own frames are built once; base + shoulder depends on theta1 (built per capture)
-    Ts = robot.link_transforms(robot.reference_q(capture.joints_rad))
-    parts = {"base": (*link_part(robot, links[0]), Ts[links[0]])}
-    if len(links) >= 3:
-        parts["base_shoulder"] = reference_cloud(robot, capture.joints_rad, links=links[:2])
-        parts["upper_arm_link"] = (*link_part(robot, links[2]), Ts[links[2]])
-    arm = posed_link_cloud(robot, capture.joints_rad, arm_links(robot))
-    return _Reference(robot, model, normals, cKDTree(model), rr, hh,
-                      np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts, arm)
 
 
 def _rank_candidates(P, det, ref, cfg):
@@ -381,7 +326,7 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     if cfg.registration.depth_scale not in ("auto", "fixed"):  # a known depth model
         P = apply_depth_model(P, float(cfg.registration.depth_scale),
                               cfg.registration.depth_offset_m)
-    ref = _reference_model(capture, cfg)
+    ref = reference_model(capture, cfg)
     timing["model"] = time.perf_counter() - t0
     t = time.perf_counter()
     det = detect_base(P, capture.robot, capture.joints_rad, cfg.detection, model_base=ref.model)

@@ -28,6 +28,7 @@ METHODS = ("yaw-search", "fpfh-ransac", "learned", "fgr-fpfh", "icp")
 #: Base detectors: the learned one (the default, the better of the two in
 #: benchmarks/detection.py and benchmarks/single_shot.py) and the geometric circle detector.
 DETECTORS = ("learned", "geometric")
+DEPTH_ASSOCIATIONS = ("ray", "nearest")
 #: Where the learned networks run: "cpu" (NumPy, no torch import), "cuda", or "auto".
 DEVICES = ("cpu", "cuda", "auto")
 
@@ -92,6 +93,11 @@ class RegistrationConfig:
     #: windows the fit saw only the core of the 4-6 mm noise of a base 1.0-1.15 m away
     depth_window_range_m: float = 0.8
     depth_window_max_grow: float = 2.5
+    #: "nearest": the nearest model sample (biased toward s > 1, o < 0 as the depth noise
+    #: grows: the default, on which the gates were chosen); "ray": the first hit of each
+    #: point's ray on the model's meshes, with the noise kept out of the scale's regressor
+    #: (unbiased, with a larger and more conservative covariance; registration.depth)
+    depth_association: str = "nearest"
     #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
     #: further model that is significant (as auto would apply it) and moves the base's depth
     #: by more than this (mm), or is implausible
@@ -315,6 +321,9 @@ class CalibrationConfig:
                                             and not isinstance(ds, bool) and 0.5 < ds < 2.0)):
             raise ValueError(f"depth_scale must be 'auto', 'fixed' or a number in (0.5, 2), "
                              f"got {ds!r}")
+        if self.registration.depth_association not in DEPTH_ASSOCIATIONS:
+            raise ValueError(f"unknown depth_association {self.registration.depth_association!r}"
+                             f"; choose from {', '.join(DEPTH_ASSOCIATIONS)}")
         _check_numbers(self)
         for stage in (self.detection, self.registration):
             if stage.device not in DEVICES:

@@ -94,8 +94,9 @@ def _fit_model(fit, table, ref, rc):
     # the depth noise grows with range^2: widen the correspondence windows with it
     grow = min(max(1.0, (range_m / rc.depth_window_range_m) ** 2), rc.depth_window_max_grow)
     schedule = tuple((dist * grow, n) for dist, n in rc.depth_schedule)
+    rays = ref.raycaster() if rc.depth_association == "ray" else None
     dfit = refine_icp_depth(P, M, N, fit.T_cam_base, tree=tree, fit_offset=rc.fit_depth_offset,
-                            schedule=schedule, max_points=rc.depth_max_points)
+                            schedule=schedule, max_points=rc.depth_max_points, raycaster=rays)
     fit.pose_covariance = dfit.pose_covariance  # the two-parameter fit's: the conservative one
     fit.depth = _depth_report(dfit)
     scale_only = not rc.fit_depth_offset
@@ -108,7 +109,8 @@ def _fit_model(fit, table, ref, rc):
         # start at the two-parameter fit (its pose, its model's scale at the base's range)
         sfit = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=False,
                                 schedule=schedule[-1:], max_points=rc.depth_max_points,
-                                scale_init=dfit.scale + dfit.offset_m / range_m)
+                                scale_init=dfit.scale + dfit.offset_m / range_m,
+                                raycaster=rays)
         if sfit.ok:
             sel_deg, sel_mm = _shift(dfit.T_cam_base, sfit.T_cam_base)
             fit.depth = {**_depth_report(sfit), "depth_model_fitted": "scale (offset not "

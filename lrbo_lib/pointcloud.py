@@ -13,7 +13,7 @@ import functools
 import numpy as np
 
 __all__ = ["voxel_down", "stride_subsample", "downsample_with_normals", "fit_plane_ransac",
-           "find_planes", "axis_frame", "o3d", "o3d_cloud"]
+           "find_planes", "axis_frame", "o3d", "o3d_cloud", "MeshRaycaster"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -32,6 +32,42 @@ def o3d_cloud(points, normals=None):
     if normals is not None:
         pc.normals = lib.utility.Vector3dVector(np.asarray(normals, np.float64))
     return pc
+
+
+class MeshRaycaster:
+    """First hits of rays on triangle meshes (one frame, metres): Open3D's ray casting.
+
+    ``meshes`` is a sequence of ``(vertices (V, 3), faces (F, 3))``. :meth:`cast` takes one
+    origin and (N, 3) unit directions and returns the hit distances (N,) (inf on a miss)
+    and the hit faces' unit normals (N, 3), turned to face the rays' origin.
+    """
+
+    def __init__(self, meshes):
+        lib = o3d()
+        self._scene = lib.t.geometry.RaycastingScene()
+        n = 0
+        for v, f in meshes:
+            v, f = np.asarray(v, np.float64), np.asarray(f, np.int64)
+            if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+                raise ValueError(f"a mesh needs (V, 3) vertices and (F, 3) faces, got "
+                                 f"{v.shape} and {f.shape}")
+            if len(f):
+                self._scene.add_triangles(v.astype(np.float32), f.astype(np.uint32))
+                n += len(f)
+        if n == 0:
+            raise ValueError("MeshRaycaster needs at least one triangle")
+        self._tensor = lib.core.Tensor
+
+    def cast(self, origin, directions):
+        """(t (N,), normals (N, 3)) of the first hits along ``origin + t * directions``."""
+        D = np.asarray(directions, dtype=np.float64)
+        rays = np.hstack([np.broadcast_to(np.asarray(origin, np.float64), D.shape), D])
+        ans = self._scene.cast_rays(self._tensor(rays.astype(np.float32)))
+        t = ans["t_hit"].numpy().astype(np.float64)
+        nrm = ans["primitive_normals"].numpy().astype(np.float64)
+        flip = np.einsum("ij,ij->i", nrm, D) > 0
+        nrm[flip] *= -1.0
+        return t, nrm
 
 
 def voxel_down(points, voxel_m: float):

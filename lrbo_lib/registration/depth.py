@@ -13,6 +13,25 @@ surface. The scale is observable through the model's size (0.65 m tall with the 
 and the plane; the offset only through the depth spread across the object, so it is off
 by default.
 
+**The noise must not be a regressor.** The measured depth ``z'`` carries the camera's
+noise, and the scale's column of the point-to-plane Jacobian is ``n . R p'``: the noise
+enters the residual and its own regressor, so the normal equations are biased by about
+``sum sigma_i^2 (n . R d_i)^2`` (errors in variables), growing with the noise squared. At
+one range the scale and the offset nearly trade off, so the bias shows there. On the base
+alone 1.19 m away (simulated, 4.8 mm of noise; 12 draws,
+``tests/test_registration_depth.py``) the nearest-sample fit gives scale 1.013 and offset
+-14.6 mm on average. With the mounting surface, clean eye-to-hand captures of the fault
+benchmark fit a mean offset of -3.1 mm (-4.6 mm beyond 0.9 m).
+
+With a ``raycaster`` (the posed model's meshes; ``RegistrationConfig.depth_association =
+"ray"``) each point is matched to the first hit of its own ray, which is where its noise
+moves it (projective association). The scale column of the instruments ``Z``, which
+replace ``J`` on the left of the normal equations, uses the hit's depth, which that noise
+does not move. The same draws then fit 0.9998 and +0.2 mm, and the fault benchmark's mean
+offset is -0.5 mm. The ray fit's sandwich is larger, and in the fault benchmarks it
+ranks right and wrong answers worse for the predicted-error gate (README), so the
+nearest-sample fit, on which the gates were chosen, stays the default.
+
 The 1-sigma of the estimate comes from the Tukey M-estimator's sandwich covariance
 (:func:`tukey_sandwich_covariance`), inflated by :data:`SIGMA_INFLATION` for the spatially
 correlated depth noise (which no independent-residual model sees). The sandwich replaced
@@ -31,7 +50,7 @@ from scipy.spatial import cKDTree
 
 from ..pointcloud import stride_subsample
 from ..transforms import invert_transform, transform_points
-from .icp import gauss_newton_step, point_plane_jacobian, se3_left_update
+from .icp import point_plane_jacobian, se3_left_update
 
 __all__ = ["DepthFit", "refine_icp_depth", "apply_depth_model", "SIGMA_INFLATION",
            "tukey_sandwich_covariance"]
@@ -94,7 +113,49 @@ def _jacobian(p, n, src, d, T, fit_offset) -> np.ndarray:
     return J
 
 
-def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
+def _associate(src, d, T, alpha, beta, dist, tree, model, normals, raycaster):
+    """Correspondences of the corrected points: (index into ``src``, model points, normals).
+
+    Without a raycaster, the nearest model sample within ``dist``. With one, the first hit
+    of the ray through each point on the model's mesh (projective association), kept when
+    the point-to-plane residual is within ``dist`` and the point within 3 ``dist`` of the
+    hit along its ray."""
+    p = transform_points(T, alpha * src + beta * d)
+    if raycaster is None:
+        dd, j = tree.query(p, distance_upper_bound=dist)
+        ok = np.isfinite(dd)
+        return np.flatnonzero(ok), model[j[ok]], normals[j[ok]]
+    o = T[:3, 3]
+    v = p - o
+    length = np.linalg.norm(v, axis=1)
+    u = v / length[:, None]
+    t, n = raycaster.cast(o, u)
+    hit = np.isfinite(t)
+    t = np.where(hit, t, 0.0)
+    along = length - t
+    r = along * np.einsum("ij,ij->i", u, n)
+    ok = np.flatnonzero(hit & (np.abs(r) < dist) & (np.abs(along) < 3.0 * dist))
+    return ok, o + u[ok] * t[ok, None], n[ok]
+
+
+def _system(src, d, T, alpha, beta, fit_offset, idx, q, n, on_ray: bool):
+    """(J, Z, r): the residuals' Jacobian, the instruments that stand in for it on the left
+    of the normal equations, and the residuals. For correspondences on the points' rays the
+    scale column of Z uses the hit's depth instead of the measured one (module
+    docstring); otherwise Z is J."""
+    s, dd = src[idx], d[idx]
+    p = transform_points(T, alpha * s + beta * dd)
+    r = np.einsum("ij,ij->i", p - q, n)
+    J = _jacobian(p, n, s, dd, T, fit_offset)
+    if not on_ray:
+        return J, J, r
+    Z = J.copy()
+    z_hit = ((q - T[:3, 3]) @ T[:3, :3])[:, 2]  # the hit's depth in the corrected camera frame
+    Z[:, 6] = np.einsum("ij,ij->i", (dd * ((z_hit - beta) / alpha)[:, None]) @ T[:3, :3].T, n)
+    return J, Z, r
+
+
+def tukey_sandwich_covariance(J, r, c: float, Z=None) -> np.ndarray:
     """Covariance (P, P) of a Tukey-biweight least-squares solution, ``A^-1 B A^-1``.
 
     ``J`` (N, P) are the residuals' derivatives, ``r`` (N,) the residuals at the solution,
@@ -107,28 +168,35 @@ def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
     near the edge of the window: the noise is far wider than it) the precision is unknown
     and every entry is inf, so that the predicted-error gate flags the result. Raises
     LinAlgError when singular.
+
+    ``Z`` (N, P), instruments that replace ``J`` on the left of the estimating equations
+    (``sum psi(r) Z = 0``), gives the instrumental-variable form ``A^-1 B A^-T`` with
+    ``A = sum psi'(r) Z^T J`` and ``B = sum psi(r)^2 Z^T Z``.
     """
+    Z = J if Z is None else Z
     u2 = (np.asarray(r) / c) ** 2
     inside = u2 < 1.0
     psi = np.where(inside, r * (1.0 - u2) ** 2, 0.0)
     dpsi = np.where(inside, (1.0 - u2) * (1.0 - 5.0 * u2), 0.0)
-    A = (J * dpsi[:, None]).T @ J
-    if np.linalg.eigvalsh(A).min() <= 0:
+    A = (Z * dpsi[:, None]).T @ J
+    if np.linalg.eigvalsh(0.5 * (A + A.T)).min() <= 0:
         return np.full((J.shape[1], J.shape[1]), np.inf)
     Ai = np.linalg.inv(A)
-    return Ai @ ((J * (psi ** 2)[:, None]).T @ J) @ Ai
+    return Ai @ ((Z * (psi ** 2)[:, None]).T @ Z) @ Ai.T
 
 
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                      schedule=((0.006, 20), (0.003, 30)), fit_offset: bool = False,
                      tree: cKDTree | None = None, max_points: int = 12000,
-                     scale_init: float = 1.0) -> DepthFit:
+                     scale_init: float = 1.0, raycaster=None) -> DepthFit:
     """Point-to-plane ICP over (pose, depth scale[, depth offset]).
 
     ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
     that already aligns them well once the cloud is divided by ``scale_init`` (the 6-DOF
-    ICP's answer with 1, or an earlier depth fit's pose with its scale). Returns a
-    :class:`DepthFit`.
+    ICP's answer with 1, or an earlier depth fit's pose with its scale). ``raycaster``
+    (a :class:`lrbo_lib.pointcloud.MeshRaycaster` of the model in the base frame) turns on
+    the projective association and the instruments of the module docstring; the
+    ``model_base`` samples are then only used without it. Returns a :class:`DepthFit`.
     """
     if not (np.isfinite(scale_init) and 0.5 < scale_init < 2.0):
         raise ValueError(f"scale_init must be in (0.5, 2), got {scale_init}")
@@ -146,20 +214,19 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     n_match, dist = 0, schedule[-1][0]
     for dist, iters in schedule:
         for _ in range(iters):
-            c = alpha * src + beta * d
-            p = transform_points(T, c)
-            dd, j = tree.query(p, distance_upper_bound=dist)
-            ok = np.isfinite(dd)
-            n_match = int(ok.sum())
+            m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base,
+                           raycaster)
+            n_match = len(m[0])
             if n_match < 3 * n_par:
                 return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf,
                                 False, f"depth fit: only {n_match} matches within "
                                 f"{1000 * dist:.0f} mm", np.full((6, 6), np.inf), n_match)
-            p, q, n = p[ok], model_base[j[ok]], normals_base[j[ok]]
-            r = np.einsum("ij,ij->i", p - q, n)
+            J, Z, r = _system(src, d, T, alpha, beta, fit_offset, *m, raycaster is not None)
             w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
-            J = _jacobian(p, n, src[ok], d[ok], T, fit_offset)
-            x = gauss_newton_step(J, r, w)
+            Zw = Z * w[:, None]
+            H = Zw.T @ J
+            H.flat[:: H.shape[0] + 1] += 1e-9
+            x = -np.linalg.solve(H, Zw.T @ r)
             T = se3_left_update(x) @ T
             alpha += x[6]
             if fit_offset:
@@ -167,15 +234,10 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             if np.max(np.abs(x)) < STEP_TOL:  # every update below 20 um / 20 urad / 2e-5
                 break
     # covariance at the solution: the M-estimator's sandwich (module docstring)
-    c = alpha * src + beta * d
-    p = transform_points(T, c)
-    dd, j = tree.query(p, distance_upper_bound=dist)
-    ok = np.isfinite(dd)
-    p, n = p[ok], normals_base[j[ok]]
-    r = np.einsum("ij,ij->i", p - model_base[j[ok]], n)
+    m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base, raycaster)
+    J, Z, r = _system(src, d, T, alpha, beta, fit_offset, *m, raycaster is not None)
     try:
-        cov = tukey_sandwich_covariance(_jacobian(p, n, src[ok], d[ok], T, fit_offset), r,
-                                        dist) * SIGMA_INFLATION ** 2
+        cov = tukey_sandwich_covariance(J, r, dist, Z) * SIGMA_INFLATION ** 2
     except np.linalg.LinAlgError:
         return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf, False,
                         "depth fit: degenerate geometry", np.full((6, 6), np.inf), n_match)
@@ -190,4 +252,4 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     good = np.isfinite(s_sigma) and 0.8 < s < 1.25
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
                     "" if good else f"depth fit: implausible scale {s:.3f}", cov[:6, :6],
-                    int(ok.sum()))
+                    len(r))

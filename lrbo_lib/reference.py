@@ -1,0 +1,101 @@
+"""The posed reference model of one capture: what registration and the checks fit.
+
+The base + shoulder + upper arm posed at the capture's θ1, θ2 (surface samples, normals and
+a KD-tree), the mounting-surface annulus, the parts the consistency checks refine alone,
+the links beyond the reference, and (built on first use) the meshes for ray casting.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .detection import roi_size
+from .pointcloud import MeshRaycaster
+from .registration import prepare_yaw_model, support_plane_model
+from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
+
+__all__ = ["Reference", "reference_model", "annulus_mesh"]
+
+
+def annulus_mesh(r_in: float, r_out: float, *, margin_m: float = 0.02, segments: int = 180):
+    """(vertices (2S, 3), faces (2S, 3)) of the ring ``r_in - margin`` to ``r_out +
+    margin`` (metres) at z = 0, the mounting surface the support-plane samples cover."""
+    a = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
+    ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(segments)])
+    v = np.vstack([ring * max(r_in - margin_m, 0.0), ring * (r_out + margin_m)])
+    i = np.arange(segments)
+    j = (i + 1) % segments
+    f = np.vstack([np.column_stack([i, j, segments + i]),
+                   np.column_stack([j, segments + j, segments + i])])
+    return v, f
+
+
+@dataclass
+class Reference:
+    """The posed reference model of one capture and what the steps derive from it."""
+
+    robot: object
+    model: np.ndarray
+    normals: np.ndarray
+    tree: cKDTree
+    roi_radius_m: float
+    roi_height_m: float
+    housing_offset: np.ndarray  # base-frame horizontal offset of the shoulder-lift housing
+    plane_model: np.ndarray  # the mounting-surface annulus (base frame, z = 0) and normals
+    plane_normals: np.ndarray
+    parts: dict  # "base", "base_shoulder", "upper_arm_link": (points, normals), base frame
+    arm: tuple  # the links beyond the reference (forearm, wrists) posed by all joints, base
+    q_ref: np.ndarray | None = None  # the joints that pose the reference (θ1, θ2), radians
+    support_radius_m: tuple = (0.10, 0.35)
+    _with_plane: tuple | None = None
+    _yaw_model: tuple | None = None
+    _raycaster: MeshRaycaster | None = None
+
+    def yaw_model(self):
+        """The model voxel-filtered for the yaw search (built once; the mirror check
+        reuses it)."""
+        if self._yaw_model is None:
+            self._yaw_model = prepare_yaw_model(self.model, self.normals)
+        return self._yaw_model
+
+    def with_plane(self):
+        """(points, normals, KD-tree) of the model plus the mounting surface (built once)."""
+        if self._with_plane is None:
+            M = np.vstack([self.model, self.plane_model])
+            self._with_plane = (M, np.vstack([self.normals, self.plane_normals]), cKDTree(M))
+        return self._with_plane
+
+
+    def raycaster(self) -> MeshRaycaster | None:
+        """The reference links' meshes and the mounting-surface annulus, for ray casting in
+        the base frame (built once); None for a robot without meshes."""
+        if self._raycaster is None and self.q_ref is not None and self.robot.has_meshes:
+            parts = self.robot.posed_meshes(self.q_ref, links=tuple(self.robot.reference_links))
+            meshes = [(p.vertices_base, p.faces) for p in parts]
+            self._raycaster = MeshRaycaster([*meshes, annulus_mesh(*self.support_radius_m)])
+        return self._raycaster
+
+
+def reference_model(capture, cfg) -> Reference:
+    """The posed reference model of ``capture`` (its robot, θ1 and θ2) for ``cfg``."""
+    robot = get_robot(capture.robot)
+    model, normals = reference_cloud(robot, capture.joints_rad)
+    rr, hh = roi_size(model, cfg.detection.roi_margin_m)
+    links = tuple(robot.reference_links)  # base, shoulder, upper arm (the robot's own names)
+    off = robot.link_transforms(robot.reference_q(capture.joints_rad))[links[-1]]
+    tm, tn = support_plane_model(cfg.registration.support_radius_m)
+    # the base link and the upper arm are rigid links: their surfaces and KD-trees in their
+    # own frames are built once; base + shoulder depends on theta1 (built per capture)
+    Ts = robot.link_transforms(robot.reference_q(capture.joints_rad))
+    parts = {"base": (*link_part(robot, links[0]), Ts[links[0]])}
+    if len(links) >= 3:
+        parts["base_shoulder"] = reference_cloud(robot, capture.joints_rad, links=links[:2])
+        parts["upper_arm_link"] = (*link_part(robot, links[2]), Ts[links[2]])
+    arm = posed_link_cloud(robot, capture.joints_rad, arm_links(robot))
+    return Reference(robot, model, normals, cKDTree(model), rr, hh,
+                     np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts, arm,
+                     robot.reference_q(capture.joints_rad),
+                     tuple(cfg.registration.support_radius_m))

@@ -1,0 +1,146 @@
+"""The depth-model fit's association and estimator (lrbo_lib.registration.depth).
+
+The measured depth carries the camera's noise. Matched to the nearest model sample, with
+the measured point in the scale's regressor, the fit drifts with the noise squared toward
+a larger scale and a nearer offset; matched along each point's own ray, with the hit's
+depth as the scale's instrument, it does not. Every number here is simulated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lrbo_lib.config import CalibrationConfig
+from lrbo_lib.pointcloud import MeshRaycaster
+from lrbo_lib.reference import annulus_mesh, reference_model
+from lrbo_lib.registration import refine_icp_depth
+from lrbo_lib.registration.depth import SIGMA_INFLATION, tukey_sandwich_covariance
+from lrbo_lib.transforms import invert_transform
+
+
+@pytest.fixture(scope="module")
+def far_base():
+    """A noise-free eye-to-hand view of base + shoulder + upper arm 1.19 m away (seed
+    1034), the pose, the posed reference and its ray model."""
+    from lrbo_lib.sim.cell import NoiseModel, render, simulate_capture
+
+    sc = simulate_capture(mode="eye-to-hand", seed=1034)
+    ideal = render(sc.scene, sc.T_base_cam, None, NoiseModel.ideal(), np.random.default_rng(0))
+    P0 = ideal.points_cam[(ideal.labels == 1) | (ideal.labels == 2)]
+    P0 = P0[np.random.default_rng(9).permutation(len(P0))[:8000]]
+    ref = reference_model(sc.capture, CalibrationConfig())
+    return P0, invert_transform(sc.T_base_cam), ref
+
+
+def _fits(far_base, rays, n_rep):
+    P0, T_cam_base, ref = far_base
+    z = P0[:, 2]
+    d = P0 / z[:, None]
+    rng_m = float(np.linalg.norm(T_cam_base[:3, 3]))
+    grow = min((rng_m / 0.8) ** 2, 2.5)
+    schedule = ((0.004 * grow, 10), (0.003 * grow, 15))
+    out = []
+    for rep in range(n_rep):
+        noise = 1e-3 * (z / 0.5) ** 2 * np.random.default_rng(rep).normal(size=len(z))
+        f = refine_icp_depth(d * (z + noise)[:, None], ref.model, ref.normals, T_cam_base,
+                             tree=ref.tree, fit_offset=True, schedule=schedule,
+                             raycaster=ref.raycaster() if rays else None)
+        assert f.ok, f.reason
+        t_err = np.linalg.norm(invert_transform(f.T_cam_base)[:3, 3]
+                               - invert_transform(T_cam_base)[:3, 3])
+        out.append((f.scale, f.offset_m, f.offset_sigma_m, t_err))
+    return np.array(out)
+
+
+def test_ray_association_keeps_the_depth_noise_out_of_the_depth_model(far_base):
+    """1 mm at 0.5 m growing with z^2 (4.8 mm at the base), ten noise draws: the nearest
+    sample fit drifts to a scale about 1.4% large and an offset about -15 mm; along the
+    rays the mean is within a few tenths of a percent and a few mm, and the pose is closer."""
+    near = _fits(far_base, False, 6)
+    ray = _fits(far_base, True, 10)
+    assert near[:, 0].mean() > 1.008 and near[:, 1].mean() < -0.008  # the bias, measured
+    assert abs(ray[:, 0].mean() - 1.0) < 0.002
+    assert abs(ray[:, 1].mean()) < 0.0025
+    assert ray[:, 3].mean() < 0.75 * near[:, 3].mean()
+    # the instrumental sandwich (x the inflation) follows the real spread of the offset
+    spread = ray[:, 1].std(ddof=1)
+    assert 0.6 < np.median(ray[:, 2]) / SIGMA_INFLATION / spread < 1.7
+
+
+def test_ray_fit_recovers_a_real_depth_model(far_base):
+    """A camera with scale 1.02 and offset +10 mm, noise-free: both are recovered."""
+    P0, T_cam_base, ref = far_base
+    z = P0[:, 2]
+    measured = (P0 / z[:, None]) * (1.02 * z + 0.010)[:, None]
+    f = refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, tree=ref.tree,
+                         fit_offset=True, raycaster=ref.raycaster(),
+                         schedule=((0.03, 15), (0.006, 20), (0.003, 20)))
+    assert f.ok
+    assert f.scale == pytest.approx(1.02, abs=2e-4)
+    assert f.offset_m == pytest.approx(0.010, abs=5e-4)
+
+
+def test_sandwich_with_the_regressors_as_instruments_is_the_plain_one():
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(400, 3))
+    r = rng.normal(0.0, 0.3, 400)
+    assert np.allclose(tukey_sandwich_covariance(J, r, 1.0, J),
+                       tukey_sandwich_covariance(J, r, 1.0), rtol=1e-12, atol=0)
+
+
+def test_mesh_raycaster_hits_and_faces_the_origin():
+    """A 2 m square at z = 1 (two triangles, wound either way): straight rays hit at 1 with
+    normals toward the origin, slanted ones at 1 / cos, rays beside it miss."""
+    v = np.array([[-1, -1, 1], [1, -1, 1], [1, 1, 1], [-1, 1, 1]], float)
+    for faces in (np.array([[0, 1, 2], [0, 2, 3]]), np.array([[0, 2, 1], [0, 3, 2]])):
+        rc = MeshRaycaster([(v, faces)])
+        dirs = np.array([[0, 0, 1.0], [0.6, 0, 0.8], [0.9, 0, 0.1 ** 0.5]])
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        t, n = rc.cast(np.zeros(3), dirs)
+        assert t[0] == pytest.approx(1.0, abs=1e-6) and t[1] == pytest.approx(1.25, abs=1e-6)
+        assert np.isinf(t[2])
+        assert np.allclose(n[:2], [[0, 0, -1], [0, 0, -1]], atol=1e-6)
+
+
+def test_mesh_raycaster_refuses_bad_meshes():
+    with pytest.raises(ValueError, match=r"\(V, 3\) vertices"):
+        MeshRaycaster([(np.zeros((4, 2)), np.zeros((1, 3), int))])
+    with pytest.raises(ValueError, match="at least one triangle"):
+        MeshRaycaster([(np.zeros((3, 3)), np.zeros((0, 3), int))])
+
+
+def test_annulus_mesh_covers_the_ring_only():
+    rc = MeshRaycaster([annulus_mesh(0.10, 0.35, margin_m=0.0)])
+    x = np.array([0.05, 0.12, 0.30, 0.40])
+    origins = np.column_stack([x, np.zeros(4), np.ones(4)])
+    hits = [rc.cast(o, np.array([[0.0, 0.0, -1.0]]))[0][0] for o in origins]
+    assert np.isinf(hits[0]) and np.isinf(hits[3])
+    assert hits[1] == pytest.approx(1.0, abs=1e-6) and hits[2] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_unknown_depth_association_is_refused():
+    with pytest.raises(ValueError, match="depth_association"):
+        CalibrationConfig().replace(depth_association="closest")
+
+
+@pytest.mark.parametrize("mode,seed", [("eye-to-hand", 1002), ("eye-in-hand", 1004)])
+@pytest.mark.parametrize("scale,offset_m", [(1.03, 0.0), (1.0, -0.015)])
+def test_the_pipeline_with_ray_association_recovers_and_corrects(mode, seed, scale, offset_m):
+    """``depth_association="ray"`` end to end, on the captures of the default's own test
+    (tests/test_depth_consistency.py): the same bars (scale within 0.2%, X within 1.5 mm /
+    0.3 deg once corrected)."""
+    from dataclasses import replace
+
+    from lrbo_lib import calibrate_capture, simulate_capture
+    from lrbo_lib.sim.cell import NoiseModel
+
+    cap = simulate_capture("ur5e", mode, seed, noise=replace(
+        NoiseModel(), depth_scale=scale, depth_offset_m=offset_m)).capture
+    r = calibrate_capture(cap, CalibrationConfig().replace(depth_association="ray"))
+    q = r.quality
+    assert r.config["registration"]["depth_association"] == "ray"
+    assert abs(q["depth_scale"] - scale) < 0.002
+    assert abs(q["depth_offset_mm"] - 1000 * offset_m) < 3.0
+    assert q["depth_correction"].startswith("applied")
+    assert r.ok and r.error["translation_mm"] < 1.5 and r.error["rotation_deg"] < 0.3
