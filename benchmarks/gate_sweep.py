@@ -31,8 +31,9 @@ def _accepted(row, limit_mm, min_overlap, max_rot_deg=0.3, max_distance_m=1.25,
     others = [p.strip() for p in q.get("reason", "").split(";")
               if p.strip() and not SWEPT.match(p.strip())]
     pe = q.get("predicted_error") or {}
-    return (not others and pe.get("translation_mm", np.inf) <= limit_mm
-            and pe.get("rotation_deg", np.inf) <= max_rot_deg
+    inf = np.inf  # an infinite predicted error is written as null
+    return (not others and (pe.get("translation_mm") or inf) <= limit_mm
+            and (pe.get("rotation_deg") or inf) <= max_rot_deg
             and q.get("overlap", 0.0) >= min_overlap
             and q.get("base_distance_m", np.inf) <= max_distance_m
             and q.get("standing_tilt_deg", 0.0) <= max_tilt_deg

@@ -96,7 +96,7 @@ class RegistrationConfig:
     #: "nearest": the nearest model sample (biased toward s > 1, o < 0 as the depth noise
     #: grows: the default, on which the gates were chosen); "ray": the first hit of each
     #: point's ray on the model's meshes, with the noise kept out of the scale's regressor
-    #: (unbiased, with a larger and more conservative covariance; registration.depth)
+    #: (unbiased; opt-in, measured in the README; registration.depth)
     depth_association: str = "nearest"
     #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
     #: further model that is significant (as auto would apply it) and moves the base's depth

@@ -15,7 +15,7 @@ from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.pointcloud import MeshRaycaster
 from lrbo_lib.reference import annulus_mesh, reference_model
 from lrbo_lib.registration import refine_icp_depth
-from lrbo_lib.registration.depth import SIGMA_INFLATION, tukey_sandwich_covariance
+from lrbo_lib.registration.depth import SIGMA_INFLATION
 from lrbo_lib.transforms import invert_transform
 
 
@@ -63,7 +63,8 @@ def test_ray_association_keeps_the_depth_noise_out_of_the_depth_model(far_base):
     assert abs(ray[:, 0].mean() - 1.0) < 0.002
     assert abs(ray[:, 1].mean()) < 0.0025
     assert ray[:, 3].mean() < 0.75 * near[:, 3].mean()
-    # the instrumental sandwich (x the inflation) follows the real spread of the offset
+    # the 1-sigma it reports (the nearest-sample sandwich at its solution, x the inflation)
+    # follows the real spread of the offset
     spread = ray[:, 1].std(ddof=1)
     assert 0.6 < np.median(ray[:, 2]) / SIGMA_INFLATION / spread < 1.7
 
@@ -79,14 +80,6 @@ def test_ray_fit_recovers_a_real_depth_model(far_base):
     assert f.ok
     assert f.scale == pytest.approx(1.02, abs=2e-4)
     assert f.offset_m == pytest.approx(0.010, abs=5e-4)
-
-
-def test_sandwich_with_the_regressors_as_instruments_is_the_plain_one():
-    rng = np.random.default_rng(3)
-    J = rng.normal(size=(400, 3))
-    r = rng.normal(0.0, 0.3, 400)
-    assert np.allclose(tukey_sandwich_covariance(J, r, 1.0, J),
-                       tukey_sandwich_covariance(J, r, 1.0), rtol=1e-12, atol=0)
 
 
 def test_mesh_raycaster_hits_and_faces_the_origin():

@@ -24,13 +24,20 @@ alone 1.19 m away (simulated, 4.8 mm of noise; 12 draws,
 benchmark fit a mean offset of -3.1 mm (-4.6 mm beyond 0.9 m).
 
 With a ``raycaster`` (the posed model's meshes; ``RegistrationConfig.depth_association =
-"ray"``) each point is matched to the first hit of its own ray, which is where its noise
-moves it (projective association). The scale column of the instruments ``Z``, which
-replace ``J`` on the left of the normal equations, uses the hit's depth, which that noise
-does not move. The same draws then fit 0.9998 and +0.2 mm, and the fault benchmark's mean
-offset is -0.5 mm. The ray fit's sandwich is larger, and in the fault benchmarks it
-ranks right and wrong answers worse for the predicted-error gate (README), so the
-nearest-sample fit, on which the gates were chosen, stays the default.
+"ray"``) each point is matched to the first hit of its own ray, which is
+where its noise moves it (projective association). The scale column of the instruments
+``Z``, which replace ``J`` on the left of the normal equations, uses the hit's depth,
+which that noise does not move. The same draws then fit 0.9998 and +0.2 mm, and the fault
+benchmark's mean offset is -0.5 mm.
+
+The covariance of either fit is the sandwich of the nearest-sample matches at its
+solution. The ray matches' own (instrumental) sandwich overstated the estimator's
+spread, and unsteadily: with the schedule's windows many of their residuals sit near the
+window's edge. In ten noise draws of one far view (the second fault cell's seed 3002, 0.89
+m) the ray fit's offset spread 0.97 mm, and the nearest-sample sandwich at its solution
+said 0.91 mm (with the inflation); the instrumental one said 1.72 mm, and 8.7 mm on one
+capture. The nearest-sample fit, on which the gates were chosen, stays the default; the
+trade-off is measured in the README (*The depth fit's noise bias*).
 
 The 1-sigma of the estimate comes from the Tukey M-estimator's sandwich covariance
 (:func:`tukey_sandwich_covariance`), inflated by :data:`SIGMA_INFLATION` for the spatially
@@ -155,7 +162,7 @@ def _system(src, d, T, alpha, beta, fit_offset, idx, q, n, on_ray: bool):
     return J, Z, r
 
 
-def tukey_sandwich_covariance(J, r, c: float, Z=None) -> np.ndarray:
+def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
     """Covariance (P, P) of a Tukey-biweight least-squares solution, ``A^-1 B A^-1``.
 
     ``J`` (N, P) are the residuals' derivatives, ``r`` (N,) the residuals at the solution,
@@ -168,21 +175,16 @@ def tukey_sandwich_covariance(J, r, c: float, Z=None) -> np.ndarray:
     near the edge of the window: the noise is far wider than it) the precision is unknown
     and every entry is inf, so that the predicted-error gate flags the result. Raises
     LinAlgError when singular.
-
-    ``Z`` (N, P), instruments that replace ``J`` on the left of the estimating equations
-    (``sum psi(r) Z = 0``), gives the instrumental-variable form ``A^-1 B A^-T`` with
-    ``A = sum psi'(r) Z^T J`` and ``B = sum psi(r)^2 Z^T Z``.
     """
-    Z = J if Z is None else Z
     u2 = (np.asarray(r) / c) ** 2
     inside = u2 < 1.0
     psi = np.where(inside, r * (1.0 - u2) ** 2, 0.0)
     dpsi = np.where(inside, (1.0 - u2) * (1.0 - 5.0 * u2), 0.0)
-    A = (Z * dpsi[:, None]).T @ J
-    if np.linalg.eigvalsh(0.5 * (A + A.T)).min() <= 0:
+    A = (J * dpsi[:, None]).T @ J
+    if np.linalg.eigvalsh(A).min() <= 0:
         return np.full((J.shape[1], J.shape[1]), np.inf)
     Ai = np.linalg.inv(A)
-    return Ai @ ((Z * (psi ** 2)[:, None]).T @ Z) @ Ai.T
+    return Ai @ ((J * (psi ** 2)[:, None]).T @ J) @ Ai
 
 
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
@@ -233,11 +235,12 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                 beta += x[7]
             if np.max(np.abs(x)) < STEP_TOL:  # every update below 20 um / 20 urad / 2e-5
                 break
-    # covariance at the solution: the M-estimator's sandwich (module docstring)
-    m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base, raycaster)
-    J, Z, r = _system(src, d, T, alpha, beta, fit_offset, *m, raycaster is not None)
+    # covariance at the solution: the M-estimator's sandwich of the nearest-sample matches
+    # (also for a ray fit, whose own sandwich overstates its spread; module docstring)
+    m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base, None)
+    J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False)
     try:
-        cov = tukey_sandwich_covariance(J, r, dist, Z) * SIGMA_INFLATION ** 2
+        cov = tukey_sandwich_covariance(J, r, dist) * SIGMA_INFLATION ** 2
     except np.linalg.LinAlgError:
         return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf, False,
                         "depth fit: degenerate geometry", np.full((6, 6), np.inf), n_match)
