@@ -28,6 +28,7 @@ import numpy as np
 
 from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation import faults as F
+from lrbo_lib.evaluation.harness import add_depth_association_option
 from lrbo_lib.jsonio import json_safe
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +41,7 @@ def _cases(scales, offsets_mm):
     return out
 
 
-def run_unit(mode, seed, scales, offsets_mm, association="nearest"):
+def run_unit(mode, seed, scales, offsets_mm, association):
     """Every depth case of one (mode, seed): [row, ...] (in a worker process)."""
     config = CalibrationConfig().replace(depth_association=association)
     table = {name: (fn, F.BOTH) for name, fn in _cases(scales, offsets_mm).items()}
@@ -103,9 +104,7 @@ def main(argv=None):
     ap.add_argument("--scales", default="0.97,0.985,0.995,1.005,1.015,1.03")
     ap.add_argument("--offsets-mm", default="-15,15")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--depth-association", default="nearest", choices=("nearest", "ray"),
-                    help="the depth fit's correspondences (RegistrationConfig."
-                         "depth_association); default nearest")
+    add_depth_association_option(ap)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "depth_scale.json"))
     args = ap.parse_args(argv)
     from tqdm import tqdm

@@ -44,6 +44,7 @@ import numpy as np
 
 from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation.faults import FAULTS, ROT_TOL_DEG, TRANS_TOL_MM, evaluate_case, fault_set
+from lrbo_lib.evaluation.harness import add_depth_association_option
 from lrbo_lib.jsonio import json_safe
 from lrbo_lib.sim.cell import CameraModel, NoiseModel
 
@@ -150,9 +151,7 @@ def main(argv=None):
     ap.add_argument("--depth-scale", default="auto",
                     help="calibrate every case with this depth model held: fixed, or S (a "
                          "camera taken for perfect, or a stale scale); default auto")
-    ap.add_argument("--depth-association", default="nearest", choices=("nearest", "ray"),
-                    help="the depth fit's correspondences (RegistrationConfig."
-                         "depth_association); default nearest")
+    add_depth_association_option(ap)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "faults.json"))
     args = ap.parse_args(argv)
     try:

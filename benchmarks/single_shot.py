@@ -28,6 +28,7 @@ from lrbo_lib.evaluation.harness import (
     ROT_OK_DEG,
     TRANS_OK_MM,
     VISIBLE_FRACTION,
+    add_depth_association_option,
     calibrate_capture,
     mm_roundtrip,
     run_single_shot,
@@ -87,6 +88,7 @@ def main(argv=None):
     ap.add_argument("--detector", default="learned", help="learned (the default of lrbo calibrate) or geometric")
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--mm-check", type=int, default=5, help="captures re-read from mm files")
+    add_depth_association_option(ap)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "single_shot.json"))
     args = ap.parse_args(argv)
 
@@ -98,7 +100,8 @@ def main(argv=None):
         for method in methods:
             det = args.detector if method == args.method else "geometric"
             label = method if det == "geometric" else f"{method} + {det} detector"
-            cfg = CalibrationConfig().replace(method=method, detector=det)
+            cfg = CalibrationConfig().replace(method=method, detector=det,
+                                              depth_association=args.depth_association)
             rows = run_single_shot(caps, cfg, progress=_progress, desc=f"{mode} {label}")
             results[(mode, label)] = rows
             summary[f"{mode} / {label}"] = summarise_single_shot(rows)

@@ -29,6 +29,7 @@ import numpy as np
 
 from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation.faults import FaultCase, evaluate_case, joint_offset
+from lrbo_lib.evaluation.harness import add_depth_association_option
 from lrbo_lib.jsonio import json_safe
 from lrbo_lib.sim.cell import NoiseModel, simulate_capture
 
@@ -36,17 +37,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faults import camera_from_spec  # noqa: E402  (the same --camera syntax)
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = {"gate on": CalibrationConfig(),
-           "gate off": CalibrationConfig().replace(max_base_yaw_fine_deg=float("inf"))}
+CONFIGS = {"gate on": {}, "gate off": {"max_base_yaw_fine_deg": float("inf")}}
 
 
-def run_seed(seed, offsets, cell):
+def run_seed(seed, offsets, cell, association):
     """Rows for one seed: the clean capture and each θ1 offset, under both configs."""
     cap = simulate_capture("ur5e", "eye-to-hand", seed, **cell).capture
     rows = []
     for off in [0.0, *offsets]:
         fault = cap if off == 0 else joint_offset(cap, None, joint=0, offset_deg=off)
-        for name, cfg in CONFIGS.items():
+        for name, change in CONFIGS.items():
+            cfg = CalibrationConfig().replace(depth_association=association, **change)
             row = evaluate_case(FaultCase(f"theta1_{off:+g}deg", "eye-to-hand", seed, fault),
                                 cfg, roundtrip=False)
             q = row.get("quality") or {}
@@ -68,6 +69,7 @@ def main(argv=None):
     ap.add_argument("--camera", default="default")
     ap.add_argument("--noise-scale", type=float, default=1.0)
     ap.add_argument("--jobs", type=int, default=2)
+    add_depth_association_option(ap)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "theta1_sweep.json"))
     args = ap.parse_args(argv)
     offsets = [float(v) for v in args.offsets.split(",")]
@@ -77,7 +79,8 @@ def main(argv=None):
     t0 = time.perf_counter()
     with ProcessPoolExecutor(args.jobs) as ex:
         rows = [r for rs in ex.map(run_seed, seeds, [offsets] * len(seeds),
-                                   [cell] * len(seeds)) for r in rs]
+                                   [cell] * len(seeds), [args.depth_association] * len(seeds))
+                for r in rs]
     wall = time.perf_counter() - t0
 
     print(f"\nθ1 offset, eye-to-hand, SIMULATED ({args.camera} camera, depth noise "

@@ -93,11 +93,12 @@ class RegistrationConfig:
     #: windows the fit saw only the core of the 4-6 mm noise of a base 1.0-1.15 m away
     depth_window_range_m: float = 0.8
     depth_window_max_grow: float = 2.5
+    #: "ray" (the default): the first hit of each point's ray on the model's meshes, with
+    #: the noise kept out of the scale's regressor (unbiased; registration.depth);
     #: "nearest": the nearest model sample (biased toward s > 1, o < 0 as the depth noise
-    #: grows: the default, on which the gates were chosen); "ray": the first hit of each
-    #: point's ray on the model's meshes, with the noise kept out of the scale's regressor
-    #: (unbiased; opt-in, measured in the README; registration.depth)
-    depth_association: str = "nearest"
+    #: grows; the default before 2026-12-22, measured against ray in the README). A robot
+    #: without meshes has no rays and uses nearest
+    depth_association: str = "ray"
     #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
     #: further model that is significant (as auto would apply it) and moves the base's depth
     #: by more than this (mm), or is implausible

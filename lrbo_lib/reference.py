@@ -14,13 +14,14 @@ from scipy.spatial import cKDTree
 
 from .detection import roi_size
 from .pointcloud import MeshRaycaster
-from .registration import prepare_yaw_model, support_plane_model
+from .registration import SUPPORT_MARGIN_M, prepare_yaw_model, support_plane_model
 from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
 
 __all__ = ["Reference", "reference_model", "annulus_mesh"]
 
 
-def annulus_mesh(r_in: float, r_out: float, *, margin_m: float = 0.02, segments: int = 180):
+def annulus_mesh(r_in: float, r_out: float, *, margin_m: float = SUPPORT_MARGIN_M,
+                 segments: int = 180):
     """(vertices (2S, 3), faces (2S, 3)) of the ring ``r_in - margin`` to ``r_out +
     margin`` (metres) at z = 0, the mounting surface the support-plane samples cover."""
     a = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)

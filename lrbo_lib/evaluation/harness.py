@@ -23,7 +23,7 @@ import numpy as np
 from ..boxes import box_iou_3d
 from ..calibration import calibrate, calibrate_capture
 from ..capture import load_capture, load_captures, save_capture
-from ..config import CalibrationConfig
+from ..config import DEPTH_ASSOCIATIONS, CalibrationConfig
 from ..detection import detect_base_learned, detect_box_geometric
 from ..registration import PAIR_METHODS as REG_METHODS
 from ..registration import register
@@ -34,7 +34,16 @@ __all__ = ["evaluate_registration", "summarise_registration", "evaluate_detectio
            "summarise_detection", "VISIBLE_BASE_POINTS", "simulate_captures",
            "run_single_shot", "summarise_single_shot", "mm_roundtrip", "ROT_OK_DEG",
            "TRANS_OK_MM", "VISIBLE_FRACTION", "simulate_capture_folders", "demo_rows",
-           "check_same_rig"]
+           "check_same_rig", "add_depth_association_option"]
+
+
+def add_depth_association_option(parser) -> None:
+    """Add the benchmarks' ``--depth-association`` option to an argparse parser: the depth
+    fit's correspondences (``RegistrationConfig.depth_association``), default the config's."""
+    default = CalibrationConfig().registration.depth_association
+    parser.add_argument("--depth-association", default=default, choices=DEPTH_ASSOCIATIONS,
+                        help="the depth fit's correspondences (RegistrationConfig."
+                             f"depth_association); default {default}")
 
 
 def _it(progress, seq, desc, total=None):

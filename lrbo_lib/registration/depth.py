@@ -121,7 +121,8 @@ def _jacobian(p, n, src, d, T, fit_offset) -> np.ndarray:
 
 
 def _associate(src, d, T, alpha, beta, dist, tree, model, normals, raycaster):
-    """Correspondences of the corrected points: (index into ``src``, model points, normals).
+    """Correspondences of the corrected points: (index into ``src``, the matched corrected
+    points in the base frame, model points, normals).
 
     Without a raycaster, the nearest model sample within ``dist``. With one, the first hit
     of the ray through each point on the model's mesh (projective association), kept when
@@ -131,7 +132,7 @@ def _associate(src, d, T, alpha, beta, dist, tree, model, normals, raycaster):
     if raycaster is None:
         dd, j = tree.query(p, distance_upper_bound=dist)
         ok = np.isfinite(dd)
-        return np.flatnonzero(ok), model[j[ok]], normals[j[ok]]
+        return np.flatnonzero(ok), p[ok], model[j[ok]], normals[j[ok]]
     o = T[:3, 3]
     v = p - o
     length = np.linalg.norm(v, axis=1)
@@ -142,16 +143,15 @@ def _associate(src, d, T, alpha, beta, dist, tree, model, normals, raycaster):
     along = length - t
     r = along * np.einsum("ij,ij->i", u, n)
     ok = np.flatnonzero(hit & (np.abs(r) < dist) & (np.abs(along) < 3.0 * dist))
-    return ok, o + u[ok] * t[ok, None], n[ok]
+    return ok, p[ok], o + u[ok] * t[ok, None], n[ok]
 
 
-def _system(src, d, T, alpha, beta, fit_offset, idx, q, n, on_ray: bool):
+def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool):
     """(J, Z, r): the residuals' Jacobian, the instruments that stand in for it on the left
     of the normal equations, and the residuals. For correspondences on the points' rays the
     scale column of Z uses the hit's depth instead of the measured one (module
     docstring); otherwise Z is J."""
     s, dd = src[idx], d[idx]
-    p = transform_points(T, alpha * s + beta * dd)
     r = np.einsum("ij,ij->i", p - q, n)
     J = _jacobian(p, n, s, dd, T, fit_offset)
     if not on_ray:

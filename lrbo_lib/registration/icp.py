@@ -16,6 +16,7 @@ from ..pointcloud import stride_subsample
 from ..transforms import invert_transform, transform_points
 
 __all__ = ["IcpResult", "refine_icp", "support_plane_points", "support_plane_model",
+           "SUPPORT_MARGIN_M",
            "point_plane_jacobian", "gauss_newton_step", "se3_left_update", "MIN_ICP_MATCHES"]
 
 #: fewer correspondences than this in an ICP iteration (6 unknowns) is a failure
@@ -138,11 +139,15 @@ def support_plane_points(points_cam, planes_cam, T_cam_base, *, radius_m=(0.10, 
     return np.zeros(0, dtype=np.int64), None
 
 
+SUPPORT_MARGIN_M = 0.02  # the support-plane model reaches this far past the annulus's radii
+
+
 def support_plane_model(radius_m=(0.10, 0.35), spacing_m: float = 0.005):
-    """Grid points (base frame, z = 0) of the mounting surface annulus and their normals (+z)."""
+    """Grid points (base frame, z = 0) of the mounting surface annulus, widened by
+    ``SUPPORT_MARGIN_M`` on both sides, and their normals (+z)."""
     g = np.arange(-radius_m[1], radius_m[1] + spacing_m / 2, spacing_m)
     x, y = np.meshgrid(g, g)
     r = np.hypot(x, y)
-    m = (r >= radius_m[0] - 0.02) & (r <= radius_m[1] + 0.02)
+    m = (r >= radius_m[0] - SUPPORT_MARGIN_M) & (r <= radius_m[1] + SUPPORT_MARGIN_M)
     pts = np.column_stack([x[m], y[m], np.zeros(m.sum())])
     return pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1))
