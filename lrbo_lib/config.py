@@ -96,8 +96,7 @@ class RegistrationConfig:
     #: "ray" (the default): the first hit of each point's ray on the model's meshes, with
     #: the noise kept out of the scale's regressor (unbiased; registration.depth);
     #: "nearest": the nearest model sample (biased toward s > 1, o < 0 as the depth noise
-    #: grows; the default before 2026-12-22, measured against ray in the README). A robot
-    #: without meshes has no rays and uses nearest
+    #: grows; the default before 2026-12-22, measured against ray in the README)
     depth_association: str = "ray"
     #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
     #: further model that is significant (as auto would apply it) and moves the base's depth

@@ -98,7 +98,8 @@ def _fit_model(fit, table, ref, rc):
     dfit = refine_icp_depth(P, M, N, fit.T_cam_base, tree=tree, fit_offset=rc.fit_depth_offset,
                             schedule=schedule, max_points=rc.depth_max_points, raycaster=rays)
     fit.pose_covariance = dfit.pose_covariance  # the two-parameter fit's: the conservative one
-    fit.depth = _depth_report(dfit)
+    association = "ray" if rays is not None else "nearest"
+    fit.depth = {**_depth_report(dfit), "depth_association": association}
     scale_only = not rc.fit_depth_offset
     if not dfit.ok:
         return dfit, range_m, scale_only
@@ -121,6 +122,7 @@ def _fit_model(fit, table, ref, rc):
             fit.pose_covariance_selected = sfit.pose_covariance
     fit.depth.setdefault("depth_model_fitted", "scale only" if scale_only else
                          "scale and offset")
+    fit.depth["depth_association"] = association
     return dfit, range_m, scale_only
 
 

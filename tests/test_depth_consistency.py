@@ -94,19 +94,25 @@ def test_joint_state_from_another_moment_is_flagged(joint, deg, what):
     assert what in r.quality["reason"]
 
 
-def test_whole_model_pulled_off_its_axis_is_flagged():
-    """theta2 + 20 deg (joints and tcp_pose from another moment): on this seed the whole
-    model leans about 4 deg to fit the arm where the joints say, 35-46 mm wrong; the base
-    and shoulder alone turn by less than the part gate's 5 deg, but the base no longer
-    stands on the surface it was found on."""
+@pytest.mark.parametrize("association", ["nearest", "ray"])
+def test_whole_model_pulled_off_its_axis_is_flagged(association):
+    """theta2 + 20 deg (joints and tcp_pose from another moment). With the nearest-sample
+    depth fit, on this seed the whole model leans about 4 deg to fit the arm where the
+    joints say, 35-46 mm wrong; the base and shoulder alone turn by less than the part
+    gate's 5 deg, but the base no longer stands on the surface it was found on. The ray
+    fit (the default) stays upright (0.2 deg) but undoes the 6-DOF fit's lean, a 33 mm
+    move, and the forearm stands where the camera sees through: flagged for the joint
+    state all the same."""
     from lrbo_lib.evaluation.faults import FAULTS
 
     sim = simulate_capture("ur5e", "eye-to-hand", 2001)
     bad = FAULTS["theta2_+20deg"][0](sim, np.random.default_rng(0))
-    r = calibrate_capture(bad)
+    r = calibrate_capture(bad, CalibrationConfig().replace(depth_association=association))
     assert not r.ok
-    assert "leans" in r.quality["reason"], r.quality["reason"]
-    assert r.quality["standing_tilt_deg"] > 2.5
+    assert "joint state" in r.quality["reason"], r.quality["reason"]
+    if association == "nearest":
+        assert "leans" in r.quality["reason"], r.quality["reason"]
+        assert r.quality["standing_tilt_deg"] > 2.5
 
 
 def test_free_space_check_counts():

@@ -119,10 +119,12 @@ def test_unknown_depth_association_is_refused():
 
 @pytest.mark.parametrize("mode,seed", [("eye-to-hand", 1002), ("eye-in-hand", 1004)])
 @pytest.mark.parametrize("scale,offset_m", [(1.03, 0.0), (1.0, -0.015)])
-def test_the_pipeline_with_ray_association_recovers_and_corrects(mode, seed, scale, offset_m):
-    """``depth_association="ray"`` end to end, on the captures of the default's own test
-    (tests/test_depth_consistency.py): the same bars (scale within 0.2%, X within 1.5 mm /
-    0.3 deg once corrected)."""
+@pytest.mark.parametrize("association", ["ray", "nearest"])
+def test_the_pipeline_with_either_association_recovers_and_corrects(mode, seed, scale, offset_m,
+                                                                     association):
+    """Both associations end to end (ray is the default, nearest the one before it), on
+    the captures of tests/test_depth_consistency.py: the same bars (scale within 0.2%, X
+    within 1.5 mm / 0.3 deg once corrected); the result says which fit it used."""
     from dataclasses import replace
 
     from lrbo_lib import calibrate_capture, simulate_capture
@@ -130,9 +132,10 @@ def test_the_pipeline_with_ray_association_recovers_and_corrects(mode, seed, sca
 
     cap = simulate_capture("ur5e", mode, seed, noise=replace(
         NoiseModel(), depth_scale=scale, depth_offset_m=offset_m)).capture
-    r = calibrate_capture(cap, CalibrationConfig().replace(depth_association="ray"))
+    r = calibrate_capture(cap, CalibrationConfig().replace(depth_association=association))
     q = r.quality
-    assert r.config["registration"]["depth_association"] == "ray"
+    assert r.config["registration"]["depth_association"] == association
+    assert q["depth_association"] == association
     assert abs(q["depth_scale"] - scale) < 0.002
     assert abs(q["depth_offset_mm"] - 1000 * offset_m) < 3.0
     assert q["depth_correction"].startswith("applied")
