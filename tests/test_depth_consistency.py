@@ -396,19 +396,26 @@ def _cell_b(mode, seed):
 
 
 def test_an_ambiguous_depth_model_is_flagged_saying_how_much_it_matters():
-    """Clean, eye-to-hand (second cell): the fit trades scale against offset (about 1.007 /
-    -5..-8 mm), which one capture cannot split. Flagged, not applied, and the reason says
-    how far applying it would move X. At 0.76 m that is about 1.5 mm, at 0.98 m about 5 mm.
-    A small move does not clear the flag: on the fault sets small moves came with wrong
-    answers as often as right ones (a θ1 +90° capture moved 1.2 mm)."""
+    """Clean, eye-to-hand (second cell), with the nearest-sample fit: it trades scale
+    against offset (about 1.007 / -5..-8 mm, its noise bias), which one capture cannot
+    split. Flagged, not applied, and the reason says how far applying it would move X. At
+    0.76 m that is about 1.5 mm, at 0.98 m about 5 mm. A small move does not clear the
+    flag: on the fault sets small moves came with wrong answers as often as right ones (a
+    θ1 +90° capture moved 1.2 mm). The ray fit (the default) finds no depth model there
+    (1.0003 and 0.9989, offsets not significant): nothing to apply, no ambiguity."""
+    nearest = CalibrationConfig().replace(depth_association="nearest")
     for seed, low, high in ((3004, 0.5, 3.0), (3009, 3.0, 8.0)):
-        r = calibrate_capture(_cell_b("eye-to-hand", seed))
+        r = calibrate_capture(_cell_b("eye-to-hand", seed), nearest)
         q = r.quality
         assert q["depth_correction"].startswith("not applied (scale and offset cancel")
         assert not r.ok and "ambiguous depth model" in q["reason"]
         assert "applying it would move X by" in q["reason"]
         assert low < q["depth_correction_shift"]["translation_mm"] < high
         assert r.error["translation_mm"] < 2.0  # the answer itself is right
+        r = calibrate_capture(_cell_b("eye-to-hand", seed))
+        assert r.quality["depth_correction"].startswith("not applied (within its uncertainty")
+        assert abs(r.quality["depth_scale"] - 1.0) < 0.002
+        assert "ambiguous" not in r.quality["reason"] and r.error["translation_mm"] < 2.0
 
 
 def test_an_applied_correction_says_how_far_it_moved_x():
@@ -423,14 +430,16 @@ def test_a_weak_correction_counts_its_move_in_the_predicted_error():
     simulated cell, base at 0.98 m: the offset is not significant, the scale alone is
     refitted and applied at 1.0x its threshold. It moved X 2.6 mm the wrong way (6.7 mm
     off, 2.9 mm predicted: reported ok before). A decision that weak may be the mistake,
-    so its move joins the predicted error, which the gate then refuses."""
+    so its move joins the predicted error, which the gate then refuses. (The nearest-sample
+    fit; the ray fit, the default, finds a scale of 1.0011 there, within its uncertainty,
+    applies nothing, and is 4.5 mm off, right.)"""
     from lrbo_lib.evaluation.faults import FAULTS
 
     source = simulate_capture("ur5e", "eye-to-hand", 3009, noise=NoiseModel().scaled(1.5),
                               camera=_cell_b_camera())
     rng = np.random.default_rng([3009, list(FAULTS).index("depth_scale_1.01_offset_-9mm")])
     cap = FAULTS["depth_scale_1.01_offset_-9mm"][0](source, rng)
-    r = calibrate_capture(cap)
+    r = calibrate_capture(cap, CalibrationConfig().replace(depth_association="nearest"))
     q = r.quality
     assert r.error["translation_mm"] > 5.0  # the answer is wrong ...
     assert not r.ok and "predicted error of X too large" in q["reason"]  # ... and flagged
