@@ -6,7 +6,10 @@ together first; the offset is kept only when it is significant
 (:func:`lrbo_lib.quality.offset_is_significant`), otherwise the scale is refitted alone,
 which is 2-4x better conditioned at one range (scale and offset trade off there). The pose
 covariance reported for the predicted-error gate stays the two-parameter fit's (the
-conservative one, on which the gate was chosen).
+conservative one, on which the gate was chosen). When a correction is applied, two moves
+join the predicted error in quadrature (``depth_correction_doubt``): the correction's own
+when it is weak (under ``depth_weak_margin`` times its threshold), and the move from the
+two-parameter fit's pose to the scale-only one when the offset was left out.
 
 * ``auto``: the cloud is corrected when the fitted model differs from 1 (0 mm) by more than
   its uncertainty (:func:`lrbo_lib.quality.depth_model_verdict`).
@@ -55,12 +58,27 @@ def correct_depth(fit, table, ref, cfg):
                                      f"{shift_mm:.1f} mm / {shift_deg:.2f} deg)")
     margin = gates.depth_model_margin(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc, scale_only=scale_only)
+    doubts = []
     if margin < rc.depth_weak_margin:
         # a weak decision: the model is barely clear of its threshold, so applying it may be
         # the mistake. The predicted error of X takes the move in (with_correction_doubt)
         fit.depth["depth_correction"] += (f"; a weak correction ({margin:.1f}x its "
                                           "threshold): its move counts in the predicted error")
-        fit.depth["depth_correction_doubt"] = dict(fit.depth["depth_correction_shift"])
+        doubts.append(fit.depth["depth_correction_shift"])
+    selection = fit.depth.get("depth_selection_shift")
+    if selection:
+        # the scale alone was applied because the offset was not significant; the covariance
+        # is the two-parameter fit's, about its own pose, and leaving the offset out moved X
+        # from there: a camera with both (its offset under the significance line) is off by
+        # about that much more (a 1% / -9 mm camera at 0.76 m: 8.3 mm off, predicted 2.5 mm)
+        fit.depth["depth_correction"] += (
+            f"; leaving the offset out moved X by {selection['translation_mm']:.1f} mm / "
+            f"{selection['rotation_deg']:.2f} deg, which counts in the predicted error")
+        doubts.append(selection)
+    if doubts:
+        fit.depth["depth_correction_doubt"] = {
+            k: round(float(np.hypot.reduce([d[k] for d in doubts])), 4)
+            for k in ("rotation_deg", "translation_mm")}
     fit.T_cam_base = dfit.T_cam_base
     fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
     fit.depth_model = (dfit.scale, dfit.offset_m)
@@ -68,9 +86,11 @@ def correct_depth(fit, table, ref, cfg):
 
 
 def with_correction_doubt(predicted: dict, depth: dict) -> dict:
-    """The predicted 1-sigma error of X (``{"rotation_deg", "translation_mm"}``) with a weak
-    correction's move added in quadrature (``depth["depth_correction_doubt"]``): whether
-    that correction was right one capture cannot tell, so its move is part of the doubt."""
+    """The predicted 1-sigma error of X (``{"rotation_deg", "translation_mm"}``) with the
+    doubt of an applied correction added in quadrature (``depth["depth_correction_doubt"]``:
+    a weak correction's move, and the move from leaving a non-significant offset out):
+    whether that decision was right one capture cannot tell, so its move is part of the
+    doubt."""
     doubt = depth.get("depth_correction_doubt")
     if not doubt:
         return predicted

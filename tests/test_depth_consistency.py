@@ -449,6 +449,29 @@ def test_a_weak_correction_counts_its_move_in_the_predicted_error():
     assert doubt > 1.5 and q["predicted_error"]["translation_mm"] > np.linalg.norm(cov_only)
 
 
+def test_leaving_a_small_offset_out_counts_in_the_predicted_error():
+    """A third simulated cell (640 x 400, 70 x 45 degrees, 2x the depth noise), a camera
+    with a 1% scale and a -9 mm offset, base at 0.76 m. The two-parameter fit finds -5.3 mm,
+    not significant, so the scale alone (1.0030) is applied: X 8.3 mm off with a predicted
+    2.5 mm, reported ok before. The two-parameter pose is 2.4 mm away from the scale-only
+    one; that move joins the predicted error (3.4 mm), and the gate refuses it."""
+    from lrbo_lib.evaluation.faults import FAULTS
+    from lrbo_lib.sim.cell import CameraModel
+
+    source = simulate_capture("ur5e", "eye-to-hand", 4005, noise=NoiseModel().scaled(2.0),
+                              camera=CameraModel(width=640, height=400, hfov_deg=70.0,
+                                                 vfov_deg=45.0))
+    rng = np.random.default_rng([4005, list(FAULTS).index("depth_scale_1.01_offset_-9mm")])
+    r = calibrate_capture(FAULTS["depth_scale_1.01_offset_-9mm"][0](source, rng))
+    q = r.quality
+    assert r.error["translation_mm"] > 5.0  # wrong ...
+    assert not r.ok and "predicted error of X too large" in q["reason"]  # ... and flagged
+    assert "leaving the offset out moved X" in q["depth_correction"]
+    sel = q["depth_selection_shift"]["translation_mm"]
+    assert q["depth_correction_doubt"]["translation_mm"] == pytest.approx(sel, abs=1e-3)
+    assert q["predicted_error"]["translation_mm"] > max(3.0, sel)
+
+
 def test_depth_model_margin_and_the_doubt_it_adds():
     from lrbo_lib.config import RegistrationConfig
     from lrbo_lib.depth_correction import with_correction_doubt
