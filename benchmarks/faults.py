@@ -32,6 +32,7 @@ depth_scale_0.97,depth_offset_+15mm,depth_offset_-15mm,depth_offset_+20mm,points
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import re
 import sys
@@ -57,7 +58,12 @@ def run_unit(mode, seed, names, cell=None, config=None):
     ``cell``: {"noise": NoiseModel, "camera": CameraModel} of another simulated cell;
     ``config``: the CalibrationConfig every case is calibrated with (default: defaults)."""
     rows, t0 = [], time.perf_counter()
-    for case in fault_set([mode], [seed], names, **(cell or {})):
+    cases = fault_set([mode], [seed], names, **(cell or {}))
+    try:
+        first = next(cases)
+    except RuntimeError as exc:  # the simulator found no viewpoint that sees the base
+        return [{"skipped": True, "mode": mode, "seed": seed, "message": str(exc)}]
+    for case in itertools.chain([first], cases):
         t = time.perf_counter()
         row = evaluate_case(case, config)
         row["wall_s"] = time.perf_counter() - t
@@ -190,6 +196,10 @@ def main(argv=None):
             bar.update()
     bar.close()
     wall = time.perf_counter() - t0
+    skipped = [r for r in rows if r.get("skipped")]
+    rows = [r for r in rows if not r.get("skipped")]
+    for r in skipped:
+        print(f"skipped {r['mode']} seed {r['seed']}: {r['message']}", file=sys.stderr)
     rows.sort(key=lambda r: (r["mode"], r["seed"], (["clean", *FAULTS]).index(r["fault"])))
     summary = summarise(rows)
     print_table(summary)
@@ -197,6 +207,8 @@ def main(argv=None):
         print(f"(another SIMULATED cell: camera {args.camera}, depth noise x{args.noise_scale:g})")
     if held != "auto":
         print(f"(every case calibrated with --depth-scale {held}: the depth model held)")
+    if skipped:
+        print(f"({len(skipped)} mode x seed skipped: the simulator found no view of the base)")
     print(f"\n{len(rows)} cases in {wall:.0f} s wall ({args.jobs} job(s)); median calibration "
           f"{np.median([r['timing_s']['total'] for r in rows if (r['timing_s'] or {}).get('total')]):.2f} s")
     out = Path(args.out)
@@ -207,7 +219,7 @@ def main(argv=None):
            "wall_s": wall, "tolerance": {"rotation_deg": ROT_TOL_DEG, "translation_mm":
                                          TRANS_TOL_MM},
            "summary": [{"fault": f, "mode": m, **s} for (f, m), s in summary.items()],
-           "rows": rows}
+           "skipped": skipped, "rows": rows}
     out.write_text(json.dumps(json_safe(doc), indent=1) + "\n")
     print(f"wrote {out}")
 

@@ -37,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faults import camera_from_spec  # noqa: E402  (the same --camera syntax)
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = {"gate on": {}, "gate off": {"max_base_yaw_fine_deg": float("inf")}}
+CONFIGS = {"gate on": {}, "gate off": {"max_base_yaw_fine_deg": float("inf"),
+                                     "require_base_yaw_check": False}}
 
 
 def run_seed(seed, offsets, cell, association):

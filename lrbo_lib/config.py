@@ -188,6 +188,10 @@ class GateConfig:
     #: does not see (set from clean and θ1-faulted simulated captures, README)
     max_base_yaw_fine_deg: float = 1.5
     base_yaw_sigmas: float = 5.0
+    #: eye-to-hand: flag a result whose base link is too hidden for its own yaw to be
+    #: measured (θ1 then goes unchecked: a third and a fourth simulated cell passed θ1 +3°,
+    #: -5° and +10° that way); False trusts joints_rad for θ1 there
+    require_base_yaw_check: bool = True
     max_part_rotation_deg: float = 5.0
     #: every method: the final base axis against the normal of the plane the base was
     #: detected on, and its height above it (lrbo_lib.quality.gate_standing)

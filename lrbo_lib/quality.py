@@ -170,6 +170,11 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
                    f"{sig:.2f} deg; limit {limit:.1f}) away from the pose the joints give "
                    "the shoulder: θ1 in joints_rad does not belong to this cloud, or the "
                    "robot's joint-1 zero is off")
+    if mode == "eye-to-hand" and not np.isfinite(fine) and cfg.require_base_yaw_check:
+        out.append("the base link is too hidden for its own yaw to be measured, so θ1 in "
+                   "joints_rad cannot be checked against the cloud (X turns with any θ1 "
+                   "error); capture with more of the base in view, or set gates: "
+                   "{require_base_yaw_check: false} to trust the joint state")
     for key, part in (("arm_rotation_deg", "upper arm"), ("base_rotation_deg",
                                                          "base and shoulder")):
         rot = parts.get(key, np.nan)

@@ -472,6 +472,28 @@ def test_leaving_a_small_offset_out_counts_in_the_predicted_error():
     assert q["predicted_error"]["translation_mm"] > max(3.0, sel)
 
 
+def test_a_base_too_hidden_to_check_theta1_is_flagged():
+    """A fourth simulated cell (848 x 480, 87 x 58 degrees, 1.25x the depth noise),
+    eye-to-hand seed 5000: 40% of the base in view, too little for the base link's own yaw.
+    θ1 +10° (joints and tcp_pose from another moment) was reported ok 106 mm off: nothing
+    checked θ1. Now the result is flagged, and only trusting the joint state explicitly
+    passes it."""
+    from lrbo_lib.evaluation.faults import FAULTS
+    from lrbo_lib.sim.cell import CameraModel
+
+    source = simulate_capture("ur5e", "eye-to-hand", 5000, noise=NoiseModel().scaled(1.25),
+                              camera=CameraModel(width=848, height=480, hfov_deg=87.0,
+                                                 vfov_deg=58.0))
+    rng = np.random.default_rng([5000, list(FAULTS).index("theta1_+10deg")])
+    bad = FAULTS["theta1_+10deg"][0](source, rng)
+    r = calibrate_capture(bad)
+    assert r.error["translation_mm"] > 50.0
+    assert not r.ok and "too hidden for its own yaw" in r.quality["reason"]
+    assert r.quality["base_yaw_fine_deg"] is None
+    trusting = calibrate_capture(bad, CalibrationConfig().replace(require_base_yaw_check=False))
+    assert trusting.ok  # what the gate catches: with it off the wrong X passes
+
+
 def test_depth_model_margin_and_the_doubt_it_adds():
     from lrbo_lib.config import RegistrationConfig
     from lrbo_lib.depth_correction import with_correction_doubt
