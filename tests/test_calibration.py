@@ -27,6 +27,8 @@ MAX_ROT_DEG = 0.5
 MAX_TRANS_MM = 3.0
 #: seeds whose single-capture calibration is expected to be trusted and accurate
 CASES = [("eye-to-hand", 1), ("eye-to-hand", 3), ("eye-in-hand", 1), ("eye-in-hand", 3)]
+#: 29% of the base in view, too little of the base link for its own yaw (θ1 unchecked)
+HIDDEN_BASE_LINK = {("eye-to-hand", 3)}
 GT_KEY = {"eye-in-hand": "T_flange_cam", "eye-to-hand": "T_base_cam"}
 Q_ANY = np.array([0.3, -1.2, 1.0, -1.4, -1.57, 0.0])
 
@@ -52,8 +54,12 @@ def runs(sims):
 def test_single_capture_accuracy(runs, sims, case):
     result, _, _ = runs[case]
     mode, _ = case
-    assert result.ok, result.quality["reason"]
-    assert result.quality["reason"] == ""
+    if case in HIDDEN_BASE_LINK:  # right, but θ1 could not be checked: flagged, saying so
+        assert not result.ok
+        assert "too hidden for its own yaw" in result.quality["reason"]
+    else:
+        assert result.ok, result.quality["reason"]
+        assert result.quality["reason"] == ""
     assert result.mode == mode and result.x_name == GT_KEY[mode]
     err = transform_errors(result.X, sims[case].capture.ground_truth[GT_KEY[mode]])
     assert err["rotation_deg"] < MAX_ROT_DEG
