@@ -36,8 +36,9 @@ spread, and unsteadily: with the schedule's windows many of their residuals sit 
 window's edge. In ten noise draws of one far view (the second fault cell's seed 3002, 0.89
 m) the ray fit's offset spread 0.97 mm, and the nearest-sample sandwich at its solution
 said 0.91 mm (with the inflation); the instrumental one said 1.72 mm, and 8.7 mm on one
-capture. The nearest-sample fit, on which the gates were chosen, stays the default; the
-trade-off is measured in the README (*The depth fit's noise bias*).
+capture. The ray fit is the default since 2026-12-22; the nearest-sample fit, on which the
+gates were first chosen, stays selectable, and the two are measured against each other in
+the README (*The depth fit's noise bias*).
 
 The 1-sigma of the estimate comes from the Tukey M-estimator's sandwich covariance
 (:func:`tukey_sandwich_covariance`), inflated by :data:`SIGMA_INFLATION` for the spatially
