@@ -160,8 +160,9 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
         M, N, tree, T_base_part = _part(parts[name])
         if sel.sum() >= 100:
             T0 = T_cam_base @ T_base_part  # T_cam_part
+            # gated at degrees: 0.1 mm / 0.1 mrad is plenty
             icp = refine_icp(P[sel], M, N, T0, schedule=((0.02, 12), (0.008, 12)),
-                             max_points=max_points // 2, tree=tree)
+                             max_points=max_points // 2, tree=tree, tol=1e-4)
             if icp.ok:
                 out[key] = float(rotation_error_deg(icp.T_cam_base, T0))
     return out
@@ -186,7 +187,7 @@ def _plane_residuals(q, model, normals, tree, window_m):
 
 def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
                   window_m: float | None = None, iters: int = 20,
-                  min_points: int = 100) -> tuple[float, float]:
+                  min_points: int = 100, tol: float = 1e-5) -> tuple[float, float]:
     """(yaw offset, its 1-sigma), degrees: how far the base link alone wants to turn about
     its own axis, by point-to-plane Gauss-Newton in (yaw, x, y) from each of
     ``starts_deg``; the answer with the lowest truncated cost (every point's squared
@@ -203,7 +204,10 @@ def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
     noise grows with range, and a window narrower than the noise pulls the answer towards
     the start). On a base mostly hidden the cost is flat and a start far out can stay in
     its own minimum: starting at 0 as well keeps the nearer answer unless the far one fits
-    better. NaN when fewer than ``min_points`` points are within the window."""
+    better. Each start stops once a step is below ``tol`` (rad and m: 0.0006 deg, 10 um,
+    far below the sigma), and a later start as soon as it comes within 50 ``tol`` of an
+    earlier start's answer (the same minimum: the earlier one is kept). NaN when fewer
+    than ``min_points`` points are within the window."""
     Q = np.asarray(points_link, dtype=np.float64)
     nan = (float("nan"), float("nan"))
     starts = [-np.radians(float(y)) for y in dict.fromkeys(starts_deg)]  # point rotations
@@ -213,10 +217,12 @@ def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
         if hit.sum() < min_points:
             return nan
         window_m = float(np.clip(3 * 1.4826 * np.median(np.abs(res)), 0.004, 0.015))
-    best = None
+    best, done = None, []
     for start in starts:
         x = np.array([start, 0.0, 0.0])
         for _ in range(iters):
+            if any(np.all(np.abs(x - x0) < 50 * tol) for x0 in done):
+                break  # an earlier start's minimum
             q = _turned(Q, x)
             res, n, hit = _plane_residuals(q, model, normals, tree, window_m)
             if hit.sum() < min_points:
@@ -230,10 +236,11 @@ def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
                 break
             step = -np.linalg.solve(H, J.T @ res)
             x = x + step
-            if abs(step[0]) < 1e-6 and np.all(np.abs(step[1:]) < 1e-6):
+            if np.all(np.abs(step) < tol):
                 break
-        if hit.sum() < min_points:
+        if any(np.all(np.abs(x - x0) < 50 * tol) for x0 in done) or hit.sum() < min_points:
             continue
+        done.append(x)
         res, n, hit = _plane_residuals(_turned(Q, x), model, normals, tree, window_m)
         cost = (float(np.sum(res ** 2)) + (len(Q) - len(res)) * window_m ** 2) / len(Q)
         if best is None or cost < best[0]:

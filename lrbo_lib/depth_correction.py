@@ -118,8 +118,8 @@ def _fit_model(fit, table, ref, rc):
     dfit = refine_icp_depth(P, M, N, fit.T_cam_base, tree=tree, fit_offset=rc.fit_depth_offset,
                             schedule=schedule, max_points=rc.depth_max_points, raycaster=rays)
     fit.pose_covariance = dfit.pose_covariance  # the two-parameter fit's: the conservative one
-    association = "ray" if rays is not None else "nearest"
-    fit.depth = {**_depth_report(dfit), "depth_association": association}
+    fit.depth = {**_depth_report(dfit),
+                 "depth_association": "ray" if rays is not None else "nearest"}
     scale_only = not rc.fit_depth_offset
     if not dfit.ok:
         return dfit, range_m, scale_only
@@ -134,15 +134,14 @@ def _fit_model(fit, table, ref, rc):
                                 raycaster=rays)
         if sfit.ok:
             sel_deg, sel_mm = _shift(dfit.T_cam_base, sfit.T_cam_base)
-            fit.depth = {**_depth_report(sfit), "depth_model_fitted": "scale (offset not "
-                         f"significant: {1000 * dfit.offset_m:.1f} mm)",
-                         "depth_selection_shift": {"rotation_deg": round(sel_deg, 4),
-                                                   "translation_mm": round(sel_mm, 3)}}
+            fit.depth.update(_depth_report(sfit), depth_model_fitted="scale (offset not "
+                             f"significant: {1000 * dfit.offset_m:.1f} mm)",
+                             depth_selection_shift={"rotation_deg": round(sel_deg, 4),
+                                                    "translation_mm": round(sel_mm, 3)})
             dfit, scale_only = sfit, True
             fit.pose_covariance_selected = sfit.pose_covariance
     fit.depth.setdefault("depth_model_fitted", "scale only" if scale_only else
                          "scale and offset")
-    fit.depth["depth_association"] = association
     return dfit, range_m, scale_only
 
 

@@ -13,7 +13,8 @@ import functools
 import numpy as np
 
 __all__ = ["voxel_down", "stride_subsample", "downsample_with_normals", "fit_plane_ransac",
-           "find_planes", "axis_frame", "o3d", "o3d_cloud", "MeshRaycaster"]
+           "find_planes", "axis_frame", "o3d", "o3d_cloud", "MeshRaycaster",
+           "PosedRaycaster"]
 
 
 @functools.lru_cache(maxsize=1)
@@ -68,6 +69,32 @@ class MeshRaycaster:
         flip = np.einsum("ij,ij->i", nrm, D) > 0
         nrm[flip] *= -1.0
         return t, nrm
+
+
+class PosedRaycaster:
+    """First hits of rays on rigid parts, each a :class:`MeshRaycaster` in its own frame
+    placed by ``T_frame_part`` (4, 4): the same answers as one raycaster of the posed
+    meshes, but each part's search structure (built on its first cast, which costs several
+    times a cast) is reused across poses. ``parts``: [(MeshRaycaster, T_frame_part)]."""
+
+    def __init__(self, parts):
+        self._parts = [(rc, np.asarray(T, dtype=np.float64)) for rc, T in parts]
+        if not self._parts:
+            raise ValueError("PosedRaycaster needs at least one part")
+
+    def cast(self, origin, directions):
+        """(t (N,), normals (N, 3) in the frame) of the first hits, as :meth:`MeshRaycaster.cast`."""
+        D = np.asarray(directions, dtype=np.float64)
+        o = np.asarray(origin, dtype=np.float64)
+        t_best = np.full(len(D), np.inf)
+        n_best = np.zeros((len(D), 3))
+        for rc, T in self._parts:
+            R = T[:3, :3]
+            t, n = rc.cast((o - T[:3, 3]) @ R, D @ R)  # the rays in the part's frame
+            closer = t < t_best
+            t_best[closer] = t[closer]
+            n_best[closer] = n[closer] @ R.T
+        return t_best, n_best
 
 
 def voxel_down(points, voxel_m: float):

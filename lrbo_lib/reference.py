@@ -13,9 +13,16 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .detection import roi_size
-from .pointcloud import MeshRaycaster
+from .pointcloud import MeshRaycaster, PosedRaycaster
 from .registration import SUPPORT_MARGIN_M, prepare_yaw_model, support_plane_model
-from .robots import arm_links, get_robot, link_part, posed_link_cloud, reference_cloud
+from .robots import (
+    arm_links,
+    get_robot,
+    link_part,
+    link_raycaster,
+    posed_link_cloud,
+    reference_cloud,
+)
 
 __all__ = ["Reference", "reference_model", "annulus_mesh"]
 
@@ -53,7 +60,7 @@ class Reference:
     support_radius_m: tuple = (0.10, 0.35)
     _with_plane: tuple | None = None
     _yaw_model: tuple | None = None
-    _raycaster: MeshRaycaster | None = None
+    _raycaster: PosedRaycaster | None = None
 
     def yaw_model(self):
         """The model voxel-filtered for the yaw search (built once; the mirror check
@@ -70,14 +77,30 @@ class Reference:
         return self._with_plane
 
 
-    def raycaster(self) -> MeshRaycaster | None:
+    def raycaster(self) -> PosedRaycaster | None:
         """The reference links' meshes and the mounting-surface annulus, for ray casting in
-        the base frame (built once); None for a robot without meshes."""
+        the base frame; None for a robot without meshes. Each link's raycaster is built in
+        the link's own frame once per robot (and the annulus once per size), then placed
+        by θ1, θ2: building one from scratch costs about five casts."""
         if self._raycaster is None and self.q_ref is not None and self.robot.has_meshes:
-            parts = self.robot.posed_meshes(self.q_ref, links=tuple(self.robot.reference_links))
-            meshes = [(p.vertices_base, p.faces) for p in parts]
-            self._raycaster = MeshRaycaster([*meshes, annulus_mesh(*self.support_radius_m)])
+            Ts = self.robot.link_transforms(self.q_ref)
+            parts = [(link_raycaster(self.robot, link), Ts[link])
+                     for link in self.robot.reference_links]
+            parts = [(rc, T) for rc, T in parts if rc is not None]
+            self._raycaster = PosedRaycaster([*parts, (_annulus_raycaster(
+                *self.support_radius_m), np.eye(4))])
         return self._raycaster
+
+
+_ANNULI: dict = {}
+
+
+def _annulus_raycaster(r_in: float, r_out: float) -> MeshRaycaster:
+    """The mounting-surface annulus's raycaster (base frame), built once per size."""
+    key = (float(r_in), float(r_out))
+    if key not in _ANNULI:
+        _ANNULI[key] = MeshRaycaster([annulus_mesh(*key)])
+    return _ANNULI[key]
 
 
 def reference_model(capture, cfg) -> Reference:

@@ -37,6 +37,7 @@ __all__ = [
     "arm_links",
     "posed_link_cloud",
     "link_part",
+    "link_raycaster",
 ]
 
 HALF_PI = np.pi / 2
@@ -421,3 +422,25 @@ def link_part(robot: RobotModel, link: str):
         P, N = link_surface(robot, link, 0.003, 48)
         _LINK_PARTS[key] = (P, N, cKDTree(P))
     return _LINK_PARTS[key]
+
+
+_LINK_RAYCASTERS: dict = {}
+
+
+def link_raycaster(robot: RobotModel, link: str):
+    """A :class:`lrbo_lib.pointcloud.MeshRaycaster` of one link's meshes in its own frame
+    (built once per robot, link and mesh, so its search structure is reused across
+    captures); None for a link without meshes."""
+    from .pointcloud import MeshRaycaster
+
+    sources = robot.mesh_sources(link)
+    key = (robot.name.lower(), link, tuple((str(p), np.asarray(T).tobytes(), float(sc))
+                                           for p, T, sc in sources))
+    if key not in _LINK_RAYCASTERS:
+        meshes = []
+        for path, T, scale in sources:
+            v, f = _load_mesh(path, scale)
+            T = np.asarray(T, dtype=np.float64)
+            meshes.append((v @ T[:3, :3].T + T[:3, 3], f))
+        _LINK_RAYCASTERS[key] = MeshRaycaster(meshes) if meshes else None
+    return _LINK_RAYCASTERS[key]

@@ -96,6 +96,34 @@ def test_mesh_raycaster_hits_and_faces_the_origin():
         assert np.allclose(n[:2], [[0, 0, -1], [0, 0, -1]], atol=1e-6)
 
 
+def test_posed_raycaster_matches_one_raycaster_of_the_posed_meshes(far_base):
+    """The reference's raycaster (each link's own, placed by θ1 and θ2, and the annulus)
+    gives the first hits and normals of one raycaster built on the posed meshes, for rays
+    through the scan points (hits on every part) and rays that miss; a second capture's
+    θ1 reuses the links' raycasters."""
+    P0, T_cam_base, ref = far_base
+    robot = ref.robot
+    posed = robot.posed_meshes(ref.q_ref, links=tuple(robot.reference_links))
+    whole = MeshRaycaster([*[(p.vertices_base, p.faces) for p in posed],
+                           annulus_mesh(*ref.support_radius_m)])
+    T_base_cam = invert_transform(T_cam_base)
+    o = T_base_cam[:3, 3]
+    p = P0 @ T_base_cam[:3, :3].T + o
+    u = np.vstack([p - o, [[0.0, 0.0, 1.0]], -(p[:5] - o)])  # up and away from the base: misses
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    t1, n1 = ref.raycaster().cast(o, u)
+    t2, n2 = whole.cast(o, u)
+    assert np.isfinite(t2[: len(p)]).mean() > 0.95 and np.all(np.isinf(t2[len(p):]))
+    assert np.array_equal(np.isfinite(t1), np.isfinite(t2))
+    hit = np.isfinite(t2)
+    assert np.max(np.abs(t1[hit] - t2[hit])) < 1e-5  # float32 casts in other frames
+    assert np.mean(np.einsum("ij,ij->i", n1[hit], n2[hit]) > 1 - 1e-6) > 0.999
+    from lrbo_lib.robots import link_raycaster
+
+    assert link_raycaster(robot, robot.reference_links[0]) is link_raycaster(
+        robot, robot.reference_links[0])
+
+
 def test_mesh_raycaster_refuses_bad_meshes():
     with pytest.raises(ValueError, match=r"\(V, 3\) vertices"):
         MeshRaycaster([(np.zeros((4, 2)), np.zeros((1, 3), int))])

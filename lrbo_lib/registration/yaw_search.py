@@ -18,14 +18,13 @@ from scipy.spatial import cKDTree
 
 from ..pointcloud import axis_frame, downsample_with_normals, voxel_down
 from ..transforms import (
-    invert_transform,
     make_transform,
     rotation_error_deg,
     rotation_z,
     transform_points,
 )
 from .icp import refine_icp
-from .result import RegistrationResult, alignment_quality, coverage_score
+from .result import RegistrationResult, alignment_quality
 
 __all__ = ["register_yaw_search", "prepare_yaw_model", "YawModel"]
 
@@ -135,18 +134,17 @@ def register_yaw_search(candidates, model_base, normals_base, *,
         # hypotheses are only ranked here (the caller refines the winner): 0.1 mm is enough
         T = refine_icp(fine, mf, nf, T0, schedule=refine_schedule, tree=tree_f,
                        max_points=refine_max_points, tol=1e-4).T_cam_base
-        Tbc = invert_transform(T)
-        src = transform_points(Tbc, fine)
-        sc, fit, cov = coverage_score(src, mf, nf, Tbc[:3, 3], tree_f, inlier_m)
-        hyps.append((sc, T, fit, cov, k))
+        # fitness x coverage at inlier_m (the same numbers as coverage_score), with the
+        # inlier RMSE of the hypothesis that wins, without a second pass over it
+        q = alignment_quality(fine, mf, nf, T, inlier_m=inlier_m, tree=tree_f)
+        hyps.append((q["fitness"] * q["overlap"], T, q["fitness"], q["overlap"], k, q))
     hyps.sort(key=lambda h: -h[0])
-    best, T, fit, cov, kbest = hyps[0]
+    best, T, fit, cov, kbest, q = hyps[0]
     margin = 1.0
     for sc, T2, *_ in hyps[1:]:
         if rotation_error_deg(T, T2) > 5.0 or np.linalg.norm(T[:3, 3] - T2[:3, 3]) > 0.02:
             margin = 1.0 - sc / max(best, 1e-9)
             break
-    q = alignment_quality(fines[kbest], mf, nf, T, inlier_m=inlier_m, tree=tree_f)
     ok, reason = True, ""
     if best <= 0.0:
         ok, reason = False, "yaw search: no hypothesis explains any scan point"
