@@ -98,6 +98,12 @@ def test_support_plane_points_and_model():
     rr = np.hypot(pts[:, 0], pts[:, 1])
     assert np.all(pts[:, 2] == 0) and np.all(nrm == [0, 0, 1])
     assert rr.min() >= 0.08 - 1e-9 and rr.max() <= 0.37 + 1e-9
+    # the 2 cm margin is there in every direction, along the grid's axes too
+    a = np.radians(np.arange(0, 360, 5))
+    for r_probe in (0.09, 0.365):
+        probe = r_probe * np.column_stack([np.cos(a), np.sin(a)])
+        gap = np.linalg.norm(probe[:, None] - pts[None, :, :2], axis=2).min(axis=1)
+        assert gap.max() < 0.005, (r_probe, np.degrees(a[gap.argmax()]))
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-13, 1e-7, 1e-3, 0.5, 3.0])

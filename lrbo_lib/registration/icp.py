@@ -145,7 +145,8 @@ SUPPORT_MARGIN_M = 0.02  # the support-plane model reaches this far past the ann
 def support_plane_model(radius_m=(0.10, 0.35), spacing_m: float = 0.005):
     """Grid points (base frame, z = 0) of the mounting surface annulus, widened by
     ``SUPPORT_MARGIN_M`` on both sides, and their normals (+z)."""
-    g = np.arange(-radius_m[1], radius_m[1] + spacing_m / 2, spacing_m)
+    reach = radius_m[1] + SUPPORT_MARGIN_M  # the square grid covers the widened outer edge
+    g = np.arange(-reach, reach + spacing_m / 2, spacing_m)
     x, y = np.meshgrid(g, g)
     r = np.hypot(x, y)
     m = (r >= radius_m[0] - SUPPORT_MARGIN_M) & (r <= radius_m[1] + SUPPORT_MARGIN_M)
