@@ -275,6 +275,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
              free_space_fraction=round(free["fraction"], 3))
     reasons = [*gates.gate_parts(parts, g, capture.mode), gates.gate_mirror(s_model, s_mirror, handed, g),
                gates.gate_camera_pose(capture.mode, X, g),
+               gates.gate_tcp_pose(capture.mode, capture.tcp_pose is not None, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
         cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"))

@@ -192,6 +192,9 @@ class GateConfig:
     #: measured (θ1 then goes unchecked: a third and a fourth simulated cell passed θ1 +3°,
     #: -5° and +10° that way); False trusts joints_rad for θ1 there
     require_base_yaw_check: bool = True
+    #: eye-to-hand: flag a capture without tcp_pose (θ1 then is checked only modulo the
+    #: base's 90° symmetry; lrbo_lib.quality.gate_tcp_pose); False trusts joints_rad
+    require_tcp_pose: bool = True
     max_part_rotation_deg: float = 5.0
     #: every method: the final base axis against the normal of the plane the base was
     #: detected on, and its height above it (lrbo_lib.quality.gate_standing)

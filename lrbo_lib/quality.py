@@ -14,7 +14,7 @@ from .transforms import rotation_error_deg
 
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
-           "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose",
+           "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
            "gate_predicted_error", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR"]
 
@@ -182,6 +182,20 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
             out.append(f"the {part} alone fits {rot:.0f} deg away from the whole model: the "
                        "joint state (θ1, θ2) does not belong to this cloud?")
     return out
+
+
+def gate_tcp_pose(mode: str, has_tcp_pose: bool, cfg: GateConfig) -> str:
+    """Eye-to-hand without ``tcp_pose``: the cloud checks θ1 only modulo the base's
+    symmetry. The UR5e base link is 4-fold symmetric and the arm turns with θ1, so a θ1
+    off by 90° or 180° turns X = T_base_cam by as much and fits as well. Only a
+    ``tcp_pose`` read in the same sample as the joints (checked at load) rules it out.
+    Eye-in-hand is immune: the flange pose and the fitted base turn together."""
+    if mode != "eye-to-hand" or has_tcp_pose or not cfg.require_tcp_pose:
+        return ""
+    return ("no tcp_pose: θ1 in joints_rad can be checked against the cloud only modulo "
+            "90 deg (the base is 4-fold symmetric, so a θ1 off by 90 or 180 deg turns X by as "
+            "much unseen); record tcp_pose in the same sample as the joints (lrbo capture "
+            "does), or set gates: {require_tcp_pose: false} to trust joints_rad")
 
 
 def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:

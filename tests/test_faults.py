@@ -243,3 +243,29 @@ def test_fault_set_of_another_cell_keeps_its_camera_and_noise():
     n0, n1 = len(clean.capture.points_cam), len(biased.capture.points_cam)
     assert 0.8 < n1 / n0 < 1.25, (n0, n1)
     assert n0 <= cam.width * cam.height
+
+
+def test_eye_to_hand_without_tcp_pose_is_flagged_as_theta1_unchecked():
+    """Without tcp_pose the cloud checks θ1 only modulo the base's 90° symmetry: the +90°
+    fault is flagged by that gate (wrong X, 90° off, otherwise trusted), a clean capture is
+    flagged for the same single reason, and require_tcp_pose=False trusts joints_rad."""
+    from dataclasses import replace
+
+    from lrbo_lib.config import CalibrationConfig
+
+    source = _sim("eye-to-hand", 1000)
+    bad = FAULTS["theta1_+90deg_no_tcp"][0](source, _rng("theta1_+90deg_no_tcp", 1000))
+    assert bad.tcp_pose is None
+    r = lrbo_lib.calibrate_capture(bad)
+    assert r.error["rotation_deg"] > 80.0
+    assert not r.ok and r.quality["reason"].startswith("no tcp_pose: θ1 in joints_rad")
+    trusting = lrbo_lib.calibrate_capture(bad, CalibrationConfig().replace(require_tcp_pose=False))
+    assert trusting.ok  # what the gate catches: with it off the 90° wrong X passes
+    clean = replace(source.capture, tcp_pose=None)
+    r = lrbo_lib.calibrate_capture(clean)
+    assert not r.ok and r.quality["reason"].startswith("no tcp_pose")
+    assert "require_tcp_pose: false" in r.quality["reason"]
+    assert r.error["rotation_deg"] < 1.0 and r.error["translation_mm"] < 5.0
+    # eye-in-hand does not need it: the flange pose and the fitted base turn together
+    eih = replace(_sim("eye-in-hand", 1000).capture, tcp_pose=None)
+    assert lrbo_lib.calibrate_capture(eih).ok

@@ -188,15 +188,16 @@ def joint_offset(source, rng=None, *, joint: int = 0, offset_deg: float = 90.0,
     """Eye-to-hand: the joint state does not belong to the cloud: ``joints_rad[joint]`` off
     by ``offset_deg`` degrees (wrapped into [-2 pi, 2 pi]). ``tcp="consistent"``: ``tcp_pose``
     is the DH flange pose of the faulty joints (both read at another moment); ``"true"``:
-    the true ``tcp_pose`` is kept (only the joints are wrong)."""
+    the true ``tcp_pose`` is kept (only the joints are wrong); ``"none"``: no ``tcp_pose``
+    (a hand-made capture with the joints only)."""
     _require(source, ("eye-to-hand",), "joint_offset")
     cap = _capture(source)
     q = cap.joints_rad.copy()
     q[joint] += np.radians(offset_deg)
     if abs(q[joint]) > 2 * np.pi:
         q[joint] -= np.sign(q[joint]) * 2 * np.pi
-    pose = ur_pose_from_transform(get_robot(cap.robot).fk(q if tcp == "consistent" else
-                                                          cap.joints_rad))
+    pose = None if tcp == "none" else ur_pose_from_transform(
+        get_robot(cap.robot).fk(q if tcp == "consistent" else cap.joints_rad))
     return _derive(source, {"name": "joint_offset", "joint": joint, "offset_deg": offset_deg,
                             "tcp": tcp}, joints_rad=q, tcp_pose=pose)
 
@@ -242,6 +243,10 @@ FAULTS = {
     # scale and offset that nearly cancel at 0.9 m: the base's depth is about right there
     # and its size is 1% off, which one capture barely tells apart from a perfect camera
     "depth_scale_1.01_offset_-9mm": (partial(depth_bias, scale=1.01, offset_m=-0.009), BOTH),
+    # the joints alone (no tcp_pose): the cloud checks θ1 only modulo the base's 90°
+    # symmetry (added last: a fault's rng is seeded by its index in this table)
+    "theta1_+90deg_no_tcp": (partial(joint_offset, offset_deg=90.0, tcp="none"),
+                             ("eye-to-hand",)),
 }
 
 
