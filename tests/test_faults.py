@@ -269,3 +269,20 @@ def test_eye_to_hand_without_tcp_pose_is_flagged_as_theta1_unchecked():
     # eye-in-hand does not need it: the flange pose and the fitted base turn together
     eih = replace(_sim("eye-in-hand", 1000).capture, tcp_pose=None)
     assert lrbo_lib.calibrate_capture(eih).ok
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="eye-in-hand: a wrist (θ4-θ6) read at another moment, "
+                   "with a consistent tcp_pose, is invisible in one capture (known limitation; "
+                   "several captures outvote it)")
+def test_eye_in_hand_wrist_from_another_moment_is_not_seen_in_one_capture():
+    from dataclasses import replace
+
+    from lrbo_lib.transforms import ur_pose_from_transform
+
+    cap = _sim("eye-in-hand", 1000).capture
+    q = cap.joints_rad + np.array([0, 0, 0, 0.4, -0.3, 0.5])
+    bad = replace(cap, joints_rad=q, tcp_pose=ur_pose_from_transform(get_robot("ur5e").fk(q)))
+    r = lrbo_lib.calibrate_capture(bad)
+    if not (r.error["translation_mm"] > 5.0 or r.error["rotation_deg"] > 1.0):
+        raise RuntimeError(f"the fault left X right ({r.error}): the test no longer tests it")
+    assert not r.ok  # fails today: reported ok
