@@ -2,12 +2,15 @@
 
 Reads benchmarks/results/faults.json (python benchmarks/faults.py), recomputes each
 non-refused row's verdict with the predicted-error limit (and the overlap gate) swept,
+then the limit for results whose depth correction was applied (the rest at 3.0 mm),
 then the base-distance, standing and free-space gates (each alone, the others at
 their defaults), and prints right answers
 accepted against wrong answers accepted. theta1 +90 deg faults
 with a consistent tcp_pose are left out: no geometric gate can see them (README).
 
-    python benchmarks/gate_sweep.py [--faults benchmarks/results/faults.json]
+    python benchmarks/gate_sweep.py [--faults benchmarks/results/faults.json [more.json ...]]
+
+Several files are pooled (e.g. the four cells and benchmarks/results/depth_faults_wide.json).
 """
 
 from __future__ import annotations
@@ -24,10 +27,18 @@ SWEPT = re.compile(r"^(predicted error|low overlap|limits |base \d|the fitted ba
                    r"the camera sees through)")
 
 
+def _corrected(q):
+    """Was the fit's depth correction applied? (rows from before the flag: its wording)"""
+    return bool(q.get("depth_correction_applied",
+                      str(q.get("depth_correction", "")).startswith("applied")))
+
+
 def _accepted(row, limit_mm, min_overlap, max_rot_deg=0.3, max_distance_m=1.25,
               max_tilt_deg=2.5, max_offset_mm=10.0, max_free_fraction=0.5,
-              min_free_violations=30):
+              min_free_violations=30, corrected_limit_mm=2.5):
     q = row["quality"]
+    if _corrected(q):
+        limit_mm = corrected_limit_mm
     others = [p.strip() for p in q.get("reason", "").split(";")
               if p.strip() and not SWEPT.match(p.strip())]
     pe = q.get("predicted_error") or {}
@@ -49,19 +60,23 @@ def _right(row):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--faults", default="benchmarks/results/faults.json")
+    ap.add_argument("--faults", nargs="+", default=["benchmarks/results/faults.json"])
     args = ap.parse_args(argv)
-    rows = [r for r in json.load(open(args.faults))["rows"]
+    rows = [r for path in args.faults for r in json.load(open(path))["rows"]
             if r.get("quality") and r["outcome"] != "refused" and r["fault"] != "theta1_+90deg"]
     n_right = sum(_right(r) for r in rows)
     print(f"SIMULATED labelled faults: {len(rows)} non-refused rows, {n_right} right answers")
+    print("one limit for every result:")
     print(f"{'limit mm':>8s} {'min overlap':>11s} {'right accepted':>15s} {'wrong accepted':>14s}")
     for min_ov in (0.25, 0.1):
         for limit in (1.5, 1.8, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0):
-            acc = [_accepted(r, limit, min_ov) for r in rows]
+            acc = [_accepted(r, limit, min_ov, corrected_limit_mm=limit) for r in rows]
             ra = sum(a and _right(r) for a, r in zip(acc, rows))
             wa = sum(a and not _right(r) for a, r in zip(acc, rows))
             print(f"{limit:8.2f} {min_ov:11.2f} {ra:6d} ({100 * ra / n_right:5.1f}%) {wa:14d}")
+    n_corr = sum(_corrected(r["quality"]) for r in rows)
+    _sweep(rows, n_right, f"corrected limit mm ({n_corr} rows)", "corrected_limit_mm",
+           (1.5, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5))
     _sweep(rows, n_right, "max base distance m", "max_distance_m", (1.15, 1.2, 1.25, 1.5, 3.0))
     _sweep(rows, n_right, "max standing tilt deg", "max_tilt_deg",
            (0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 90.0))
@@ -71,7 +86,8 @@ def main(argv=None):
 
 
 def _sweep(rows, n_right, title, key, values):
-    """One gate swept, the others at their defaults (predicted error 3.0 mm, overlap 0.25)."""
+    """One gate swept, the others at their defaults (predicted error 3.0 mm, 2.5 mm where
+    the depth correction was applied, overlap 0.25)."""
     print(f"\n{title:>22s} {'right accepted':>15s} {'wrong accepted':>14s}")
     for v in values:
         acc = [_accepted(r, 3.0, 0.25, **{key: v}) for r in rows]

@@ -284,7 +284,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                               X, capture.mode, capture.T_base_flange())
         q["predicted_error_scale_only"] = {k: round(v, 4) for k, v in sel.items()}
     q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
-    reasons.append(gates.gate_predicted_error(pred, g))
+    corrected = bool(fit.depth.get("depth_correction_applied"))
+    reasons.append(gates.gate_predicted_error(pred, g, corrected=corrected))
     return reasons, q
 
 
@@ -358,7 +359,7 @@ def calibrate_capture(capture, config: CalibrationConfig | None = None) -> Calib
     timing["checks"] = time.perf_counter() - t
     quality = _quality_report(reg, cand, fit, det, ref, cfg, reasons + more,
                               {**extra_q, **more_q})
-    quality.update(fit.depth, n_points_used=int(len(P)))
+    quality.update({"depth_correction_applied": False, **fit.depth}, n_points_used=int(len(P)))
     timing["total"] = time.perf_counter() - t0
     gt = capture.ground_truth
     error = transform_errors(X, gt[next(iter(gt))]) if gt else None

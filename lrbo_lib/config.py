@@ -217,6 +217,11 @@ class GateConfig:
     #: mm); 3.5 mm accepted one wrong answer (README "Gates chosen on labelled faults")
     max_predicted_rotation_deg: float = 0.3
     max_predicted_translation_mm: float = 3.0
+    #: ... and where the fit's depth correction was applied: 2.5 mm. There the true error
+    #: runs further past the prediction (true / predicted on the labelled rows: p90 1.52,
+    #: p99 2.17, against 1.07 / 1.55 uncorrected), and one such answer, 5.6 mm off with a
+    #: predicted 2.84 mm, passed 3.0 mm (benchmarks/depth_faults_wide.py; README)
+    max_predicted_translation_corrected_mm: float = 2.5
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0

@@ -53,6 +53,7 @@ def correct_depth(fit, table, ref, cfg):
             reason += f" (applying it would move X by {shift_mm:.1f} mm / {shift_deg:.2f} deg)"
         fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
         return fit
+    fit.depth["depth_correction_applied"] = True  # read by the predicted-error gate
     fit.depth["depth_correction"] = (f"applied: scale {dfit.scale:.4f}, offset "
                                      f"{1000 * dfit.offset_m:.1f} mm (X moved "
                                      f"{shift_mm:.1f} mm / {shift_deg:.2f} deg)")

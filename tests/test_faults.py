@@ -286,3 +286,31 @@ def test_eye_in_hand_wrist_from_another_moment_is_not_seen_in_one_capture():
     if not (r.error["translation_mm"] > 5.0 or r.error["rotation_deg"] > 1.0):
         raise RuntimeError(f"the fault left X right ({r.error}): the test no longer tests it")
     assert not r.ok  # fails today: reported ok
+
+
+def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied():
+    """Found by benchmarks/depth_faults_wide.py: a 0.98 depth scale on the noisy third
+    camera, corrected to 0.9842 (3 sigma off), gave X 5.6 mm off with a predicted 2.84 mm,
+    reported ok under the 3.0 mm gate. Corrected results are gated at 2.5 mm."""
+    from lrbo_lib.config import GateConfig
+    from lrbo_lib.quality import gate_predicted_error
+
+    g = GateConfig()
+    pred = {"rotation_deg": 0.2, "translation_mm": 2.8}
+    assert gate_predicted_error(pred, g) == ""
+    msg = gate_predicted_error(pred, g, corrected=True)
+    assert "2.8 mm" in msg and "limits 0.3 deg / 2.5 mm with the depth correction applied" in msg
+    assert gate_predicted_error({**pred, "translation_mm": 2.4}, g, corrected=True) == ""
+
+    cell = {"noise": NoiseModel().scaled(2.0),
+            "camera": CameraModel(width=640, height=400, hfov_deg=70.0, vfov_deg=45.0)}
+    sim = simulate_capture("ur5e", "eye-to-hand", 7103, **cell)
+    # the rng of that case: its index in depth_faults_wide.TABLE is 1
+    r = lrbo_lib.calibrate_capture(faults.depth_bias(sim, np.random.default_rng([7103, 1]),
+                                                     scale=0.98))
+    assert r.quality["depth_correction_applied"] is True
+    assert r.error["translation_mm"] > 5.0  # the correction left X wrong
+    assert 2.5 < r.quality["predicted_error"]["translation_mm"] <= 3.0
+    assert not r.ok and "with the depth correction applied" in r.quality["reason"]
+    clean = lrbo_lib.calibrate_capture(sim.capture)
+    assert clean.quality["depth_correction_applied"] is False and clean.ok
