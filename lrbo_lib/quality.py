@@ -221,11 +221,12 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
 def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = False) -> str:
     """The final fit's own 1-sigma error prediction for X (from its covariance) must stay
     below ``max_predicted_rotation_deg`` / ``max_predicted_translation_mm``, or
-    ``max_predicted_translation_corrected_mm`` when the fit's depth correction was applied
-    (``corrected``): there the prediction is less sure of itself."""
+    the smaller of that and ``max_predicted_translation_corrected_mm`` when the fit's depth
+    correction was applied (``corrected``): there the prediction is less sure of itself."""
     r, t = predicted.get("rotation_deg", np.inf), predicted.get("translation_mm", np.inf)
-    t_max = cfg.max_predicted_translation_corrected_mm if corrected else \
-        cfg.max_predicted_translation_mm
+    t_max = cfg.max_predicted_translation_mm  # a corrected result never gets a looser limit
+    if corrected:
+        t_max = min(t_max, cfg.max_predicted_translation_corrected_mm)
     if not (r <= cfg.max_predicted_rotation_deg and t <= t_max):
         what = " with the depth correction applied" if corrected else ""
         return (f"predicted error of X too large ({r:.2f} deg / {t:.1f} mm, 1 sigma; limits "

@@ -301,6 +301,9 @@ def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied(
     msg = gate_predicted_error(pred, g, corrected=True)
     assert "2.8 mm" in msg and "limits 0.3 deg / 2.5 mm with the depth correction applied" in msg
     assert gate_predicted_error({**pred, "translation_mm": 2.4}, g, corrected=True) == ""
+    tight = g.__class__(max_predicted_translation_mm=2.0)  # a user's tighter general limit
+    assert "limits 0.3 deg / 2.0 mm with the depth correction applied" in \
+        gate_predicted_error({**pred, "translation_mm": 2.2}, tight, corrected=True)
 
     cell = {"noise": NoiseModel().scaled(2.0),
             "camera": CameraModel(width=640, height=400, hfov_deg=70.0, vfov_deg=45.0)}
