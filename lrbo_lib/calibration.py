@@ -115,6 +115,8 @@ class _Fit:
     pose_covariance: np.ndarray | None = None  # (6, 6) of the depth fit (every depth mode)
     #: (6, 6) of the scale-only refit when the offset was dropped (reported, not gated on)
     pose_covariance_selected: np.ndarray | None = None
+    #: (6, 6) from the low-frequency depth error the residuals show (None: not estimable)
+    pose_covariance_field: np.ndarray | None = None
 
 
 def _failed(capture, cfg, reason, timing, **quality):
@@ -262,6 +264,14 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     cov = fused_shot_covariance(fit.pose_covariance, capture.meta)  # depth fit's, per shot
     pred = with_correction_doubt(predicted_error(cov, X, capture.mode, capture.T_base_flange()),
                                  fit.depth)
+    pred_field, cov_field = None, None
+    if fit.pose_covariance_field is not None:  # not scaled for fused shots: it does not average
+        pred_field = with_correction_doubt(predicted_error(
+            fit.pose_covariance_field, X, capture.mode, capture.T_base_flange()), fit.depth)
+        if g.depth_field_error and pred_field["translation_mm"] > pred["translation_mm"]:
+            cov_field = fit.pose_covariance_field
+        if g.depth_field_error:
+            pred = {k: max(pred[k], pred_field[k]) for k in pred}
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
@@ -278,11 +288,14 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                gates.gate_tcp_pose(capture.mode, capture.tcp_pose is not None, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
-        cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"))
+        cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"),
+        field_covariance=cov_field)
     if fit.pose_covariance_selected is not None:
         sel = predicted_error(fused_shot_covariance(fit.pose_covariance_selected, capture.meta),
                               X, capture.mode, capture.T_base_flange())
         q["predicted_error_scale_only"] = {k: round(v, 4) for k, v in sel.items()}
+    if pred_field is not None:
+        q["predicted_error_field"] = {k: round(v, 4) for k, v in pred_field.items()}
     q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
     corrected = bool(fit.depth.get("depth_correction_applied"))
     reasons.append(gates.gate_predicted_error(pred, g, corrected=corrected))

@@ -142,6 +142,12 @@ class RegistrationConfig:
     depth_weak_margin: float = 2.0
     max_depth_scale_error: float = 0.05
     max_depth_offset_m: float = 0.03
+    #: the camera's low-frequency depth error, read from the depth fit's residuals
+    #: (lrbo_lib.registration.depth.correlated_field_covariance): cells of this many degrees
+    #: of viewing angle, correlated over the field's scale (about a structured-light
+    #: camera's wobble; the simulated cell's field has a node every 4.6 degrees)
+    depth_field_cell_deg: float = 4.0
+    depth_field_scale_deg: float = 5.0
     device: str = "cpu"
 
 
@@ -222,6 +228,11 @@ class GateConfig:
     #: p99 2.17, against 1.07 / 1.55 uncorrected), and one such answer, 5.6 mm off with a
     #: predicted 2.84 mm, passed 3.0 mm (benchmarks/depth_faults_wide.py; README)
     max_predicted_translation_corrected_mm: float = 2.5
+    #: the predicted error is the larger of the sandwich's (independent depth noise) and the
+    #: one the low-frequency depth error seen in the residuals gives (a camera whose error
+    #: is mostly smooth: the sandwich alone said 0.4-1.3 mm where X was 3-8 mm off,
+    #: benchmarks/correlated_depth.py); False: the sandwich's alone (before 2026-12-22)
+    depth_field_error: bool = True
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0

@@ -117,10 +117,16 @@ def _fit_model(fit, table, ref, rc):
     schedule = tuple((dist * grow, n) for dist, n in rc.depth_schedule)
     rays = ref.raycaster() if rc.depth_association == "ray" else None
     dfit = refine_icp_depth(P, M, N, fit.T_cam_base, tree=tree, fit_offset=rc.fit_depth_offset,
-                            schedule=schedule, max_points=rc.depth_max_points, raycaster=rays)
+                            schedule=schedule, max_points=rc.depth_max_points, raycaster=rays,
+                            field_cell_rad=float(np.radians(rc.depth_field_cell_deg)),
+                            field_scale_rad=float(np.radians(rc.depth_field_scale_deg)))
     fit.pose_covariance = dfit.pose_covariance  # the two-parameter fit's: the conservative one
     fit.depth = {**_depth_report(dfit),
                  "depth_association": "ray" if rays is not None else "nearest"}
+    fit.pose_covariance_field = dfit.pose_covariance_field  # the two-parameter fit's too
+    fit.depth["depth_field_sigma_mm_at_0p5"] = (None if dfit.field_sigma_mm_at_0p5 is None
+                                                else round(dfit.field_sigma_mm_at_0p5, 3))
+    fit.depth["depth_field_cells"] = dfit.field_cells
     scale_only = not rc.fit_depth_offset
     if not dfit.ok:
         return dfit, range_m, scale_only
@@ -132,7 +138,7 @@ def _fit_model(fit, table, ref, rc):
         sfit = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=False,
                                 schedule=schedule[-1:], max_points=rc.depth_max_points,
                                 scale_init=dfit.scale + dfit.offset_m / range_m,
-                                raycaster=rays)
+                                raycaster=rays, field=False)
         if sfit.ok:
             sel_deg, sel_mm = _shift(dfit.T_cam_base, sfit.T_cam_base)
             fit.depth.update(_depth_report(sfit), depth_model_fitted="scale (offset not "

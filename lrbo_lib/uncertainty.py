@@ -24,6 +24,10 @@ Sources
   ``X = inv(T_base_flange) @ T_base_cam`` (eye-in-hand) by :func:`covariance_of_x`, and
   multiplied by the mode's :data:`COVARIANCE_INFLATION` ** 2, measured on the simulated
   cell (see its comment).
+  Where the low-frequency depth error seen in the fit's residuals predicts a larger error
+  (:func:`lrbo_lib.registration.depth.correlated_field_covariance`), its covariance is
+  reported instead, at inflation 1 (its own :data:`~lrbo_lib.registration.depth.
+  FIELD_INFLATION` is applied in the fit).
 * Several captures or clouds (:func:`bootstrap_covariance`): the spread of the robust SE(3)
   mean (:func:`lrbo_lib.transforms.mean_transform`) over bootstrap resamples of the inputs,
   a covariance of the *combined* estimate. It sees the noise that varies between inputs;
@@ -237,14 +241,22 @@ def fused_shot_count(meta) -> int | float:
 
 def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
                             points_cam=None, model_base=None, normals_base=None,
-                            T_cam_base=None, n_shots=None) -> dict:
+                            T_cam_base=None, n_shots=None, field_covariance=None) -> dict:
     """The ``quality["uncertainty"]`` entry of one capture's calibration.
 
     ``fit_covariance``: the final depth fit's (6, 6) pose covariance (calibration passes it
     in every ``depth_scale`` mode), or None; then it is computed from the final fit's points
     (``points_cam`` at ``T_cam_base`` on the model) by :func:`point_to_plane_covariance`.
     ``n_shots``: the capture's fused shot count, recorded (the covariance passed in is
-    already :func:`fused_shot_covariance`'s)."""
+    already :func:`fused_shot_covariance`'s). ``field_covariance``: the depth fit's pose
+    covariance from the low-frequency depth error its residuals show (already inflated,
+    :data:`lrbo_lib.registration.depth.FIELD_INFLATION`), given where it predicts the larger
+    error; it is reported instead, at inflation 1."""
+    if field_covariance is not None and np.all(np.isfinite(field_covariance)):
+        C = single_shot_covariance(field_covariance, X, mode, T_base_flange, inflation=1.0)
+        return uncertainty_report(C, "low-frequency depth error seen in the depth fit's "
+                                  "residuals (it predicts a larger error than the "
+                                  "information matrix)", inflation=1.0)
     src, f = "information matrix (depth fit)", COVARIANCE_INFLATION.get(mode, 1.0)
     if fit_covariance is None:
         fit_covariance = point_to_plane_covariance(points_cam, model_base, normals_base,

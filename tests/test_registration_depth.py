@@ -168,3 +168,70 @@ def test_the_pipeline_with_either_association_recovers_and_corrects(mode, seed, 
     assert abs(q["depth_offset_mm"] - 1000 * offset_m) < 3.0
     assert q["depth_correction"].startswith("applied")
     assert r.ok and r.error["translation_mm"] < 1.5 and r.error["rotation_deg"] < 0.3
+
+
+def _smooth_field(P, rng, node_deg=5.0, sigma_mm=0.6):
+    """A depth error (m) per point, bilinear between independent nodes ``node_deg`` apart
+    in viewing angle, ``sigma_mm`` at 0.5 m growing with z^2 (the simulator's kind)."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    tan = P[:, :2] / P[:, 2:3]
+    step = np.tan(np.radians(node_deg))
+    lo, hi = tan.min(0) - step, tan.max(0) + step
+    gx, gy = (np.arange(lo[i], hi[i] + step, step) for i in (0, 1))
+    nodes = rng.normal(size=(len(gx), len(gy)))
+    f = RegularGridInterpolator((gx, gy), nodes)(tan)
+    return 1e-3 * sigma_mm * (P[:, 2] / 0.5) ** 2 * f
+
+
+def _field_fit(far_base, dz):
+    P0, T_cam_base, ref = far_base
+    z = P0[:, 2]
+    d = P0 / z[:, None]
+    f = refine_icp_depth(d * (z + dz)[:, None], ref.model, ref.normals, T_cam_base,
+                         tree=ref.tree, fit_offset=True,
+                         schedule=((0.004 * 2.2, 10), (0.003 * 2.2, 15)),
+                         raycaster=ref.raycaster())
+    assert f.ok, f.reason
+    e = invert_transform(f.T_cam_base)[:3, 3] - invert_transform(T_cam_base)[:3, 3]
+    return f, float(np.linalg.norm(e))
+
+
+def _predicted_mm(f, C):
+    from lrbo_lib.consistency import predicted_error
+
+    return predicted_error(C, invert_transform(f.T_cam_base), "eye-to-hand")["translation_mm"]
+
+
+def test_a_smooth_depth_error_is_seen_in_the_residuals_and_predicted(far_base):
+    """A depth error that is smooth over the image (0.6 mm at 0.5 m, 3.4 mm at the base
+    1.19 m away, no random noise) moves X by 9-19 mm here (the base and upper arm alone,
+    no mounting surface), which the independent-noise sandwich (0.6-0.9 mm) cannot see. The field term reads the amplitude from the residuals and predicts
+    an error of the size the draws show; the sandwich says a fraction of it."""
+    P0 = far_base[0]
+    ratios_field, ratios_sandwich, sig = [], [], []
+    for rep in range(6):
+        f, err_mm = _field_fit(far_base, _smooth_field(P0, np.random.default_rng(100 + rep)))
+        assert f.pose_covariance_field is not None and f.field_cells >= 10
+        err_mm *= 1000
+        ratios_field.append(err_mm / _predicted_mm(f, f.pose_covariance_field))
+        ratios_sandwich.append(err_mm / _predicted_mm(f, f.pose_covariance))
+        sig.append(f.field_sigma_mm_at_0p5)
+    # the field's cell means: a bilinear field's spread is below its nodes' 0.6 mm
+    assert 0.15 < np.median(sig) < 0.6, sig
+    rms_field = float(np.sqrt(np.mean(np.square(ratios_field))))
+    rms_sandwich = float(np.sqrt(np.mean(np.square(ratios_sandwich))))
+    assert 0.4 < rms_field < 2.0, ratios_field  # measured: 0.8-1.6 per draw, rms 1.3
+    assert rms_sandwich > 3 * rms_field, (ratios_sandwich, ratios_field)
+
+
+def test_random_depth_noise_is_not_taken_for_a_smooth_error(far_base):
+    """Independent noise of the default camera (4.8 mm at 1.19 m), no smooth error: the
+    field's amplitude is near zero and the sandwich's prediction stays the larger."""
+    P0 = far_base[0]
+    z = P0[:, 2]
+    for rep in range(3):
+        noise = 1e-3 * (z / 0.5) ** 2 * np.random.default_rng(200 + rep).normal(size=len(z))
+        f, _ = _field_fit(far_base, noise)
+        assert f.field_sigma_mm_at_0p5 is not None and f.field_sigma_mm_at_0p5 < 0.1
+        assert _predicted_mm(f, f.pose_covariance_field) < _predicted_mm(f, f.pose_covariance)

@@ -47,6 +47,14 @@ correlated depth noise (which no independent-residual model sees). The sandwich 
 window, stops growing once the noise is wider than the window: on a camera with 1.5x the
 noise and a quarter of the pixels it under-stated the error 2-3x where the default cell's
 was right (``benchmarks/faults.py --camera``, README).
+
+That inflation stands for the correlated noise of the default camera, as a multiple of
+its random noise. A camera whose depth error is mostly smooth (little random noise, a
+larger low-frequency wobble) breaks that ratio: the sandwich then says 0.4-1.3 mm where X
+is 3-8 mm off. :func:`correlated_field_covariance` reads the smooth error's amplitude from
+the fit's residuals, cell by cell over the image, and propagates it to the pose; the fit
+returns it as ``pose_covariance_field`` and the predicted-error gate takes the larger of
+the two (``GateConfig.depth_field_error``; README, *Low-frequency depth error*).
 """
 
 from __future__ import annotations
@@ -61,7 +69,7 @@ from ..transforms import invert_transform, transform_points
 from .icp import point_plane_jacobian, se3_left_update
 
 __all__ = ["DepthFit", "refine_icp_depth", "apply_depth_model", "SIGMA_INFLATION",
-           "tukey_sandwich_covariance"]
+           "FIELD_INFLATION", "tukey_sandwich_covariance", "correlated_field_covariance"]
 
 #: a stage of the fit ends once no update component exceeds this (m, rad, 1/s, m)
 STEP_TOL = 2e-5
@@ -72,6 +80,20 @@ STEP_TOL = 2e-5
 #: predicted-error gate's classifier: at 1.5 one wrong answer passed the 3 mm gate on the
 #: second cell, at 1.75-3.0 none; 2.0 keeps a step of margin
 SIGMA_INFLATION = 2.0
+
+#: the cells of :func:`correlated_field_covariance`, radians of viewing angle (about the
+#: scale of a structured-light camera's depth wobble; the simulated cell's field has
+#: 16 x 12 nodes over 74 x 50 degrees, one per 4.6 x 4.2 degrees)
+FIELD_CELL_RAD = float(np.radians(4.0))
+#: ... and the distance between the field's independent nodes (its correlation scale)
+FIELD_SCALE_RAD = float(np.radians(5.0))
+#: the field's 1-sigma is multiplied by this. Chosen on simulated captures with a camera
+#: whose depth error is mostly low-frequency (white noise 0.3x the default's, field 1-3x;
+#: seeds 8000-8029, both modes): at 1 the true / predicted translation error had median
+#: 0.7-1.0, p90 1.1-1.6; at 1.5 median 0.45-0.65, p90 0.75-1.0, as the sandwich's with
+#: SIGMA_INFLATION on the default camera (0.55, 1.3). The benchmark is held out:
+#: benchmarks/correlated_depth.py (seeds 9000-), README
+FIELD_INFLATION = 1.5
 
 
 @dataclass
@@ -95,6 +117,14 @@ class DepthFit:
     reason: str
     pose_covariance: np.ndarray
     n_matches: int
+    #: (6, 6) the pose covariance a low-frequency depth error of the amplitude seen in the
+    #: residuals would give (:func:`correlated_field_covariance`, times FIELD_INFLATION ** 2),
+    #: None where not estimable
+    pose_covariance_field: np.ndarray | None = None
+    #: that amplitude (mm, 1-sigma of a cell's mean depth error at 0.5 m; grows with z^2)
+    #: and the number of cells it was read from
+    field_sigma_mm_at_0p5: float | None = None
+    field_cells: int = 0
 
 
 def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> np.ndarray:
@@ -188,10 +218,108 @@ def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
     return Ai @ ((J * (psi ** 2)[:, None]).T @ J) @ Ai
 
 
+def _field_variance(a, v, S) -> float:
+    """Maximum-likelihood ``s2`` of ``a ~ N(0, s2 S + diag(v))`` (cells whose white part
+    ``v`` is large weigh little): a grid over 0 and 1e-12 .. 1e-4 m^2 (up to 10 mm at
+    0.5 m), refined by golden section in log space."""
+    v = np.maximum(v, 1e-18)
+
+    def nll(s2):
+        C = s2 * S
+        C.flat[:: len(a) + 1] += v
+        L = np.linalg.cholesky(C)
+        y = np.linalg.solve(L, a)
+        return float(2.0 * np.sum(np.log(np.diag(L))) + y @ y)
+
+    grid = np.concatenate([[0.0], np.logspace(-12, -4, 33)])
+    best = grid[int(np.argmin([nll(x) for x in grid]))]
+    if best > 0:
+        lo, hi = np.log(best) - 0.3, np.log(best) + 0.3
+        for _ in range(20):
+            m1, m2 = lo + 0.382 * (hi - lo), lo + 0.618 * (hi - lo)
+            if nll(np.exp(m1)) < nll(np.exp(m2)):
+                hi = m2
+            else:
+                lo = m1
+        best = float(np.exp(0.5 * (lo + hi)))
+    return float(best)
+
+
+def correlated_field_covariance(J, r, c_depth, points_cam, window: float, *,
+                                cell_rad: float = FIELD_CELL_RAD,
+                                scale_rad: float = FIELD_SCALE_RAD, min_cell_points: int = 8):
+    """The pose covariance from a smooth depth error whose amplitude the residuals show.
+
+    A camera's low-frequency depth error (structured-light wobble, multipath) moves
+    neighbouring points together, so it does not average over the points as independent
+    noise does, and no sandwich of independent residuals sees it. Model it as one depth
+    shift ``a_k`` per cell of ``cell_rad`` x ``cell_rad`` of viewing angle (tangents
+    ``x / z``, ``y / z`` of ``points_cam``), Gaussian with a variance that grows like the
+    random noise, ``sigma_f^2 (z_k / 0.5 m)^4``, and correlated between cells as
+    ``exp(-1.5 (d / scale_rad)^2)`` of their distance ``d`` (the correlation of a field
+    interpolated between independent nodes ``scale_rad`` apart).
+
+    ``J`` (N, P) are the residuals' derivatives and ``r`` (N,) the residuals at the
+    solution, ``c_depth`` (N,) each residual's derivative by its point's depth (``n . R d``)
+    and ``window`` the Tukey width. Each cell's shift is read from its residuals (one
+    Newton step of the cell's own M-estimate) with its white part (the cell's sandwich);
+    The shifts move the solution by ``-A^-1 sum_k g_k a_k`` with ``g_k = sum psi'(r_i) J_i
+    c_i``, so the covariance is ``A^-1 G^T Cov(a) G A^-1`` (its top-left 6 x 6 returned).
+    The residuals show only the part of the field the fit did not absorb, ``M a`` with ``M
+    = I - (G / sum psi' c^2) A^-1 G^T``, and the smooth part it absorbs is the larger share
+    of a correlated field: ``sigma_f^2`` is the maximum-likelihood variance of the read
+    shifts under ``sigma_f^2 M Cov_1(a) M^T + diag(white)`` (restricted likelihood).
+
+    Returns (covariance (6, 6) or None, sigma_f in mm at 0.5 m or None, cells used):
+    None where fewer than ``P + 3`` cells hold ``min_cell_points`` points."""
+    J, r, c = np.asarray(J, float), np.asarray(r, float), np.asarray(c_depth, float)
+    P = np.asarray(points_cam, float)
+    n_par = J.shape[1]
+    u2 = (r / window) ** 2
+    inside = u2 < 1.0
+    w = np.where(inside, (1.0 - u2) ** 2, 0.0)
+    dpsi = np.where(inside, (1.0 - u2) * (1.0 - 5.0 * u2), 0.0)
+    tan = P[:, :2] / P[:, 2:3]
+    ij = np.floor(tan / cell_rad).astype(np.int64)
+    _, cell, counts = np.unique(ij, axis=0, return_inverse=True, return_counts=True)
+    cell = cell.ravel()
+    K0 = len(counts)
+    sd_cc = np.bincount(cell, dpsi * c * c, K0)
+    s_psi = np.bincount(cell, w * r * c, K0)
+    nw = np.bincount(cell, inside.astype(float), K0)
+    use = (nw >= min_cell_points) & (sd_cc > 0)
+    K = int(use.sum())
+    if K < n_par + 3:
+        return None, None, K
+    den = np.where(use, sd_cc, 1.0)
+    a = (s_psi / den)[use]
+    v = (np.bincount(cell, (w * r * c) ** 2, K0) / den ** 2)[use]
+    centre = np.column_stack([np.bincount(cell, tan[:, i], K0) for i in (0, 1)]) / counts[:, None]
+    centre = centre[use]
+    d2 = np.sum((centre[:, None, :] - centre[None, :, :]) ** 2, axis=2)
+    Rho = np.exp(-1.5 * d2 / scale_rad ** 2)
+    sg = ((np.bincount(cell, P[:, 2], K0) / counts)[use] / 0.5) ** 2
+    S = Rho * np.outer(sg, sg)  # the field's covariance between the cells, per unit sigma_f^2
+    G = np.zeros((K0, n_par))
+    np.add.at(G, cell, J * (dpsi * c)[:, None])
+    G = G[use]
+    try:
+        Ai = np.linalg.inv((J * dpsi[:, None]).T @ J)
+        # the residuals show the field less what the fit absorbed: a - (G / sd_cc) A^-1 G^T a
+        M = np.eye(K) - (G / sd_cc[use][:, None]) @ Ai @ G.T
+        sig2 = _field_variance(a, v, M @ S @ M.T)
+    except np.linalg.LinAlgError:
+        return None, None, K
+    C = Ai @ (G.T @ (sig2 * S) @ G) @ Ai
+    return C[:6, :6], 1000.0 * float(np.sqrt(sig2)), K
+
+
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                      schedule=((0.006, 20), (0.003, 30)), fit_offset: bool = False,
                      tree: cKDTree | None = None, max_points: int = 12000,
-                     scale_init: float = 1.0, raycaster=None) -> DepthFit:
+                     scale_init: float = 1.0, raycaster=None,
+                     field_cell_rad: float = FIELD_CELL_RAD,
+                     field_scale_rad: float = FIELD_SCALE_RAD, field: bool = True) -> DepthFit:
     """Point-to-plane ICP over (pose, depth scale[, depth offset]).
 
     ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
@@ -254,6 +382,13 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     o = -beta / alpha
     o_sigma = float(np.sqrt(cov[7, 7]) / alpha) if fit_offset else 0.0
     good = np.isfinite(s_sigma) and 0.8 < s < 1.25
+    c_depth = np.einsum("ij,ij->i", d[m[0]] @ T[:3, :3].T, m[3])
+    C_f, sigma_f, cells = (correlated_field_covariance(J, r, c_depth, src[m[0]], dist,
+                                                       cell_rad=field_cell_rad,
+                                                       scale_rad=field_scale_rad)
+                           if field else (None, None, 0))
+    if C_f is not None:
+        C_f = C_f * FIELD_INFLATION ** 2
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
                     "" if good else f"depth fit: implausible scale {s:.3f}", cov[:6, :6],
-                    len(r))
+                    len(r), C_f, sigma_f, cells)
