@@ -260,8 +260,9 @@ def test_a_fused_cloud_is_predicted_as_one_shot(eye_to_hand_sim):
 def test_a_fused_far_capture_is_not_trusted_on_its_shrunken_residuals():
     """Eye-to-hand at 1.09 m, 10 shots fused with one low-frequency depth field for all of
     them (``NoiseModel(correlated_seed=...)``: a structured-light camera's static wobble;
-    SIMULATED). Fusing shrank the predicted error about 3x while the error stayed (3.0 mm
-    against 0.7 mm predicted); counted as one shot the prediction is honest again."""
+    SIMULATED). Fusing shrank the sandwich's predicted error about 3x while the error
+    stayed (3.0 mm against 0.7 mm predicted); counted as one shot the prediction is honest
+    again, and so is the low-frequency field term without the count."""
     from dataclasses import replace
 
     from lrbo_lib.calibration import calibrate_capture
@@ -277,8 +278,19 @@ def test_a_fused_far_capture_is_not_trusted_on_its_shrunken_residuals():
     r = calibrate_capture(cap)
     err, pred = r.error["translation_mm"], r.quality["predicted_error"]["translation_mm"]
     assert err / pred < 1.5, (err, pred)
-    naive = calibrate_capture(replace(cap, meta={**cap.meta, "n_clouds_fused": 1}))
-    assert err / naive.quality["predicted_error"]["translation_mm"] > 3.0  # what it mends
+    from lrbo_lib.config import CalibrationConfig
+
+    # without the shot count, the sandwich alone (the gate before the field term) is 4x
+    # overconfident: what the count mends
+    cfg = CalibrationConfig()
+    sandwich_only = replace(cfg, gates=replace(cfg.gates, depth_field_error=False))
+    one = replace(cap, meta={**cap.meta, "n_clouds_fused": 1})
+    naive = calibrate_capture(one, sandwich_only)
+    assert err / naive.quality["predicted_error"]["translation_mm"] > 3.0
+    # the low-frequency field read from the fused residuals sees the static wobble on its
+    # own, shot count or not (2.1 mm predicted against 3.0 mm)
+    field = calibrate_capture(one).quality["predicted_error"]["translation_mm"]
+    assert err / field < 1.5, (err, field)
 
 
 def test_a_static_correlated_field_is_the_same_in_every_shot():

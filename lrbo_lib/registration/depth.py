@@ -221,15 +221,17 @@ def tukey_sandwich_covariance(J, r, c: float) -> np.ndarray:
 def _field_variance(a, v, S) -> float:
     """Maximum-likelihood ``s2`` of ``a ~ N(0, s2 S + diag(v))`` (cells whose white part
     ``v`` is large weigh little): a grid over 0 and 1e-12 .. 1e-4 m^2 (up to 10 mm at
-    0.5 m), refined by golden section in log space."""
+    0.5 m), refined by golden section in log space. One eigendecomposition of
+    ``V^-1/2 S V^-1/2`` makes each likelihood evaluation O(K)."""
     v = np.maximum(v, 1e-18)
+    iv = 1.0 / np.sqrt(v)
+    lam, Q = np.linalg.eigh(S * np.outer(iv, iv))
+    lam = np.maximum(lam, 0.0)
+    y2 = (Q.T @ (a * iv)) ** 2
 
-    def nll(s2):
-        C = s2 * S
-        C.flat[:: len(a) + 1] += v
-        L = np.linalg.cholesky(C)
-        y = np.linalg.solve(L, a)
-        return float(2.0 * np.sum(np.log(np.diag(L))) + y @ y)
+    def nll(s2):  # up to the constant sum(log v)
+        t = s2 * lam + 1.0
+        return float(np.sum(np.log(t)) + np.sum(y2 / t))
 
     grid = np.concatenate([[0.0], np.logspace(-12, -4, 33)])
     best = grid[int(np.argmin([nll(x) for x in grid]))]
