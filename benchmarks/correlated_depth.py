@@ -8,7 +8,7 @@ The predicted-error gate then passes answers that are several mm off. Since 2026
 depth fit also reads the smooth error's amplitude from its own residuals and the gate takes
 the larger of the two predictions (``GateConfig.depth_field_error``).
 
-This script simulates clean captures (no fault) of both modes with five depth-noise models
+This script simulates clean captures (no fault) of both modes with six depth-noise models
 on seeds no gate was chosen on (default 9000-9019) and calibrates each twice, with the
 field term (the default) and without it (``depth_field_error: false``, the gate before),
 side by side in one run. It counts per model: right and trusted, wrong but ok, and the
@@ -40,13 +40,17 @@ from lrbo_lib.sim.cell import NoiseModel, simulate_capture  # noqa: E402
 MODES = ("eye-in-hand", "eye-to-hand")
 _N = NoiseModel()
 #: name -> depth noise: the default camera, and cameras with 0.3x its random noise and
-#: 1-3x its smooth field (plus the default camera with a 2x field)
+#: 1-3x its smooth field (plus the default camera with a 2x field, and a coarser field)
 NOISES = {
     "default (white 1.0, field 0.3 mm)": _N,
     "white 0.3, field 0.3 mm": replace(_N, sigma_mm_at_0p5=0.3),
     "white 0.3, field 0.6 mm": replace(_N, sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.6),
     "white 0.3, field 0.9 mm": replace(_N, sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.9),
     "white 1.0, field 0.6 mm": replace(_N, correlated_sigma_mm=0.6),
+    # a wobble far coarser than the field term assumes (nodes about 25 deg apart, against
+    # its 5 deg): mostly absorbed by the pose, so the residuals under-show it (README)
+    "white 0.3, coarse field 0.6 mm": replace(_N, sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.6,
+                                               correlated_grid=(3, 4)),
 }
 GATES = {"after": True, "before": False}
 

@@ -268,7 +268,7 @@ def test_base_not_in_view_is_untrusted(cap, tmp_path, capsys):
 
 # -------------------------------------------------------------- demo / info
 def test_demo_single_capture(tmp_path, capsys):
-    rc = main(["demo", "--count", "1", "--seed", "0", "--out", str(tmp_path)])
+    rc = main(["demo", "--count", "1", "--out", str(tmp_path)])  # the default seed, 2
     out, err = capsys.readouterr()
     assert rc == 0, out + err
     assert "SIMULATED" in out

@@ -342,7 +342,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     d = sub.add_parser("demo", help="simulate and calibrate both modes (SIMULATED)")
-    d.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
+    # seed 2: the fixed camera stands 0.76 m from the base. Seed 0's (the default before
+    # 2026-12-22) stands 1.07 m away, where the predicted error of its views is about 3 mm
+    # and the gate flags them (README, Low-frequency depth error)
+    d.add_argument("--seed", type=int, default=2, help="first seed (default 2)")
     d.add_argument("--count", type=int, default=3, help="captures per mode (default 3)")
     d.add_argument("--out", metavar="DIR", help="keep the simulated captures here "
                    "(default: a temporary folder, deleted afterwards)")

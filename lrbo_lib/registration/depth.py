@@ -264,7 +264,7 @@ def correlated_field_covariance(J, r, c_depth, points_cam, window: float, *,
     ``J`` (N, P) are the residuals' derivatives and ``r`` (N,) the residuals at the
     solution, ``c_depth`` (N,) each residual's derivative by its point's depth (``n . R d``)
     and ``window`` the Tukey width. Each cell's shift is read from its residuals (one
-    Newton step of the cell's own M-estimate) with its white part (the cell's sandwich);
+    Newton step of the cell's own M-estimate) with its white part (the cell's sandwich).
     The shifts move the solution by ``-A^-1 sum_k g_k a_k`` with ``g_k = sum psi'(r_i) J_i
     c_i``, so the covariance is ``A^-1 G^T Cov(a) G A^-1`` (its top-left 6 x 6 returned).
     The residuals show only the part of the field the fit did not absorb, ``M a`` with ``M
