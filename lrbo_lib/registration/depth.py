@@ -89,9 +89,9 @@ FIELD_CELL_RAD = float(np.radians(4.0))
 FIELD_SCALE_RAD = float(np.radians(5.0))
 #: the field's 1-sigma is multiplied by this. Chosen on simulated captures with a camera
 #: whose depth error is mostly low-frequency (white noise 0.3x the default's, field 1-3x;
-#: seeds 8000-8029, both modes): at 1 the true / predicted translation error had median
-#: 0.7-1.0, p90 1.1-1.6; at 1.5 median 0.45-0.65, p90 0.75-1.0, as the sandwich's with
-#: SIGMA_INFLATION on the default camera (0.55, 1.3). The benchmark is held out:
+#: seeds 8000-8029 eye-to-hand, 8000-8019 eye-in-hand): at 1 the true / predicted
+#: translation error had median 0.6-1.0, p90 1.0-1.5; at 1.5 median 0.4-0.65, p90
+#: 0.7-1.0, about the sandwich's with SIGMA_INFLATION on the default camera (0.55, 1.3). The benchmark is held out:
 #: benchmarks/correlated_depth.py (seeds 9000-), README
 FIELD_INFLATION = 1.5
 
