@@ -66,7 +66,7 @@ def run_unit(noise_name, mode, seed):
            "base_distance_m": float(np.linalg.norm(sim.capture.T_cam_base_gt()[:3, 3])),
            "base_visible_fraction": sim.capture.meta.get("base_visible_fraction")}
     for tag, on in GATES.items():
-        cfg = replace(base, gates=replace(base.gates, depth_field_error=on))
+        cfg = base.replace(depth_field_error=on)
         res = calibrate_capture(sim.capture, cfg)
         e = res.error or {}
         rot, tr = e.get("rotation_deg", np.nan), e.get("translation_mm", np.nan)

@@ -35,7 +35,7 @@ from lrbo_lib.evaluation.faults import ROT_TOL_DEG, TRANS_TOL_MM  # noqa: E402
 from lrbo_lib.jsonio import json_safe  # noqa: E402
 from lrbo_lib.robots import get_robot  # noqa: E402
 from lrbo_lib.sim.cell import simulate_capture  # noqa: E402
-from lrbo_lib.sim.poses import arm_clear, random_arm_q  # noqa: E402
+from lrbo_lib.sim.poses import random_clear_arm_q  # noqa: E402
 from lrbo_lib.transforms import ur_pose_from_transform  # noqa: E402
 
 
@@ -53,9 +53,7 @@ def wrong_joints(capture, kind, rng):
         q[3:] += rng.uniform(-0.5, 0.5, 3)
     else:
         robot = get_robot(capture.robot)
-        q = random_arm_q(rng)
-        while not arm_clear(robot, q):
-            q = random_arm_q(rng)
+        q = random_clear_arm_q(robot, rng)
     return with_joints(capture, q)
 
 

@@ -268,9 +268,9 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     if fit.pose_covariance_field is not None:  # not scaled for fused shots: it does not average
         pred_field = with_correction_doubt(predicted_error(
             fit.pose_covariance_field, X, capture.mode, capture.T_base_flange()), fit.depth)
-        if g.depth_field_error and pred_field["translation_mm"] > pred["translation_mm"]:
-            cov_field = fit.pose_covariance_field
         if g.depth_field_error:
+            if pred_field["translation_mm"] > pred["translation_mm"]:
+                cov_field = fit.pose_covariance_field
             pred = {k: max(pred[k], pred_field[k]) for k in pred}
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),

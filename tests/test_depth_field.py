@@ -22,8 +22,7 @@ SMOOTH = replace(NoiseModel(), sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.6)
 
 
 def _config(field: bool) -> CalibrationConfig:
-    c = CalibrationConfig()
-    return replace(c, gates=replace(c.gates, depth_field_error=field))
+    return CalibrationConfig().replace(depth_field_error=field)
 
 
 @pytest.fixture(scope="module")

@@ -282,8 +282,7 @@ def test_a_fused_far_capture_is_not_trusted_on_its_shrunken_residuals():
 
     # without the shot count, the sandwich alone (the gate before the field term) is 4x
     # overconfident: what the count mends
-    cfg = CalibrationConfig()
-    sandwich_only = replace(cfg, gates=replace(cfg.gates, depth_field_error=False))
+    sandwich_only = CalibrationConfig().replace(depth_field_error=False)
     one = replace(cap, meta={**cap.meta, "n_clouds_fused": 1})
     naive = calibrate_capture(one, sandwich_only)
     assert err / naive.quality["predicted_error"]["translation_mm"] > 3.0

@@ -32,7 +32,7 @@ from ..calibration import calibrate_capture
 from ..capture import Capture, CaptureError, load_capture, save_capture
 from ..robots import get_robot
 from ..sim.cell import CameraModel, NoiseModel, SimulatedCapture, render, simulate_capture
-from ..sim.poses import arm_clear, random_arm_q
+from ..sim.poses import random_clear_arm_q
 from ..transforms import make_transform, ur_pose_from_transform
 
 __all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "rescale_depth",
@@ -166,9 +166,7 @@ def tcp_other_pose(source, rng) -> Capture:
     of a random arm configuration drawn from ``rng``); ``joints_rad`` unchanged."""
     _require(source, ("eye-in-hand",), "tcp_other_pose")
     robot = get_robot(_capture(source).robot)
-    q = random_arm_q(rng)
-    while not arm_clear(robot, q):
-        q = random_arm_q(rng)
+    q = random_clear_arm_q(robot, rng)
     return _derive(source, {"name": "tcp_other_pose", "tcp_joints_rad": q.tolist()},
                    tcp_pose=ur_pose_from_transform(robot.fk(q)))
 
@@ -208,9 +206,7 @@ def joints_other_moment(source, rng) -> Capture:
     _require(source, ("eye-to-hand",), "joints_other_moment")
     cap = _capture(source)
     robot = get_robot(cap.robot)
-    q = random_arm_q(rng)
-    while not arm_clear(robot, q):
-        q = random_arm_q(rng)
+    q = random_clear_arm_q(robot, rng)
     return _derive(source, {"name": "joints_other_moment", "joints_rad": q.tolist()},
                    joints_rad=q, tcp_pose=ur_pose_from_transform(robot.fk(q)))
 

@@ -48,9 +48,8 @@ from ..pointcloud import o3d as open3d
 from ..robots import RobotModel, get_robot
 from ..transforms import make_transform
 from .poses import (
-    arm_clear,
     look_at,
-    random_arm_q,
+    random_clear_arm_q,
     random_flange_camera_mount,
     sample_eye_in_hand,
     sample_eye_to_hand,
@@ -388,9 +387,7 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
                  if (mode == "eye-to-hand" and rig_seed is not None) else None)
     for _ in range(max_tries):
         if fixed_cam is not None:
-            q = random_arm_q(rng)
-            while not arm_clear(model, q):
-                q = random_arm_q(rng)
+            q = random_clear_arm_q(model, rng)
             T_base_cam = fixed_cam
         elif mode == "eye-to-hand":
             q, T_base_cam = sample_eye_to_hand(model, rng)

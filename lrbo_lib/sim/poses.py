@@ -9,8 +9,9 @@ import numpy as np
 from ..robots import RobotModel
 from ..transforms import invert_transform, make_transform
 
-__all__ = ["look_at", "solve_ik", "view_around_base", "random_arm_q", "arm_clear", "sample_eye_to_hand",
-           "random_flange_camera_mount", "sample_eye_in_hand"]
+__all__ = ["look_at", "solve_ik", "view_around_base", "random_arm_q", "arm_clear",
+           "random_clear_arm_q", "sample_eye_to_hand", "random_flange_camera_mount",
+           "sample_eye_in_hand"]
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0), roll_rad: float = 0.0) -> np.ndarray:
@@ -78,6 +79,14 @@ def arm_clear(robot, q) -> bool:
         return False
     radial = np.linalg.norm(pts[:, :2], axis=1)
     return bool(np.all((radial > 0.16) | (pts[:, 2] > 0.75)))
+
+
+def random_clear_arm_q(robot, rng):
+    """:func:`random_arm_q` drawn from ``rng`` until :func:`arm_clear` passes."""
+    q = random_arm_q(rng)
+    while not arm_clear(robot, q):
+        q = random_arm_q(rng)
+    return q
 
 
 def view_around_base(rng, dist_range, elev_range_deg, base_dist_range=None):
