@@ -67,3 +67,17 @@ def test_fusing_shots_does_not_shrink_the_smooth_error(smooth_far):
     a, b = calibrate_capture(smooth_far), calibrate_capture(fused)
     assert b.quality["predicted_error_field"] == a.quality["predicted_error_field"]
     assert not b.ok
+
+
+@pytest.mark.xfail(strict=True, reason="known limit: a depth wobble far coarser than the "
+                   "field term's 5 deg scale (nodes ~25 deg) is mostly absorbed by the pose, "
+                   "so the residuals under-show it (benchmarks/correlated_depth.py, README)")
+def test_a_coarse_depth_wobble_is_not_passed_as_a_wrong_answer():
+    """Eye-to-hand seed 9002 seen by a camera with 0.3x the random noise and a 2x field on a
+    3 x 4 node grid: X about 7 mm off, predicted about 1 mm, reported ok (simulated)."""
+    coarse = replace(NoiseModel(), sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.6,
+                     correlated_grid=(3, 4))
+    cap = simulate_capture("ur5e", "eye-to-hand", 9002, noise=coarse).capture
+    res = calibrate_capture(cap)
+    assert res.error["translation_mm"] > 5.0  # the capture is a wrong answer ...
+    assert not res.ok  # ... so it must be flagged: today it is not
