@@ -108,7 +108,7 @@ def _decoys(scene, rng, robot, n):
 
 def _eye_in_hand_forward(robot, rng, T_flange_cam, max_tries=20000):
     """Arm pose whose flange camera looks at the base region (forward rejection sampling)."""
-    from .cell import arm_clear, random_arm_q
+    from .poses import arm_clear, random_arm_q
 
     target = np.array([0.0, 0.0, 0.12])
     for _ in range(max_tries):
