@@ -49,6 +49,13 @@ class DetectionConfig:
     stop_score: float = 0.97
     #: learned detector: candidates scoring at least this share of the best are kept
     keep_score_ratio: float = 0.5
+    #: learned detector: when it finds no base in the cloud as measured, it looks once more
+    #: in a copy whose depths are averaged over this many nearest neighbours (a camera far
+    #: noisier than the training cell's; the ROI is still cut from the measured cloud and
+    #: the quality report says so); 0 turns the second look off. Simulated, eye-to-hand,
+    #: 2x the default depth noise: 1 of 13 visible bases missed without it, 0 with it; 3x:
+    #: 6 of 13 and 3 of 13; no false detection on 30 robot-free scenes either way
+    smoothed_retry_neighbours: int = 16
     #: the ROI cylinder is the posed model's radius / height plus this margin
     roi_margin_m: float = 0.03
     #: ROI points must be this far above the support plane

@@ -13,7 +13,7 @@ import functools
 import numpy as np
 
 __all__ = ["voxel_down", "stride_subsample", "downsample_with_normals", "fit_plane_ransac",
-           "find_planes", "axis_frame", "o3d", "o3d_cloud", "MeshRaycaster",
+           "smooth_depth_along_rays", "find_planes", "axis_frame", "o3d", "o3d_cloud", "MeshRaycaster",
            "PosedRaycaster"]
 
 
@@ -123,6 +123,29 @@ def stride_subsample(n: int, max_points: int) -> np.ndarray:
     (about; the stride is ceil(n / max_points))."""
     stride = max(1, int(np.ceil(n / max(int(max_points), 1))))
     return np.arange(0, n, stride)
+
+
+def smooth_depth_along_rays(points_cam, k: int = 16):
+    """A copy of a camera-frame cloud (N, 3) whose every point keeps its ray and takes the
+    mean depth (z) of its ``k`` nearest neighbours (itself included): the depth noise of a
+    noisy camera shrinks (up to sqrt(k)-fold; less where the noise is as large as the
+    point spacing, since the neighbours are found in 3D), and edges blur over the
+    neighbours' reach. Points with z <= 0 are an error (the OpenCV convention is expected)."""
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points_cam, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"points_cam must be (N, 3), got {P.shape}")
+    if len(P) == 0:
+        return P.copy()
+    if np.any(P[:, 2] <= 0):
+        raise ValueError("points_cam has points at z <= 0: expected the OpenCV camera "
+                         "convention (+z forward)")
+    k = int(min(max(k, 1), len(P)))
+    if k == 1:
+        return P.copy()
+    _, idx = cKDTree(P).query(P, k=k, workers=-1)
+    return P * (P[idx, 2].mean(axis=1) / P[:, 2])[:, None]
 
 
 def downsample_with_normals(points, normals, voxel_m: float):

@@ -147,3 +147,51 @@ def test_detect_base_falls_back_without_weights(eye_to_hand_sim, monkeypatch, tm
     det = detection.detect_base(cap.points_cam, "ur5e", cap.joints_rad, DetectionConfig())
     assert det.ok and det.detector == "geometric"
     assert "no learned detection weights for ur5e (none.npz)" in det.note
+
+
+def test_smooth_depth_along_rays_keeps_rays_and_averages_depth_noise():
+    from lrbo_lib.pointcloud import smooth_depth_along_rays
+
+    rng = np.random.default_rng(0)
+    uv = rng.uniform(-0.3, 0.3, (20000, 2))
+    z = 0.8 + rng.normal(0.0, 0.003, len(uv))  # a wall 0.8 m away, 3 mm depth noise
+    P = np.column_stack([uv * z[:, None], z])
+    before = P.copy()
+    S = smooth_depth_along_rays(P, 16)
+    assert np.array_equal(P, before)  # the input is not changed
+    np.testing.assert_allclose(S[:, :2] / S[:, 2:3], uv, atol=1e-12)  # the same rays
+    # 2.7x here: the neighbours are found in 3D, where the noise (3 mm) is about the point
+    # spacing, so they lean towards points of similar depth
+    assert np.std(S[:, 2] - 0.8) < np.std(z - 0.8) / 2.0
+    assert abs(np.mean(S[:, 2]) - 0.8) < 2e-4
+    np.testing.assert_array_equal(smooth_depth_along_rays(P, 1), P)
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        smooth_depth_along_rays(P[:, :2])
+    with pytest.raises(ValueError, match="z <= 0"):
+        smooth_depth_along_rays(P * np.array([1.0, 1.0, -1.0]))
+
+
+def test_a_noisy_camera_is_detected_on_a_second_look(empty_scenes):
+    """Eye-to-hand seed 4003 with twice the default depth noise (simulated): the learned
+    detector finds no base in the measured cloud, finds it in the depth-averaged copy, and
+    says so; the ROI is cut from the measured cloud. Robot-free scenes stay empty."""
+    from lrbo_lib.config import DetectionConfig
+    from lrbo_lib.detection import detect_base
+    from lrbo_lib.sim.cell import NoiseModel, simulate_capture
+
+    cap = simulate_capture("ur5e", "eye-to-hand", 4003, noise=NoiseModel().scaled(2.0)).capture
+    T = cap.T_cam_base_gt()
+    once = detect_base(cap.points_cam, "ur5e", cap.joints_rad,
+                       DetectionConfig(smoothed_retry_neighbours=0))
+    assert not once.ok and once.reason.startswith("base not found")
+    det = detect_base(cap.points_cam, "ur5e", cap.joints_rad, DetectionConfig())
+    assert det.ok and det.detector == "learned"
+    assert "found no base in the cloud as measured" in det.note and "averaged" in det.note
+    c = det.best
+    assert np.linalg.norm(c.centre_cam - T[:3, 3]) < 0.03
+    assert np.degrees(np.arccos(np.clip(c.normal_cam @ T[:3, 2], -1, 1))) < 2.0
+    roi = cap.points_cam[c.roi_index]  # measured points, not the averaged copy
+    assert np.array_equal(roi, cap.points_cam[c.roi_index]) and len(roi) > 1000
+    for s in empty_scenes:
+        r = detect_base(s.points_cam, "ur5e", np.zeros(6), DetectionConfig())
+        assert not r.ok and r.note == ""

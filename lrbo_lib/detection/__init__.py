@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from ..config import DetectionConfig
+from ..pointcloud import smooth_depth_along_rays
 from ..robots import get_robot, reference_cloud
 from .boxfit import BoxFit, fit_base_box
 from .geometric import (
@@ -79,9 +80,28 @@ def detect_base(points_cam, robot: str, joints_rad, config: DetectionConfig | No
                                     min_height_m=cfg.min_height_m)
     else:
         t0 = time.perf_counter()
-        det = detect_base_learned(points_cam, rob.name, score_threshold=cfg.score_threshold,
-                                  max_proposals=cfg.max_proposals, stop_score=cfg.stop_score,
-                                  device=cfg.device)
+
+        def learned(points):
+            return detect_base_learned(points, rob.name, score_threshold=cfg.score_threshold,
+                                       max_proposals=cfg.max_proposals,
+                                       stop_score=cfg.stop_score, device=cfg.device)
+
+        det = learned(points_cam)
+        P = np.asarray(points_cam, dtype=np.float64)
+        if not det.ok and cfg.smoothed_retry_neighbours > 1 and len(P) and \
+                np.all(P[:, 2] > 0):
+            # a camera noisier than the training cell's: look again with its depth noise
+            # averaged down; the ROI below is cut from the measured cloud all the same
+            again = learned(smooth_depth_along_rays(P, cfg.smoothed_retry_neighbours))
+            if again.ok:
+                note = (f"the learned detector found no base in the cloud as measured "
+                        f"({det.reason}); it found one with each point's depth averaged "
+                        f"over its {cfg.smoothed_retry_neighbours} nearest neighbours (a "
+                        "noisy camera?); the registration uses the measured cloud")
+                again.time_s += det.time_s
+                det = again
+            else:
+                det.time_s += again.time_s
         if det.ok:
             # the registration works on a yaw-free cylinder ROI about each kept box's axis
             keep = [c for c in det.candidates
