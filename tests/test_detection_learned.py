@@ -195,3 +195,17 @@ def test_a_noisy_camera_is_detected_on_a_second_look(empty_scenes):
     for s in empty_scenes:
         r = detect_base(s.points_cam, "ur5e", np.zeros(6), DetectionConfig())
         assert not r.ok and r.note == ""
+
+
+def test_a_calibration_found_on_the_second_look_says_so():
+    """The same noisy capture calibrated end to end: the quality report carries the note,
+    and the answer is right or flagged (here: flagged, its predicted error is ~10 mm)."""
+    from lrbo_lib.calibration import calibrate_capture
+    from lrbo_lib.sim.cell import NoiseModel, simulate_capture
+
+    cap = simulate_capture("ur5e", "eye-to-hand", 4003, noise=NoiseModel().scaled(2.0)).capture
+    res = calibrate_capture(cap)
+    assert "averaged" in res.quality["detector_note"]
+    right = res.error["rotation_deg"] < 1.0 and res.error["translation_mm"] < 5.0
+    assert right or not res.ok
+    assert not res.ok and "predicted error of X too large" in res.quality["reason"]

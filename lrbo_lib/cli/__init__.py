@@ -169,6 +169,8 @@ def _print_summary(captures, result, method) -> None:
         print(f"  depth model: {q['depth_correction']}")
     if q.get("depth_check"):
         print(f"  depth model held, checked against the base: {q['depth_check']}")
+    if q.get("detector_note"):
+        print(f"  detection: {q['detector_note']}")
     for pc in result.extra.get("per_capture", []):
         err = pc.get("error") or {}
         e = (f", error {_fmt(err.get('rotation_deg'))} deg / "
