@@ -173,6 +173,14 @@ def _tcp_cause(R_fk, p_fk, p, rv) -> str:
         parts = (["its position looks like millimetres (x, y, z / 1000 match); x, y, z must "
                   "be in metres"] if pos == "mm" else []) + ([rot_text[rot]] if rot != "ok" else [])
         return "; ".join(parts)
+    # ROS's base_link is the controller's base frame turned 180 deg about z (ur_description)
+    T_ros = np.diag([-1.0, -1.0, 1.0]) @ np.column_stack([Rotation.from_rotvec(rv).as_matrix(),
+                                                          p])
+    if pos_ok(T_ros[:, 3]) and rot_ok(Rotation.from_matrix(T_ros[:, :3])):
+        return ("it looks like the pose in ROS's base_link frame, which is turned 180 deg "
+                "about z from the controller's base frame that lrbo uses (x, y negated); give "
+                "the controller's pose (ur_rtde getActualTCPPose, the pendant) or turn it "
+                "180 deg about z")
     offset_mm = 1000.0 * R_fk.T @ (p - p_fk)
     if rot == "ok" and np.linalg.norm(offset_mm) <= 1000.0 * MAX_TOOL_OFFSET_M:
         o = ", ".join(f"{round(v, 1) + 0.0:.1f}" for v in offset_mm)  # no "-0.0"

@@ -368,6 +368,13 @@ def _rpy(cap):
     return np.r_[T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_euler("xyz")]
 
 
+def _ros_base_link(cap):
+    """The flange pose as ROS's tf gives it: base_link is the controller's base frame
+    turned 180 deg about z."""
+    return transforms.ur_pose_from_transform(np.diag([-1.0, -1.0, 1.0, 1.0])
+                                             @ _flange_pose(cap))
+
+
 @pytest.mark.parametrize("make, cause", [
     (_scaled(pos=1000.0), r"position looks like millimetres.*must be in metres"),
     (_scaled(rot_deg=True), r"rotation looks like degrees.*rotation vector in radians"),
@@ -376,7 +383,9 @@ def _rpy(cap):
                    r"the controller .*; set it to zero or give the flange pose"),
     (_other_moment, r"tcp_pose and joints_rad were not read at the same moment"),
     (_rpy, r"roll-pitch-yaw"),
-], ids=["mm", "degrees", "mm+degrees", "tool-15cm", "other-moment", "rpy"])
+    (_ros_base_link, r"ROS's base_link frame, which is turned 180 deg about z from the "
+                     r"controller's base frame"),
+], ids=["mm", "degrees", "mm+degrees", "tool-15cm", "other-moment", "rpy", "ros-base-link"])
 def test_inconsistent_tcp_pose_names_the_cause(sim_capture, sim_folder, make, cause):
     bad = make(sim_capture)
     _edit(sim_folder, tcp_pose=bad.tolist())
@@ -386,7 +395,8 @@ def test_inconsistent_tcp_pose_names_the_cause(sim_capture, sim_folder, make, ca
     msg = str(exc.value)
     assert re.search(cause, msg), msg
     assert "\n" not in msg
-    others = {"millimetres", "degrees", "TCP offset", "same moment", "roll-pitch-yaw"}
+    others = {"millimetres", "degrees", "TCP offset", "same moment", "roll-pitch-yaw",
+              "base_link"}
     named = {w for w in others if w in msg}
     assert len(named) >= 1
     if "TCP offset" not in cause:  # the TCP-offset message also mentions the other moment
