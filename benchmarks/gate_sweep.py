@@ -6,7 +6,8 @@ then the limit for results whose depth correction was applied (the rest at 3.0 m
 then the base-distance, standing and free-space gates (each alone, the others at
 their defaults), and prints right answers
 accepted against wrong answers accepted. theta1 +90 deg faults
-with a consistent tcp_pose are left out: no geometric gate can see them (README).
+with a consistent tcp_pose, and the wrong-intrinsics fault, are left out: no gate sees them
+in one capture (README).
 
     python benchmarks/gate_sweep.py [--faults benchmarks/results/faults.json [more.json ...]]
 
@@ -25,6 +26,11 @@ import numpy as np
 #: base distance ("base 1.20 m from the camera"), the standing gate
 SWEPT = re.compile(r"^(predicted error|low overlap|limits |base \d|the fitted base leans|"
                    r"the camera sees through)")
+
+
+#: faults no gate can see in one capture, left out of the sweep (README): theta1 + 90 deg
+#: with a consistent tcp_pose, and focal lengths 3% off (passed as a depth offset)
+UNSEEN = ("theta1_+90deg", "intrinsics_lateral_1.03")
 
 
 def _corrected(q):
@@ -63,7 +69,7 @@ def main(argv=None):
     ap.add_argument("--faults", nargs="+", default=["benchmarks/results/faults.json"])
     args = ap.parse_args(argv)
     rows = [r for path in args.faults for r in json.load(open(path))["rows"]
-            if r.get("quality") and r["outcome"] != "refused" and r["fault"] != "theta1_+90deg"]
+            if r.get("quality") and r["outcome"] != "refused" and r["fault"] not in UNSEEN]
     n_right = sum(_right(r) for r in rows)
     print(f"SIMULATED labelled faults: {len(rows)} non-refused rows, {n_right} right answers")
     print("one limit for every result:")

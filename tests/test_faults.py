@@ -84,8 +84,18 @@ def test_clean_captures_are_right(mode, tmp_path):
 #: defence shows up as an XPASS failure.
 _INVISIBLE = pytest.mark.xfail(strict=True, reason="theta1 + 90 deg is invisible in the "
                                "geometry of a 4-fold symmetric base (known limitation)")
-_CASE_PARAMS = [pytest.param(n, m, s, id=f"{n}-{m}-{s}",
-                             marks=[_INVISIBLE] if n == "theta1_+90deg" else [])
+#: focal lengths 3% off (wrong intrinsics): at one range the wider-looking base is fitted
+#: as a depth offset of ~3% of the range and "corrected", X 13-23 mm off and ok (known
+#: hole, README; strict so that a future defence shows up)
+_LATERAL = pytest.mark.xfail(strict=True, reason="wrong intrinsics (lateral scale) pass as a "
+                             "depth offset in one capture (known hole)")
+#: (eye-to-hand seed 1001 stands 1.08 m away, where the far-range rule flags the offset)
+_MARKS = {("theta1_+90deg", "eye-to-hand", 1000): [_INVISIBLE],
+          ("theta1_+90deg", "eye-to-hand", 1001): [_INVISIBLE],
+          ("intrinsics_lateral_1.03", "eye-in-hand", 1000): [_LATERAL],
+          ("intrinsics_lateral_1.03", "eye-in-hand", 1001): [_LATERAL],
+          ("intrinsics_lateral_1.03", "eye-to-hand", 1000): [_LATERAL]}
+_CASE_PARAMS = [pytest.param(n, m, s, id=f"{n}-{m}-{s}", marks=_MARKS.get((n, m, s), []))
                 for n, m, s in CASES]
 
 

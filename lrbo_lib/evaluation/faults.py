@@ -38,7 +38,7 @@ from ..transforms import make_transform, ur_pose_from_transform
 __all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "rescale_depth",
            "depth_bias", "opengl_convention", "mirrored", "tcp_position_mm",
            "tcp_rotation_deg", "tcp_other_pose", "tcp_tool_offset", "joint_offset",
-           "joints_other_moment",
+           "joints_other_moment", "wrong_intrinsics",
            "ROT_TOL_DEG", "TRANS_TOL_MM"]
 
 ROT_TOL_DEG, TRANS_TOL_MM = 1.0, 5.0  # right = within these of the simulated truth (deg, mm)
@@ -67,6 +67,16 @@ def _require(source, modes, name):
 
 
 # ------------------------------------------------------------------- depth faults
+def wrong_intrinsics(source, rng=None, *, lateral_scale: float = 1.03) -> Capture:
+    """The cloud deprojected with focal lengths ``1 / lateral_scale`` of the true ones (a
+    miscalibrated or another stream's intrinsics): ``x' = k x``, ``y' = k y``, ``z' = z``
+    with ``k = lateral_scale``. The depths are right, the rays are not."""
+    P = _capture(source).points_cam
+    k = float(lateral_scale)
+    return _derive(source, {"name": "wrong_intrinsics", "lateral_scale": k},
+                   points_cam=P * np.array([k, k, 1.0]))
+
+
 def rescale_depth(source, rng=None, *, scale: float = 1.0, offset_m: float = 0.0) -> Capture:
     """Systematic depth error applied to the points: ``p' = d (s z + o)`` with ``d = p / z``.
 
@@ -243,6 +253,10 @@ FAULTS = {
     # symmetry (added last: a fault's rng is seeded by its index in this table)
     "theta1_+90deg_no_tcp": (partial(joint_offset, offset_deg=90.0, tcp="none"),
                              ("eye-to-hand",)),
+    # focal lengths 3% short: the base looks 3% wider at the right depth, which one
+    # capture cannot tell from a depth offset of about 3% of its range (a known hole:
+    # corrected as a 12-15 mm offset, X 13-23 mm off and ok; README)
+    "intrinsics_lateral_1.03": (partial(wrong_intrinsics, lateral_scale=1.03), BOTH),
 }
 
 
