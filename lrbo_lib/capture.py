@@ -17,11 +17,9 @@ A capture folder holds two files:
 
 In memory every cloud is (N, 3) float64 in metres (see :class:`Capture`).
 
-Checks beyond the format (README, *Capture format*): ``tcp_pose`` must agree with the DH
-FK of ``joints_rad`` (:func:`check_tcp_pose`, within :data:`TCP_TOL_MM` / :data:`TCP_TOL_DEG`),
-the cloud must be in the OpenCV convention (:func:`check_camera_convention`), and the input
-limits hold (:data:`DEFAULT_MAX_POINTS` / ``$LRBO_MAX_POINTS``, :data:`NONPHYSICAL_M`;
-points beyond :data:`MAX_RANGE_M` are dropped and counted in ``meta``).
+Checks beyond the format (README, *Capture format*): :func:`check_tcp_pose` (the DH FK of
+``joints_rad``), :func:`check_camera_convention` (OpenCV), and the input limits
+(``$LRBO_MAX_POINTS``, :data:`NONPHYSICAL_M`; beyond :data:`MAX_RANGE_M`: dropped, counted).
 """
 
 from __future__ import annotations
@@ -71,10 +69,8 @@ class Capture:
     Attributes
     ----------
     points_cam : (N, 3) float64, metres, camera frame (OpenCV: most points at z > 0)
-    robot : str
-        Robot name known to :func:`lrbo_lib.robots.get_robot`, e.g. ``"ur5e"``.
-    mode : str
-        ``"eye-in-hand"`` (camera on the flange) or ``"eye-to-hand"`` (camera fixed).
+    robot : str, a name known to :func:`lrbo_lib.robots.get_robot`, e.g. ``"ur5e"``
+    mode : str, ``"eye-in-hand"`` (camera on the flange) or ``"eye-to-hand"`` (camera fixed)
     joints_rad : (6,) float64, radians
     tcp_pose : (6,) float64 or None
         ``[x, y, z, rx, ry, rz]`` (metres, rotation vector): the flange pose in the base
@@ -173,14 +169,10 @@ def _tcp_cause(R_fk, p_fk, p, rv) -> str:
         parts = (["its position looks like millimetres (x, y, z / 1000 match); x, y, z must "
                   "be in metres"] if pos == "mm" else []) + ([rot_text[rot]] if rot != "ok" else [])
         return "; ".join(parts)
-    # ROS's base_link is the controller's base frame turned 180 deg about z (ur_description)
-    T_ros = np.diag([-1.0, -1.0, 1.0]) @ np.column_stack([Rotation.from_rotvec(rv).as_matrix(),
-                                                          p])
-    if pos_ok(T_ros[:, 3]) and rot_ok(Rotation.from_matrix(T_ros[:, :3])):
-        return ("it looks like the pose in ROS's base_link frame, which is turned 180 deg "
-                "about z from the controller's base frame that lrbo uses (x, y negated); give "
-                "the controller's pose (ur_rtde getActualTCPPose, the pendant) or turn it "
-                "180 deg about z")
+    flip = np.diag([-1.0, -1.0, 1.0])  # ROS's base_link: the base frame turned 180° about z
+    if pos_ok(flip @ p) and rot_ok(Rotation.from_matrix(flip @ Rotation.from_rotvec(rv).as_matrix())):
+        return ("it looks like a pose in ROS's base_link frame (the controller's base frame, "
+                "which lrbo uses, turned 180 deg about z); give the controller's pose instead")
     offset_mm = 1000.0 * R_fk.T @ (p - p_fk)
     if rot == "ok" and np.linalg.norm(offset_mm) <= 1000.0 * MAX_TOOL_OFFSET_M:
         o = ", ".join(f"{round(v, 1) + 0.0:.1f}" for v in offset_mm)  # no "-0.0"

@@ -383,8 +383,8 @@ def _ros_base_link(cap):
                    r"the controller .*; set it to zero or give the flange pose"),
     (_other_moment, r"tcp_pose and joints_rad were not read at the same moment"),
     (_rpy, r"roll-pitch-yaw"),
-    (_ros_base_link, r"ROS's base_link frame, which is turned 180 deg about z from the "
-                     r"controller's base frame"),
+    (_ros_base_link, r"ROS's base_link frame \(the controller's base frame, which lrbo "
+                     r"uses, turned 180 deg about z\)"),
 ], ids=["mm", "degrees", "mm+degrees", "tool-15cm", "other-moment", "rpy", "ros-base-link"])
 def test_inconsistent_tcp_pose_names_the_cause(sim_capture, sim_folder, make, cause):
     bad = make(sim_capture)
