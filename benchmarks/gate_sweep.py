@@ -89,6 +89,25 @@ def main(argv=None):
     _sweep(rows, n_right, "max standing offset mm", "max_offset_mm", (3, 5, 10, 20, 1000))
     _sweep(rows, n_right, "max free-space fraction", "max_free_fraction",
            (0.1, 0.25, 0.5, 0.75, 0.9, 1.01))
+    _clean_acceptance(args.faults)
+
+
+def _clean_acceptance(paths):
+    """The clean captures of each file at the stored verdicts: right and ok of those whose
+    calibration ran (the base visible), per mode, and what flagged the right ones."""
+    print("\nclean captures at the defaults (stored verdicts): right and ok / base visible")
+    for path in paths:
+        for mode in ("eye-in-hand", "eye-to-hand"):
+            rows = [r for r in json.load(open(path))["rows"] if r["fault"] == "clean"
+                    and r["mode"] == mode and r.get("quality")]
+            if not rows:
+                continue
+            ok = sum(bool(r["quality"].get("ok")) and _right(r) for r in rows)
+            wrong = sum(bool(r["quality"].get("ok")) and not _right(r) for r in rows)
+            flags = [r["quality"].get("reason", "").split(" (")[0].split(":")[0][:40]
+                     for r in rows if not r["quality"].get("ok") and _right(r)]
+            print(f"{path:48s} {mode:12s} {ok:3d} / {len(rows):3d} ({100 * ok / len(rows):5.1f}%)"
+                  f"  wrong and ok {wrong}  right but flagged by: {'; '.join(flags) or '-'}")
 
 
 def _sweep(rows, n_right, title, key, values):
