@@ -40,32 +40,45 @@ class MeshRaycaster:
 
     ``meshes`` is a sequence of ``(vertices (V, 3), faces (F, 3))``. :meth:`cast` takes one
     origin and (N, 3) unit directions and returns the hit distances (N,) (inf on a miss)
-    and the hit faces' unit normals (N, 3), turned to face the rays' origin.
+    and the hit faces' unit normals (N, 3), turned to face the rays' origin;
+    :meth:`cast_rays` takes an origin per ray and also says which mesh each ray hit.
     """
 
     def __init__(self, meshes):
         lib = o3d()
         self._scene = lib.t.geometry.RaycastingScene()
-        n = 0
-        for v, f in meshes:
+        n, index = 0, {}
+        for k, (v, f) in enumerate(meshes):
             v, f = np.asarray(v, np.float64), np.asarray(f, np.int64)
             if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
                 raise ValueError(f"a mesh needs (V, 3) vertices and (F, 3) faces, got "
                                  f"{v.shape} and {f.shape}")
             if len(f):
-                self._scene.add_triangles(v.astype(np.float32), f.astype(np.uint32))
+                index[int(self._scene.add_triangles(v.astype(np.float32),
+                                                    f.astype(np.uint32)))] = k
                 n += len(f)
         if n == 0:
             raise ValueError("MeshRaycaster needs at least one triangle")
+        self._mesh_of = np.full(max(index) + 1, -1, dtype=np.int64)  # Open3D id -> mesh
+        self._mesh_of[list(index)] = list(index.values())
         self._tensor = lib.core.Tensor
+
+    def cast_rays(self, origins, directions):
+        """(t (N,), normals (N, 3), mesh (N,)) of the first hits along ``origins + t *
+        directions`` (both (N, 3)): the faces' normals as stored (not turned), and the index
+        of the mesh hit in the order given (-1 and t = inf on a miss)."""
+        O, D = np.asarray(origins, np.float64), np.asarray(directions, np.float64)
+        ans = self._scene.cast_rays(self._tensor(np.hstack([O, D]).astype(np.float32)))
+        t = ans["t_hit"].numpy().astype(np.float64)
+        hit = np.isfinite(t)
+        gid = np.where(hit, ans["geometry_ids"].numpy().astype(np.int64), 0)  # miss: INVALID_ID
+        mesh = np.where(hit, self._mesh_of[gid], -1)
+        return t, ans["primitive_normals"].numpy().astype(np.float64), mesh
 
     def cast(self, origin, directions):
         """(t (N,), normals (N, 3)) of the first hits along ``origin + t * directions``."""
         D = np.asarray(directions, dtype=np.float64)
-        rays = np.hstack([np.broadcast_to(np.asarray(origin, np.float64), D.shape), D])
-        ans = self._scene.cast_rays(self._tensor(rays.astype(np.float32)))
-        t = ans["t_hit"].numpy().astype(np.float64)
-        nrm = ans["primitive_normals"].numpy().astype(np.float64)
+        t, nrm, _ = self.cast_rays(np.broadcast_to(np.asarray(origin, np.float64), D.shape), D)
         flip = np.einsum("ij,ij->i", nrm, D) > 0
         nrm[flip] *= -1.0
         return t, nrm

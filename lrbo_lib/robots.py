@@ -233,6 +233,16 @@ class RobotModel:
         raise ValueError(f"robot {self.name!r} has no meshes; register an STL/OBJ set "
                          "with load_robot_yaml()")
 
+    def _mesh_geoms(self) -> list:
+        """Every visual mesh: [(link name, path, T_link_mesh (4, 4), scale, material)]."""
+        if self.mjcf_path is not None:
+            return [(b.name, path, Tg, 1.0, material) for b in _parse_mjcf(self.mjcf_path)
+                    for path, material, Tg in b.geoms]
+        return [(ml.get("link", f"link{k}"), str(ml["mesh"]),
+                 np.asarray(ml.get("T", np.eye(4)), dtype=np.float64),
+                 float(ml.get("scale", 1.0)), ml.get("material", ""))
+                for k, ml in enumerate(self.mesh_links or [])]
+
     def posed_meshes(self, q, links=None) -> list[MeshPart]:
         """Visual meshes posed in the base frame at joints ``q``.
 
@@ -240,35 +250,20 @@ class RobotModel:
         """
         Ts = self.link_transforms(q)
         parts = []
-        if self.mjcf_path is not None:
-            for b in _parse_mjcf(self.mjcf_path):
-                if links is not None and b.name not in links:
-                    continue
-                for path, material, Tg in b.geoms:
-                    v, f = _load_mesh(path)
-                    T = Ts[b.name] @ Tg
-                    parts.append(MeshPart(b.name, v @ T[:3, :3].T + T[:3, 3], f, material))
-        else:
-            for k, ml in enumerate(self.mesh_links):
-                name = ml.get("link", f"link{k}")
-                if links is not None and name not in links:
-                    continue
-                v, f = _load_mesh(str(ml["mesh"]), float(ml.get("scale", 1.0)))
-                T = Ts[name] @ np.asarray(ml.get("T", np.eye(4)), dtype=np.float64)
-                parts.append(MeshPart(name, v @ T[:3, :3].T + T[:3, 3], f,
-                                      ml.get("material", "")))
+        for name, path, Tg, scale, material in self._mesh_geoms():
+            if links is not None and name not in links:
+                continue
+            v, f = _load_mesh(path, scale)
+            T = Ts[name] @ Tg
+            parts.append(MeshPart(name, v @ T[:3, :3].T + T[:3, 3], f, material))
         if not parts:
             raise ValueError(f"no meshes for links {links} on robot {self.name!r}")
         return parts
 
     def mesh_sources(self, link: str) -> list:
         """The mesh files of ``link`` with their placement: [(path, T_link_mesh, scale)]."""
-        if self.mjcf_path is not None:
-            return [(path, Tg, 1.0) for b in _parse_mjcf(self.mjcf_path) if b.name == link
-                    for path, _, Tg in b.geoms]
-        return [(str(ml["mesh"]), np.asarray(ml.get("T", np.eye(4)), dtype=np.float64),
-                 float(ml.get("scale", 1.0)))
-                for k, ml in enumerate(self.mesh_links or []) if ml.get("link", f"link{k}") == link]
+        return [(path, Tg, scale) for name, path, Tg, scale, _ in self._mesh_geoms()
+                if name == link]
 
     def reference_q(self, q) -> np.ndarray:
         """Joint vector that poses the reference model: the capture's θ1, θ2; zeros elsewhere."""

@@ -90,17 +90,15 @@ def write_cache_entry(path: Path, key: str, points, normals=None, *, dtype=np.fl
 
 
 def _ray_cast(robot, link: str, spacing_m: float, n_views: int):
+    from .pointcloud import MeshRaycaster
     from .pointcloud import o3d as open3d
 
     o3d = open3d()
     T_link_base = np.linalg.inv(robot.link_transforms(np.zeros(6))[link])
-    scene = o3d.t.geometry.RaycastingScene()
-    allv = []
-    for p in robot.posed_meshes(np.zeros(6), links=(link,)):
-        v = p.vertices_base @ T_link_base[:3, :3].T + T_link_base[:3, 3]
-        allv.append(v)
-        scene.add_triangles(v.astype(np.float32), p.faces.astype(np.uint32))
-    allv = np.vstack(allv)
+    meshes = [(p.vertices_base @ T_link_base[:3, :3].T + T_link_base[:3, 3], p.faces)
+              for p in robot.posed_meshes(np.zeros(6), links=(link,))]
+    scene = MeshRaycaster(meshes)
+    allv = np.vstack([v for v, _ in meshes])
     centre = 0.5 * (allv.min(0) + allv.max(0))
     radius = 0.5 * np.linalg.norm(allv.max(0) - allv.min(0)) + 0.01
     g = np.arange(-radius, radius, spacing_m)
@@ -114,12 +112,10 @@ def _ray_cast(robot, link: str, spacing_m: float, n_views: int):
         a /= np.linalg.norm(a)
         b = np.cross(d, a)
         origins = centre - 2 * radius * d + gu.reshape(-1, 1) * a + gv.reshape(-1, 1) * b
-        rays = np.hstack([origins, np.broadcast_to(d, origins.shape)]).astype(np.float32)
-        ans = scene.cast_rays(o3d.core.Tensor(rays))
-        t = ans["t_hit"].numpy()
+        t, n, _ = scene.cast_rays(origins, np.broadcast_to(d, origins.shape))
         hit = np.isfinite(t)
         pts.append(origins[hit] + t[hit, None] * d)
-        n = ans["primitive_normals"].numpy()[hit].astype(np.float64)
+        n = n[hit]
         n *= -np.sign(n @ d)[:, None]  # face the viewer
         nrm.append(n)
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.vstack(pts)))

@@ -124,6 +124,23 @@ def test_posed_raycaster_matches_one_raycaster_of_the_posed_meshes(far_base):
         robot, robot.reference_links[0])
 
 
+def test_mesh_raycaster_cast_rays_names_the_mesh_hit_in_input_order():
+    """Two squares at z = 1 (x < 0) and z = 2 (x > 0), with an empty mesh between them in
+    the list: rays from their own origins report the index given (2 for the second, not
+    Open3D's 1), the stored normal unturned, and -1 / inf on a miss."""
+    sq = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    near, far = sq + [-1.0, -0.5, 1.0], sq + [0.0, -0.5, 2.0]
+    rc = MeshRaycaster([(near, faces), (np.zeros((3, 3)), np.zeros((0, 3), int)), (far, faces)])
+    origins = np.array([[-0.5, 0, 0], [0.5, 0, 0], [3.0, 0, 0], [0.5, 0, 3.0]])
+    dirs = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0], [0, 0, -1.0]])
+    t, n, mesh = rc.cast_rays(origins, dirs)
+    assert mesh.tolist() == [0, 2, -1, 2]
+    assert t[:2] == pytest.approx([1.0, 2.0], abs=1e-6) and np.isinf(t[2])
+    assert t[3] == pytest.approx(1.0, abs=1e-6)
+    assert np.allclose(n[[0, 1, 3]], [[0, 0, 1]] * 3, atol=1e-6)  # as wound, not turned
+
+
 def test_mesh_raycaster_refuses_bad_meshes():
     with pytest.raises(ValueError, match=r"\(V, 3\) vertices"):
         MeshRaycaster([(np.zeros((4, 2)), np.zeros((1, 3), int))])

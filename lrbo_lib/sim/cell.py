@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..pointcloud import o3d as open3d
+from ..pointcloud import MeshRaycaster
 from ..robots import RobotModel, get_robot
 from ..transforms import make_transform
 from .poses import (
@@ -233,20 +233,12 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
 
 
 def _raycast(scene: Scene, T_base_cam, camera: CameraModel):
-    o3d = open3d()
-
-    rs = o3d.t.geometry.RaycastingScene()
-    for v, f in zip(scene.vertices, scene.faces):
-        rs.add_triangles(v.astype(np.float32), f.astype(np.uint32))
+    rs = MeshRaycaster(zip(scene.vertices, scene.faces))
     dirs_cam = camera.ray_directions_cam().reshape(-1, 3)
     R, t = T_base_cam[:3, :3], T_base_cam[:3, 3]
     dirs_base = dirs_cam @ R.T
     norm = np.linalg.norm(dirs_base, axis=1, keepdims=True)
-    rays = np.hstack([np.broadcast_to(t, dirs_base.shape), dirs_base / norm]).astype(np.float32)
-    ans = rs.cast_rays(o3d.core.Tensor(rays))
-    t_hit = ans["t_hit"].numpy().astype(np.float64)
-    gid = ans["geometry_ids"].numpy().astype(np.int64)
-    normals = ans["primitive_normals"].numpy().astype(np.float64)
+    t_hit, normals, gid = rs.cast_rays(np.broadcast_to(t, dirs_base.shape), dirs_base / norm)
     hit = np.isfinite(t_hit)
     depth = np.where(hit, t_hit / norm[:, 0], 0.0)  # z in the camera frame
     cos_inc = np.abs(np.einsum("ij,ij->i", normals, dirs_base / norm))
