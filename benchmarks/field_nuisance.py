@@ -3,10 +3,12 @@ capture remove it? (SIMULATED; a measurement, nothing here is used by the pipeli
 
 For each seed of the default cell, eye-to-hand:
 
-1. the clean capture is calibrated as usual (``calibrate_capture``);
-2. the same seed is simulated without the correlated depth noise (``NoiseModel(
-   correlated_sigma_mm=0)``; the viewpoint is the same, the random draws after it are
-   not) and calibrated: the error the field adds, and whether the predicted error sees it;
+1. the clean capture is calibrated as usual (``calibrate_capture``), its correlated depth
+   noise drawn from its own generator (``NoiseModel(correlated_seed=10**6 + seed)``, so
+   that the other draws do not depend on it);
+2. the same capture without that noise (``correlated_sigma_mm=0``: the same viewpoint,
+   random noise and dropouts) is calibrated: the error the field adds, and whether the
+   predicted error sees it;
 3. on the capture of 1, one Gauss-Newton step treats the field as a nuisance: a depth
    shift per cell of the depth fit's field model (the same cells and correlation as
    ``registration.depth.correlated_field_covariance``, its fitted variance as the prior),
@@ -91,12 +93,18 @@ def main(argv=None):
     print(f"{'seed':>5s} {'dist m':>6s} {'as is':>6s} {'pred':>5s} {'no field':>8s} {'pred':>5s} "
           f"{'nuisance step':>13s}")
     for seed in range(args.seed0, args.seed0 + args.seeds):
-        sim = simulate_capture("ur5e", "eye-to-hand", seed)
+        field_seed = 10 ** 6 + seed
+        sim = simulate_capture("ur5e", "eye-to-hand", seed,
+                               noise=NoiseModel(correlated_seed=field_seed))
         _SEEN.clear()
         res = calibrate_capture(sim.capture)
         step = nuisance_step(_SEEN) if np.all(np.isfinite(res.X)) else None
         sim0 = simulate_capture("ur5e", "eye-to-hand", seed,
-                                noise=NoiseModel(correlated_sigma_mm=0.0))
+                                noise=NoiseModel(correlated_sigma_mm=0.0,
+                                                 correlated_seed=field_seed))
+        if not np.allclose(sim0.T_base_cam, sim.T_base_cam):
+            print(f"{seed:5d}  skipped (the viewpoint differs without the field)")
+            continue
         res0 = calibrate_capture(sim0.capture)
         if step is None or not np.all(np.isfinite(res0.X)):
             print(f"{seed:5d}  skipped (no fit, or no field estimate)")
