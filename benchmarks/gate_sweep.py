@@ -97,9 +97,10 @@ def _clean_acceptance(paths):
     calibration ran (the base visible), per mode, and what flagged the right ones."""
     print("\nclean captures at the defaults (stored verdicts): right and ok / base visible")
     for path in paths:
+        clean = [r for r in json.load(open(path))["rows"]
+                 if r["fault"] == "clean" and r.get("quality")]
         for mode in ("eye-in-hand", "eye-to-hand"):
-            rows = [r for r in json.load(open(path))["rows"] if r["fault"] == "clean"
-                    and r["mode"] == mode and r.get("quality")]
+            rows = [r for r in clean if r["mode"] == mode]
             if not rows:
                 continue
             ok = sum(bool(r["quality"].get("ok")) and _right(r) for r in rows)

@@ -13,8 +13,8 @@ import functools
 import numpy as np
 
 __all__ = ["voxel_down", "stride_subsample", "downsample_with_normals", "fit_plane_ransac",
-           "smooth_depth_along_rays", "find_planes", "axis_frame", "o3d", "o3d_cloud", "MeshRaycaster",
-           "PosedRaycaster"]
+           "smooth_depth_along_rays", "find_planes", "axis_frame", "o3d", "o3d_cloud",
+           "MeshRaycaster", "PosedRaycaster"]
 
 
 @functools.lru_cache(maxsize=1)
