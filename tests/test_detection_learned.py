@@ -190,8 +190,21 @@ def test_a_noisy_camera_is_detected_on_a_second_look(empty_scenes):
     c = det.best
     assert np.linalg.norm(c.centre_cam - T[:3, 3]) < 0.03
     assert np.degrees(np.arccos(np.clip(c.normal_cam @ T[:3, 2], -1, 1))) < 2.0
-    roi = cap.points_cam[c.roi_index]  # measured points, not the averaged copy
-    assert np.array_equal(roi, cap.points_cam[c.roi_index]) and len(roi) > 1000
+    assert len(c.roi_index) > 1000
+    # the ROI is the measured cloud's cylinder about the found axis, not the averaged
+    # copy's: re-cut from each and compare (the two cuts differ, so this can fail)
+    from lrbo_lib.detection import detect_rois, roi_size
+    from lrbo_lib.pointcloud import smooth_depth_along_rays
+    from lrbo_lib.robots import reference_cloud
+
+    cfg = DetectionConfig()
+    rr, hh = roi_size(reference_cloud("ur5e", cap.joints_rad)[0], cfg.roi_margin_m)
+    measured = detect_rois(cap.points_cam, [c], rr, hh, cfg.min_height_m)[0]
+    averaged = detect_rois(smooth_depth_along_rays(cap.points_cam,
+                                                   cfg.smoothed_retry_neighbours),
+                           [c], rr, hh, cfg.min_height_m)[0]
+    assert np.array_equal(np.sort(c.roi_index), np.sort(measured))
+    assert not np.array_equal(np.sort(measured), np.sort(averaged))
     for s in empty_scenes:
         r = detect_base(s.points_cam, "ur5e", np.zeros(6), DetectionConfig())
         assert not r.ok and r.note == ""
