@@ -23,6 +23,9 @@ Usage::
     # another simulated cell: a sparser wide-angle camera, 1.5x the depth noise
     python benchmarks/faults.py --seeds 12 --seed0 3000 --camera 424x240@87x58 --noise-scale 1.5 \
         --out benchmarks/results/faults_cell_b.json
+    # another simulated cell: the robot on a 0.3 m pedestal, no table around its base
+    python benchmarks/faults.py --seeds 12 --seed0 8000 --mount pedestal --jobs 2 \
+        --out benchmarks/results/faults_pedestal.json
     # the depth model held (a camera taken for perfect): the depth faults must be flagged
     python benchmarks/faults.py --seeds 20 --depth-scale fixed --faults depth_scale_1.03,\
 depth_scale_0.97,depth_offset_+15mm,depth_offset_-15mm,depth_offset_+20mm,points_scale_1.03 \
@@ -47,7 +50,7 @@ from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation.faults import FAULTS, ROT_TOL_DEG, TRANS_TOL_MM, evaluate_case, fault_set
 from lrbo_lib.evaluation.harness import add_depth_association_option
 from lrbo_lib.jsonio import json_safe
-from lrbo_lib.sim.cell import CameraModel, NoiseModel
+from lrbo_lib.sim.cell import MOUNTS, CameraModel, NoiseModel
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTCOMES = ("refused", "flagged", "corrected", "wrong", "crashed")
@@ -55,7 +58,8 @@ OUTCOMES = ("refused", "flagged", "corrected", "wrong", "crashed")
 
 def run_unit(mode, seed, names, cell=None, config=None):
     """All cases of one (mode, seed): [row, ...] (in a worker process when --jobs > 1).
-    ``cell``: {"noise": NoiseModel, "camera": CameraModel} of another simulated cell;
+    ``cell``: {"noise": NoiseModel, "camera": CameraModel, "mount": str} of another
+    simulated cell;
     ``config``: the CalibrationConfig every case is calibrated with (default: defaults)."""
     rows, t0 = [], time.perf_counter()
     cases = fault_set([mode], [seed], names, **(cell or {}))
@@ -154,6 +158,9 @@ def main(argv=None):
     ap.add_argument("--camera", default="default",
                     help="another simulated cell's camera, WIDTHxHEIGHT@HFOVxVFOV (pixels, "
                          "degrees), e.g. 424x240@87x58; default 640x480@74x50")
+    ap.add_argument("--mount", default="table", choices=MOUNTS,
+                    help="another simulated cell: what the robot stands on (pedestal: a "
+                         "0.3 m column, no table around the base)")
     ap.add_argument("--depth-scale", default="auto",
                     help="calibrate every case with this depth model held: fixed, or S (a "
                          "camera taken for perfect, or a stale scale); default auto")
@@ -174,7 +181,7 @@ def main(argv=None):
     if not args.noise_scale > 0:
         ap.error("--noise-scale must be > 0")
     cell = {"noise": NoiseModel().scaled(args.noise_scale) if args.noise_scale != 1.0 else None,
-            "camera": camera}
+            "camera": camera, "mount": args.mount}
     from tqdm import tqdm
 
     names = list(FAULTS) if args.faults == "all" else args.faults.split(",")
@@ -203,8 +210,9 @@ def main(argv=None):
     rows.sort(key=lambda r: (r["mode"], r["seed"], (["clean", *FAULTS]).index(r["fault"])))
     summary = summarise(rows)
     print_table(summary)
-    if args.noise_scale != 1.0 or args.camera != "default":
-        print(f"(another SIMULATED cell: camera {args.camera}, depth noise x{args.noise_scale:g})")
+    if args.noise_scale != 1.0 or args.camera != "default" or args.mount != "table":
+        print(f"(another SIMULATED cell: camera {args.camera}, depth noise x{args.noise_scale:g}, "
+              f"robot on a {args.mount})")
     if held != "auto":
         print(f"(every case calibrated with --depth-scale {held}: the depth model held)")
     if skipped:
@@ -214,7 +222,8 @@ def main(argv=None):
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     doc = {"simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),
-           "cell": {"noise_scale": args.noise_scale, "camera": args.camera},
+           "cell": {"noise_scale": args.noise_scale, "camera": args.camera,
+                    "mount": args.mount},
            "depth_scale": held,
            "wall_s": wall, "tolerance": {"rotation_deg": ROT_TOL_DEG, "translation_mm":
                                          TRANS_TOL_MM},

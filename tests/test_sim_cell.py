@@ -275,3 +275,28 @@ def test_simulate_capture_errors():
         cell.simulate_capture(mode="eye_in_hand")
     with pytest.raises(ValueError, match="has no meshes"):
         cell.simulate_capture(robot="ur10e")
+
+
+def test_pedestal_mount_leaves_no_table_around_the_base():
+    """mount="pedestal": the only surface at z = 0 is the 0.3 m column top; the floor and
+    the clutter are 0.8 m below; the same seed on the table keeps its own scene."""
+    sim = cell.simulate_capture(mode="eye-to-hand", seed=1000, mount="pedestal",
+                                noise=NoiseModel.ideal())
+    assert sim.capture.meta["mount"] == "pedestal"
+    T = sim.T_base_cam
+    P = sim.scan.points_cam @ T[:3, :3].T + T[:3, 3]  # base frame
+    lab = sim.scan.labels
+    surface = P[(lab == cell.LABELS["table"]) & (np.abs(P[:, 2]) < 0.005)]
+    assert len(surface) > 100
+    half = cell.PEDESTAL_SIZE_M / 2 + 1e-6
+    assert np.all(np.abs(surface[:, :2]) <= half)
+    clutter = P[lab == cell.LABELS["clutter"]]
+    if len(clutter):
+        assert clutter[:, 2].max() < -cell.PEDESTAL_HEIGHT_M + 0.41
+    table = cell.simulate_capture(mode="eye-to-hand", seed=1000, noise=NoiseModel.ideal())
+    assert "mount" not in table.capture.meta
+    flat = (table.scan.labels == cell.LABELS["table"])
+    Pt = table.scan.points_cam @ table.T_base_cam[:3, :3].T + table.T_base_cam[:3, 3]
+    assert np.abs(Pt[flat, :2]).max() > 0.3  # the table reaches well beyond a pedestal
+    with pytest.raises(ValueError, match="mount must be one of"):
+        cell.simulate_capture(mode="eye-to-hand", seed=1, mount="wall")

@@ -124,7 +124,8 @@ def depth_bias(source, rng, *, scale: float = 1.0, offset_m: float = 0.0) -> Cap
             raise ValueError("depth_bias re-simulates: it needs a simulated capture with "
                              "meta['seed'] (or a SimulatedCapture)")
         sim = simulate_capture(cap.robot, cap.mode, int(cap.meta["seed"]), noise=model,
-                               camera=camera, rig_seed=cap.meta.get("rig_seed"))
+                               camera=camera, rig_seed=cap.meta.get("rig_seed"),
+                               mount=cap.meta.get("mount", "table"))
         out = _derive(sim.capture, fault)
     out.meta["noise"] = dict(model.__dict__)
     return out
@@ -272,7 +273,8 @@ class FaultCase(NamedTuple):
 
 
 def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=None, *,
-              noise: NoiseModel | None = None, camera: CameraModel | None = None):
+              noise: NoiseModel | None = None, camera: CameraModel | None = None,
+              mount: str = "table"):
     """Yield :class:`FaultCase` for every mode, seed, and fault that applies to the mode.
 
     For each (mode, seed) the clean capture ``simulate_capture(robot, mode, seed)`` comes
@@ -281,7 +283,8 @@ def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=No
     index in ``table``), so a case is the same whatever subset is asked for. ``table``:
     {name: (function(source, rng) -> Capture, modes)} for faults of one's own. ``noise`` /
     ``camera``: another simulated cell's depth noise and camera (default: the standard ones),
-    for the clean captures and every fault built from them.
+    for the clean captures and every fault built from them; ``mount``: what the robot
+    stands on (``lrbo_lib.sim.cell.MOUNTS``).
     """
     table = FAULTS if table is None else table
     names = list(table) if faults is None else list(faults)
@@ -290,7 +293,8 @@ def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=No
         raise ValueError(f"unknown fault(s) {unknown}; known: {list(table)}")
     for mode in modes:
         for seed in seeds:
-            sim = simulate_capture(robot, mode, int(seed), noise=noise, camera=camera)
+            sim = simulate_capture(robot, mode, int(seed), noise=noise, camera=camera,
+                                   mount=mount)
             yield FaultCase("clean", mode, int(seed), sim.capture)
             for name in names:
                 if name == "clean" or mode not in table[name][1]:

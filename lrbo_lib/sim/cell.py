@@ -64,6 +64,7 @@ __all__ = [
     "Scan",
     "SimulatedCapture",
     "LABELS",
+    "MOUNTS",
     "build_scene",
     "render",
     "base_visible_fraction",
@@ -73,6 +74,11 @@ __all__ = [
     "sample_eye_in_hand",
     "simulate_capture",
 ]
+
+#: what the robot stands on in the simulated cell (:func:`build_scene`)
+MOUNTS = ("table", "pedestal")
+PEDESTAL_SIZE_M = 0.30
+PEDESTAL_HEIGHT_M = 0.8
 
 #: Per-point semantic labels written by the simulator.
 LABELS = {"table": 0, "base": 1, "upper_arm": 2, "arm": 3, "clutter": 4, "wall": 5}
@@ -192,18 +198,32 @@ def cylinder_mesh(radius, height, T):
 
 
 def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool = True,
-                wall: bool | None = None, n_clutter: int | None = None) -> Scene:
-    """Robot at joints ``q`` standing on a table (top at z = 0), plus random clutter.
+                wall: bool | None = None, n_clutter: int | None = None,
+                mount: str = "table") -> Scene:
+    """Robot at joints ``q`` on its mounting surface (top at z = 0), plus random clutter.
 
+    ``mount`` (:data:`MOUNTS`): ``"table"``, a 1.8 x 1.4 m table; ``"pedestal"``, a
+    :data:`PEDESTAL_SIZE_M` square column whose top is the only surface at z = 0, the
+    floor :data:`PEDESTAL_HEIGHT_M` below (the clutter stands on the floor).
     Clutter is boxes and cylinders (some of base-like size, r <= 9 cm) whose footprint
     stays at least 0.2 m from the base axis; ``wall`` adds a vertical wall (None: with probability 0.3).
     """
+    if mount not in MOUNTS:
+        raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
     scene = Scene()
     for part in robot.posed_meshes(q):
         scene.add(part.vertices_base, part.faces, _LINK_LABEL.get(part.link, 3),
                   part.is_black, part.link)
-    cx, cy = rng.uniform(-0.2, 0.2, size=2)
-    scene.add(*_box([1.8, 1.4, 0.05], make_transform(t=[cx, cy, -0.025])), 0, name="table")
+    cx, cy = rng.uniform(-0.2, 0.2, size=2)  # drawn for either mount: the same stream after
+    floor_z = 0.0
+    if mount == "table":
+        scene.add(*_box([1.8, 1.4, 0.05], make_transform(t=[cx, cy, -0.025])), 0, name="table")
+    else:
+        h, a = PEDESTAL_HEIGHT_M, PEDESTAL_SIZE_M
+        scene.add(*_box([a, a, h], make_transform(t=[0.0, 0.0, -h / 2])), 0, name="pedestal")
+        scene.add(*_box([4.0, 4.0, 0.05], make_transform(t=[0.0, 0.0, -h - 0.025])), 0,
+                  name="floor")
+        floor_z = -h
     if clutter:
         n = int(rng.integers(3, 9)) if n_clutter is None else n_clutter
         for _ in range(n):
@@ -216,19 +236,19 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
                                  [0, 0, 1]])
             if rng.random() < 0.5:
                 ext = np.array([2 * half, rng.uniform(0.04, 2 * half), rng.uniform(0.03, 0.3)])
-                T = make_transform(t=[*xy, ext[2] / 2]) @ Rz
+                T = make_transform(t=[*xy, floor_z + ext[2] / 2]) @ Rz
                 scene.add(*_box(ext, T), 4, black=rng.random() < 0.2, name="box")
             else:
                 rad = min(half, 0.09) if rng.random() < 0.5 else half
                 h = rng.uniform(0.05, 0.4)
-                scene.add(*cylinder_mesh(rad, h, make_transform(t=[*xy, h / 2])), 4,
+                scene.add(*cylinder_mesh(rad, h, make_transform(t=[*xy, floor_z + h / 2])), 4,
                           black=rng.random() < 0.3, name="cylinder")
     if wall if wall is not None else rng.random() < 0.3:
         d = rng.uniform(0.7, 1.1)
         phi = rng.uniform(0, 2 * np.pi)
         T = make_transform([[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0],
-                            [0, 0, 1]], [d * np.cos(phi), d * np.sin(phi), 0.7])
-        scene.add(*_box([0.05, 3.0, 1.6], T), 5, name="wall")
+                            [0, 0, 1]], [d * np.cos(phi), d * np.sin(phi), 0.7 + floor_z / 2])
+        scene.add(*_box([0.05, 3.0, 1.6 - floor_z], T), 5, name="wall")
     return scene
 
 
@@ -352,7 +372,8 @@ class SimulatedCapture:
 def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int = 0, *,
                      noise: NoiseModel | None = None, camera: CameraModel | None = None,
                      clutter: bool = True, min_base_points: int = 1500,
-                     max_tries: int = 30, rig_seed: int | None = None) -> SimulatedCapture:
+                     max_tries: int = 30, rig_seed: int | None = None,
+                     mount: str = "table") -> SimulatedCapture:
     """Simulate one seeded capture in which the base is visible.
 
     Viewpoints are re-drawn (deterministically, from the same seed) until at least
@@ -363,6 +384,8 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
     ``rig_seed`` fixes the camera rig across captures so that several captures can be
     combined: the same ``T_flange_cam`` (eye-in-hand) or the same fixed ``T_base_cam``
     (eye-to-hand) for every ``seed``; the robot pose still varies with ``seed``.
+    ``mount``: what the robot stands on (:func:`build_scene`; stored in ``meta`` when not
+    the table).
     """
     from ..capture import Capture
 
@@ -385,7 +408,7 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
             q, T_base_cam = sample_eye_to_hand(model, rng)
         else:
             q, T_base_cam = sample_eye_in_hand(model, rng, T_flange_cam)
-        scene = build_scene(model, q, rng, clutter=clutter)
+        scene = build_scene(model, q, rng, clutter=clutter, mount=mount)
         scan = render(scene, T_base_cam, camera, noise, rng)
         # a real operator never calibrates with the arm right in front of the lens
         too_close = np.mean((scan.depth_m == 0) & near_mask(scene, T_base_cam, camera))
@@ -401,6 +424,7 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
                   meta={"simulated": True, "seed": int(seed), "rig_seed": rig_seed,
                         "noise": noise.__dict__ if noise else NoiseModel().__dict__,
                         **({"camera": dict(camera.__dict__)} if camera else {}),
+                        **({"mount": mount} if mount != "table" else {}),
                         "base_visible_fraction": round(base_visible_fraction(
                             scene, T_base_cam, camera), 4)})
     return SimulatedCapture(cap, scan, scene, T_base_cam)
