@@ -298,7 +298,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
         q["predicted_error_field"] = {k: round(v, 4) for k, v in pred_field.items()}
     q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
     corrected = bool(fit.depth.get("depth_correction_applied"))
-    reasons.append(gates.gate_predicted_error(pred, g, corrected=corrected))
+    reasons.append(gates.gate_predicted_error(pred, g, corrected=corrected,
+                                              range_m=float(np.linalg.norm(fit.T_cam_base[:3, 3]))))
     return reasons, q
 
 

@@ -16,7 +16,7 @@ __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse"
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
            "gate_predicted_error", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
-           "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR"]
+           "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 
 
 def gate_roi_points(n_points: int, cfg: GateConfig) -> str:
@@ -218,19 +218,33 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
     return ""
 
 
-def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = False) -> str:
+#: beyond this camera-to-base range (m) a too-large predicted error says that the range is
+#: the likely cause (the depth noise grows with its square; simulated cell, 2026-12-23:
+#: eye-to-hand clean captures within 0.9 m were all trusted, 33 of 33, beyond 1.0 m 7 of 20)
+FAR_RANGE_M = 0.9
+
+
+def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = False,
+                         range_m: float | None = None) -> str:
     """The final fit's own 1-sigma error prediction for X (from its covariance) must stay
     below ``max_predicted_rotation_deg`` / ``max_predicted_translation_mm``, or
     the smaller of that and ``max_predicted_translation_corrected_mm`` when the fit's depth
-    correction was applied (``corrected``): there the prediction is less sure of itself."""
+    correction was applied (``corrected``): there the prediction is less sure of itself.
+    ``range_m``: the camera-to-base distance; beyond :data:`FAR_RANGE_M` the reason says
+    to capture from closer."""
     r, t = predicted.get("rotation_deg", np.inf), predicted.get("translation_mm", np.inf)
     t_max = cfg.max_predicted_translation_mm  # a corrected result never gets a looser limit
     if corrected:
         t_max = min(t_max, cfg.max_predicted_translation_corrected_mm)
     if not (r <= cfg.max_predicted_rotation_deg and t <= t_max):
         what = " with the depth correction applied" if corrected else ""
+        far = ""
+        if range_m is not None and range_m > FAR_RANGE_M:
+            far = (f": the base is {range_m:.2f} m from the camera and the depth noise grows "
+                   f"with the square of the range, so capture from closer (within "
+                   f"{FAR_RANGE_M:g} m)")
         return (f"predicted error of X too large ({r:.2f} deg / {t:.1f} mm, 1 sigma; limits "
-                f"{cfg.max_predicted_rotation_deg} deg / {t_max} mm{what})")
+                f"{cfg.max_predicted_rotation_deg} deg / {t_max} mm{what}){far}")
     return ""
 
 

@@ -311,6 +311,12 @@ def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied(
     msg = gate_predicted_error(pred, g, corrected=True)
     assert "2.8 mm" in msg and "limits 0.3 deg / 2.5 mm with the depth correction applied" in msg
     assert gate_predicted_error({**pred, "translation_mm": 2.4}, g, corrected=True) == ""
+    # the reason names the range as the likely cause only for a far camera
+    far = gate_predicted_error({**pred, "translation_mm": 3.7}, g, range_m=1.19)
+    assert "the base is 1.19 m from the camera" in far and "capture from closer" in far
+    assert "capture from closer" not in gate_predicted_error(
+        {**pred, "translation_mm": 3.7}, g, range_m=0.8)
+    assert gate_predicted_error(pred, g, range_m=1.19) == ""
     tight = g.__class__(max_predicted_translation_mm=2.0)  # a user's tighter general limit
     assert "limits 0.3 deg / 2.0 mm with the depth correction applied" in \
         gate_predicted_error({**pred, "translation_mm": 2.2}, tight, corrected=True)
