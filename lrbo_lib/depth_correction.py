@@ -9,7 +9,8 @@ covariance reported for the predicted-error gate stays the two-parameter fit's (
 conservative one, on which the gate was chosen). When a correction is applied, two moves
 join the predicted error in quadrature (``depth_correction_doubt``): the correction's own
 when it is weak (under ``depth_weak_margin`` times its threshold), and the move from the
-two-parameter fit's pose to the scale-only one when the offset was left out.
+two-parameter fit's pose to the scale-only one when the offset was left out. That last move
+counts too when the scale-only model is then within its uncertainty and not applied.
 
 * ``auto``: the cloud is corrected when the fitted model differs from 1 (0 mm) by more than
   its uncertainty (:func:`lrbo_lib.quality.depth_model_verdict`).
@@ -51,6 +52,16 @@ def correct_depth(fit, table, ref, cfg):
         fit.depth["depth_correction"] = f"not applied ({verdict})"
         if verdict in gates.AMBIGUOUS_VERDICTS:  # how much the undecided model matters
             reason += f" (applying it would move X by {shift_mm:.1f} mm / {shift_deg:.2f} deg)"
+        selection = fit.depth.get("depth_selection_shift")
+        if verdict in gates.WITHIN_VERDICTS and selection:
+            # the covariance is the two-parameter fit's, about its own pose; the scale alone
+            # (then within its uncertainty) moved X from there, and a camera whose scale and
+            # offset nearly cancel at the base is off by about that much (simulated pedestal
+            # cell, 1% / -9 mm: 5.8 and 6.8 mm off with 2.5 and 2.8 mm predicted before)
+            fit.depth["depth_correction"] += (
+                f"; the offset left out moved X by {selection['translation_mm']:.1f} mm / "
+                f"{selection['rotation_deg']:.2f} deg, which counts in the predicted error")
+            fit.depth["depth_correction_doubt"] = dict(selection)
         fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
         return fit
     fit.depth["depth_correction_applied"] = True  # read by the predicted-error gate
@@ -88,8 +99,9 @@ def correct_depth(fit, table, ref, cfg):
 
 def with_correction_doubt(predicted: dict, depth: dict) -> dict:
     """The predicted 1-sigma error of X (``{"rotation_deg", "translation_mm"}``) with the
-    doubt of an applied correction added in quadrature (``depth["depth_correction_doubt"]``:
-    a weak correction's move, and the move from leaving a non-significant offset out):
+    doubt of the depth-model decision added in quadrature (``depth["depth_correction_doubt"]``:
+    a weak correction's move, and the move from leaving a non-significant offset out, the
+    scale then applied or not):
     whether that decision was right one capture cannot tell, so its move is part of the
     doubt."""
     doubt = depth.get("depth_correction_doubt")

@@ -333,3 +333,26 @@ def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied(
     assert not r.ok and "with the depth correction applied" in r.quality["reason"]
     clean = lrbo_lib.calibrate_capture(sim.capture)
     assert clean.quality["depth_correction_applied"] is False and clean.ok
+
+
+def test_scale_and_offset_that_cancel_on_a_pedestal_are_not_trusted():
+    """Found on the simulated pedestal cell (benchmarks/faults.py --mount pedestal): a 1%
+    scale with a -9 mm offset nearly cancels at the base's range, the offset is left out,
+    the scale alone is within its uncertainty, and X was 5.8 mm off with 2.5 mm predicted,
+    reported ok. Leaving the offset out moved X by 4.4 mm: that move now counts in the
+    predicted error, and the result is flagged."""
+    from lrbo_lib.calibration import calibrate_capture
+
+    case = next(c for c in faults.fault_set(["eye-to-hand"], [8006],
+                                            ["depth_scale_1.01_offset_-9mm"], mount="pedestal")
+                if c.name != "clean")
+    res = calibrate_capture(case.capture)
+    q = res.quality
+    assert q["depth_correction"].startswith("not applied (within its uncertainty")
+    assert "the offset left out moved X by" in q["depth_correction"]
+    shift = q["depth_selection_shift"]["translation_mm"]
+    assert shift > 3.0
+    assert q["predicted_error"]["translation_mm"] >= shift
+    right = res.error["rotation_deg"] < 1.0 and res.error["translation_mm"] < 5.0
+    assert not right and not res.ok
+    assert "predicted error of X too large" in q["reason"]
