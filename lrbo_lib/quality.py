@@ -219,8 +219,8 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
 
 
 #: beyond this camera-to-base range (m) a too-large predicted error says that the range is
-#: the likely cause (the depth noise grows with its square; simulated cell, 2026-12-23:
-#: eye-to-hand clean captures within 0.9 m were all trusted, 33 of 33, beyond 1.0 m 7 of 20)
+#: the likely cause (the depth noise grows with its square; five simulated table cells,
+#: 2026-12-23: eye-to-hand clean captures within 0.9 m 32 of 33 trusted, beyond 1.0 m 6 of 21)
 FAR_RANGE_M = 0.9
 
 
