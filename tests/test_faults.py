@@ -73,9 +73,27 @@ def _outcome(build, tmp_path):
 # ------------------------------------------------------------------ end to end
 @pytest.mark.parametrize("mode", MODES)
 def test_clean_captures_are_right(mode, tmp_path):
+    """Right and trusted; a far eye-to-hand camera (1001, 1.09 m) may instead be right and
+    flagged by its predicted error alone, the reason naming the range (since the left-out
+    offset's move counts in that prediction, 1001 sits at 3.06 mm against the 3 mm limit)."""
+    from lrbo_lib.quality import FAR_RANGE_M
+
     for seed in SEEDS[mode]:
         outcome, detail = _outcome(lambda: _sim(mode, seed).capture, tmp_path / str(seed))
+        if outcome == "flagged" and mode == "eye-to-hand":
+            res = lrbo_lib.calibrate_capture(_sim(mode, seed).capture)
+            parts = [p.strip() for p in res.quality["reason"].split(";") if p.strip()]
+            assert res.quality["base_distance_m"] > FAR_RANGE_M, detail
+            # ("... (0.21 deg / 3.1 mm, 1 sigma; limits ...)" holds a semicolon itself)
+            assert all(p.startswith(("predicted error of X too large", "limits "))
+                       for p in parts), detail
+            assert "capture from closer" in res.quality["reason"]
+            assert res.error["rotation_deg"] <= faults.ROT_TOL_DEG
+            assert res.error["translation_mm"] <= faults.TRANS_TOL_MM
+            continue
         assert outcome == "corrected", f"clean {mode} seed {seed}: {outcome}, {detail}"
+    near = lrbo_lib.calibrate_capture(_sim(mode, SEEDS[mode][0]).capture)
+    assert near.ok  # seed 1000 (0.87 m eye-to-hand) is trusted
 
 
 #: theta1 off by exactly 90 deg with a tcp_pose consistent with the wrong joints cannot be
@@ -89,9 +107,10 @@ _INVISIBLE = pytest.mark.xfail(strict=True, reason="theta1 + 90 deg is invisible
 #: hole, README; strict so that a future defence shows up)
 _LATERAL = pytest.mark.xfail(strict=True, reason="wrong intrinsics (lateral scale) pass as a "
                              "depth offset in one capture (known hole)")
-#: (eye-to-hand seed 1001 stands 1.08 m away, where the far-range rule flags the offset)
+#: (eye-to-hand seed 1001 stands 1.08 m away, where the far-range rule flags the offset;
+#: its theta1 + 90 deg case is flagged too, by the predicted error at that range, so it is
+#: an ordinary case there: the invisibility stays marked on seed 1000)
 _MARKS = {("theta1_+90deg", "eye-to-hand", 1000): [_INVISIBLE],
-          ("theta1_+90deg", "eye-to-hand", 1001): [_INVISIBLE],
           ("intrinsics_lateral_1.03", "eye-in-hand", 1000): [_LATERAL],
           ("intrinsics_lateral_1.03", "eye-in-hand", 1001): [_LATERAL],
           ("intrinsics_lateral_1.03", "eye-to-hand", 1000): [_LATERAL]}
@@ -332,7 +351,12 @@ def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied(
     assert 2.5 < r.quality["predicted_error"]["translation_mm"] <= 3.0
     assert not r.ok and "with the depth correction applied" in r.quality["reason"]
     clean = lrbo_lib.calibrate_capture(sim.capture)
-    assert clean.quality["depth_correction_applied"] is False and clean.ok
+    assert clean.quality["depth_correction_applied"] is False
+    assert clean.error["translation_mm"] < 1.5  # right; since the left-out offset's move
+    # counts in the prediction it stands at 3.1 mm, flagged by that alone, not by the 2.5 mm
+    # limit of corrected results
+    assert clean.ok or clean.quality["reason"].startswith("predicted error of X too large")
+    assert "with the depth correction applied" not in clean.quality["reason"]
 
 
 def test_scale_and_offset_that_cancel_on_a_pedestal_are_not_trusted():

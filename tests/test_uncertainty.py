@@ -88,6 +88,14 @@ def test_bad_input_is_refused_with_a_clear_message():
                                                     "eye-to-hand")))
 
 
+def _without_doubt(q, key):
+    """The predicted error ``q["predicted_error"][key]`` less the depth-model decision's
+    doubt, which joins it in quadrature (lrbo_lib.depth_correction.with_correction_doubt)
+    but not the covariance."""
+    d = (q.get("depth_correction_doubt") or {}).get(key, 0.0)
+    return float(np.sqrt(max(q["predicted_error"][key] ** 2 - d ** 2, 0.0)))
+
+
 def test_calibration_reports_its_covariance_in_quality_and_json(eye_to_hand_sim):
     """A single shot: quality["uncertainty"] is a finite 6x6 covariance in the documented
     frame, JSON-safe, consistent with the older predicted_error (same fit) and the old keys
@@ -101,7 +109,9 @@ def test_calibration_reports_its_covariance_in_quality_and_json(eye_to_hand_sim)
     assert C.shape == (6, 6) and np.all(np.isfinite(C)) and np.allclose(C, C.T)
     assert np.all(np.linalg.eigvalsh(C) > 0)
     assert u["method"].startswith("information matrix") and "base for eye-to-hand" in u["frame"]
-    pe = res.quality["predicted_error"]  # sqrt(trace) of the un-inflated rotation block
+    # sqrt(trace) of the un-inflated rotation block, before the depth-model doubt
+    pe = {k: _without_doubt(res.quality, k) for k in ("rotation_deg", "translation_mm")}
+    assert res.quality["predicted_error"]["translation_mm"] >= pe["translation_mm"]
     f = u["inflation"]
     assert np.degrees(np.sqrt(np.trace(C[:3, :3]))) == pytest.approx(f * pe["rotation_deg"],
                                                                      rel=0.01)
@@ -239,9 +249,10 @@ def test_a_fused_cloud_is_predicted_as_one_shot(eye_to_hand_sim):
     one = calibrate_capture(cap)
     four = calibrate_capture(replace(cap, meta={**cap.meta, "n_clouds_fused": 4}))
     assert np.allclose(one.X, four.X, atol=1e-12)
-    for k in ("rotation_deg", "translation_mm"):
-        assert four.quality["predicted_error"][k] == pytest.approx(
-            2.0 * one.quality["predicted_error"][k], rel=1e-3)
+    assert four.quality.get("depth_correction_doubt") == one.quality.get("depth_correction_doubt")
+    for k in ("rotation_deg", "translation_mm"):  # the doubt (a pose move) does not scale
+        assert _without_doubt(four.quality, k) == pytest.approx(
+            2.0 * _without_doubt(one.quality, k), rel=5e-3)
     u = four.quality["uncertainty"]
     assert u["n_shots_fused"] == 4 and "4 fused shots" in u["method"]
     assert "n_shots_fused" not in one.quality["uncertainty"]
@@ -285,7 +296,7 @@ def test_a_fused_far_capture_is_not_trusted_on_its_shrunken_residuals():
     sandwich_only = CalibrationConfig().replace(depth_field_error=False)
     one = replace(cap, meta={**cap.meta, "n_clouds_fused": 1})
     naive = calibrate_capture(one, sandwich_only)
-    assert err / naive.quality["predicted_error"]["translation_mm"] > 3.0
+    assert err / _without_doubt(naive.quality, "translation_mm") > 3.0
     # the low-frequency field read from the fused residuals sees the static wobble on its
     # own, shot count or not (2.1 mm predicted against 3.0 mm)
     field = calibrate_capture(one).quality["predicted_error"]["translation_mm"]
