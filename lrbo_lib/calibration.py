@@ -15,13 +15,14 @@ reason, whenever the answer should not be trusted (see :mod:`lrbo_lib.quality`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
 from .consistency import (
+    forearm_move,
     free_space_check,
     mirror_fit,
     part_consistency,
@@ -117,6 +118,13 @@ class _Fit:
     pose_covariance_selected: np.ndarray | None = None
     #: (6, 6) from the low-frequency depth error the residuals show (None: not estimable)
     pose_covariance_field: np.ndarray | None = None
+    #: scan points on the forearm that joined the last ICP stage and the depth fit
+    forearm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    @property
+    def range_m(self) -> float:
+        """The base's distance from the camera centre (m), of the final pose."""
+        return float(np.linalg.norm(self.T_cam_base[:3, 3]))
 
 
 def _failed(capture, cfg, reason, timing, **quality):
@@ -196,15 +204,41 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     table = np.zeros((0, 3))
     if len(plane_idx) >= rc.min_support_points:
         table = P[plane_idx][stride_subsample(len(plane_idx), rc.support_max_points)]
-        M, N, tree = ref.with_plane()
-        icp = refine_icp(np.vstack([fine, table]), M, N, T, schedule=rc.icp_final[-1:],
-                         tree=tree, max_points=len(fine) + len(table))
-    else:
-        icp = refine_icp(fine, ref.model, ref.normals, T, schedule=rc.icp_final[-1:],
-                         tree=ref.tree, max_points=len(fine))
+    forearm = _forearm_points(P, T, ref, rc)
+    if not len(forearm):  # the model without the forearm (a reference that has none)
+        ref = _without_forearm(ref)
+    M, N, tree = ref.fit_model(plane=len(table) > 0)
+    both = np.vstack([fine, forearm, table])
+    icp = refine_icp(both, M, N, T, schedule=rc.icp_final[-1:], tree=tree,
+                     max_points=len(both))
     reasons.append(icp.reason)
-    fit = _Fit(icp.T_cam_base, roi_idx, fine, len(table), "; ".join(r for r in reasons if r))
+    fit = _Fit(icp.T_cam_base, roi_idx, fine, len(table), "; ".join(r for r in reasons if r),
+               forearm=forearm)
     return correct_depth(fit, table, ref, cfg)
+
+
+def _forearm_points(P, T_cam_base, ref, rc) -> np.ndarray:
+    """Scan points within ``final_trim_m`` of the posed forearm (voxel-filtered, at most
+    ``forearm_max_points``); empty when it is not fitted or too little of it is seen."""
+    Fm = ref.forearm[0]
+    if not (rc.fit_forearm and len(Fm)):
+        return np.zeros((0, 3))
+    Pb = transform_points(invert_transform(T_cam_base), P)
+    lo, hi = Fm.min(axis=0) - rc.final_trim_m, Fm.max(axis=0) + rc.final_trim_m
+    box = np.flatnonzero(np.all((Pb >= lo) & (Pb <= hi), axis=1))
+    d, _ = ref.forearm_tree().query(Pb[box], distance_upper_bound=rc.final_trim_m)
+    near, _ = voxel_down(P[box[np.isfinite(d)]], rc.final_voxel_m)
+    if len(near) < rc.min_forearm_points:
+        return np.zeros((0, 3))
+    return near[stride_subsample(len(near), rc.forearm_max_points)]
+
+
+def _without_forearm(ref):
+    """``ref`` whose fit model and ray casts leave the forearm out."""
+    if not len(ref.forearm[0]):
+        return ref
+    return replace(ref, forearm=(np.zeros((0, 3)), np.zeros((0, 3))), forearm_links=(),
+                   _fit_models=None, _raycaster=None)
 
 
 def _score(fit, ref, cfg):
@@ -272,7 +306,11 @@ def _consistency(capture, fit, X, cand, ref, cfg):
             if pred_field["translation_mm"] > pred["translation_mm"]:
                 cov_field = fit.pose_covariance_field
             pred = {k: max(pred[k], pred_field[k]) for k in pred}
+    fore = float("nan")
+    if len(fit.forearm):
+        fore = forearm_move(fit.forearm, *ref.forearm, ref.forearm_tree(), fit.T_cam_base)
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
+         "forearm_move_mm": None if not np.isfinite(fore) else round(fore, 2),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
          **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
     # a wrong joint state can also fit the mirror image well, so both are reported
@@ -286,7 +324,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     reasons = [*gates.gate_parts(parts, g, capture.mode), gates.gate_mirror(s_model, s_mirror, handed, g),
                gates.gate_camera_pose(capture.mode, X, g),
                gates.gate_tcp_pose(capture.mode, capture.tcp_pose is not None, g),
-               gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g)]
+               gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g),
+               gates.gate_forearm(fore, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
         cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"),
         field_covariance=cov_field)
@@ -299,7 +338,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
     corrected = bool(fit.depth.get("depth_correction_applied"))
     reasons.append(gates.gate_predicted_error(pred, g, corrected=corrected,
-                                              range_m=float(np.linalg.norm(fit.T_cam_base[:3, 3]))))
+                                              range_m=fit.range_m))
     return reasons, q
 
 
@@ -307,11 +346,12 @@ def _quality_report(reg, cand, fit, det, ref, cfg, extra_reasons, extra_q):
     g = cfg.gates
     qa = alignment_quality(fit.fine, ref.model, ref.normals, fit.T_cam_base,
                            inlier_m=cfg.registration.quality_inlier_m, tree=ref.tree)
-    dist = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
+    dist = fit.range_m
     quality = {"fitness": round(reg.fitness, 4), "overlap": round(qa["overlap"], 4),
                "inlier_rmse_mm": round(1000 * qa["inlier_rmse_m"], 3),
                "n_roi_points": int(len(fit.roi_index)), "yaw_margin": round(reg.yaw_margin, 4),
                "n_support_plane_points": int(fit.n_plane),
+               "n_forearm_points": int(len(fit.forearm)),
                "detection_score": round(cand.score, 3), "n_candidates": len(det.candidates),
                "method": cfg.registration.method, "detector": det.detector, **extra_q,
                "registration_ok": bool(reg.ok), "base_distance_m": round(dist, 3)}

@@ -83,6 +83,14 @@ class RegistrationConfig:
     support_radius_m: tuple = (0.10, 0.35)
     support_max_points: int = 4000
     min_support_points: int = 200
+    #: the forearm (the first link beyond the reference), posed by the full joint state,
+    #: joins the last ICP stage and the depth fit when at least min_forearm_points scan
+    #: points lie within final_trim_m of it: a long lever for the yaw, which the base's
+    #: near-cylinder leaves loose at range. It assumes the nominal kinematics place it to
+    #: about a millimetre (simulated eye-to-hand at 0.95-1.2 m: see the README)
+    fit_forearm: bool = True
+    forearm_max_points: int = 3000
+    min_forearm_points: int = 300
     #: inlier distance of the reported fitness / overlap / RMSE
     quality_inlier_m: float = 0.005
     #: the camera's depth model z' = s z + o: "auto" estimates s (and o, with
@@ -209,6 +217,11 @@ class GateConfig:
     #: base's 90° symmetry; lrbo_lib.quality.gate_tcp_pose); False trusts joints_rad
     require_tcp_pose: bool = True
     max_part_rotation_deg: float = 5.0
+    #: the forearm, when it joined the fit (fit_forearm), fits its own points better alone
+    #: than where the joint state puts it by more than this RMS (mm; consistency.forearm_move):
+    #: θ2/θ3 do not belong to the cloud, and the forearm pulled the fit. Simulated clean
+    #: eye-to-hand captures stay under 0.7 mm; θ3 off by 3 deg reaches 2-7 mm
+    max_forearm_move_mm: float = 1.5
     #: every method: the final base axis against the normal of the plane the base was
     #: detected on, and its height above it (lrbo_lib.quality.gate_standing)
     max_standing_tilt_deg: float = 2.5

@@ -27,6 +27,7 @@ from .registration import coverage_score, prepare_yaw_model, refine_icp, registe
 from .transforms import invert_transform, rotation_error_deg, rotation_z, transform_points
 
 __all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "base_link_yaw",
+           "forearm_move",
            "free_space_check", "predicted_error"]
 
 
@@ -166,6 +167,34 @@ def part_consistency(points_cam, parts: dict, T_cam_base, *, yaw_range_deg: floa
             if icp.ok:
                 out[key] = float(rotation_error_deg(icp.T_cam_base, T0))
     return out
+
+
+def forearm_move(points_cam, model_base, normals_base, tree, T_cam_base, *,
+                 window_m: float = 0.008) -> float:
+    """How much better the forearm alone fits than where the joint state puts it (mm): the
+    part of its scan points' RMS point-to-plane residual (truncated at ``window_m``) that an
+    ICP of the forearm alone, from ``T_cam_base``, removes, sqrt(before^2 - after^2); NaN
+    when too few points. Noise alone leaves a few tenths of a mm (six parameters on
+    thousands of points); a θ2/θ3 that does not belong to the cloud leaves the turn times the
+    forearm's length (3 deg: ~10 mm at its end). A move the data leave loose (the forearm
+    sliding along its axis) removes nothing, so it does not count."""
+    P = np.asarray(points_cam, dtype=np.float64)
+    if len(P) < 100:
+        return float("nan")
+    icp = refine_icp(P, model_base, normals_base, T_cam_base,
+                     schedule=((window_m, 12), (window_m / 2, 12)), tree=tree,
+                     max_points=len(P), tol=1e-4)
+    if not icp.ok:
+        return float("nan")
+
+    def rms(T):
+        q = transform_points(invert_transform(T), P)
+        _, idx = tree.query(q)
+        r = np.einsum("ij,ij->i", normals_base[idx], q - model_base[idx])
+        return float(np.sqrt(np.mean(np.minimum(r * r, window_m ** 2))))
+
+    before, after = rms(T_cam_base), rms(icp.T_cam_base)
+    return float(1000 * np.sqrt(max(before ** 2 - after ** 2, 0.0)))
 
 
 def _turned(Q, x):

@@ -48,20 +48,20 @@ def correct_depth(fit, table, ref, cfg):
     if verdict in gates.AMBIGUOUS_VERDICTS or verdict == gates.APPLY:
         fit.depth["depth_correction_shift"] = {"rotation_deg": round(shift_deg, 4),
                                                "translation_mm": round(shift_mm, 3)}
+    # the covariance is the two-parameter fit's, about its own pose; when the offset was
+    # left out as not significant, the scale-only pose moved X from there, and a camera with
+    # both (the offset under the significance line) is off by about that much more, whether
+    # the scale is then applied or found within its uncertainty (simulated: 1% / -9 mm at
+    # 0.76 m, 8.3 mm off with 2.5 mm predicted; on the pedestal cell, scale and offset nearly
+    # cancelling, 5.8 and 6.8 mm off with 2.5 and 2.8 mm predicted, before this counted)
+    selection = fit.depth.get("depth_selection_shift")
+    doubts = [selection] if selection and (verdict == gates.APPLY
+                                           or verdict in gates.WITHIN_VERDICTS) else []
     if verdict != gates.APPLY:
         fit.depth["depth_correction"] = f"not applied ({verdict})"
         if verdict in gates.AMBIGUOUS_VERDICTS:  # how much the undecided model matters
             reason += f" (applying it would move X by {shift_mm:.1f} mm / {shift_deg:.2f} deg)"
-        selection = fit.depth.get("depth_selection_shift")
-        if verdict in gates.WITHIN_VERDICTS and selection:
-            # the covariance is the two-parameter fit's, about its own pose; the scale alone
-            # (then within its uncertainty) moved X from there, and a camera whose scale and
-            # offset nearly cancel at the base is off by about that much (simulated pedestal
-            # cell, 1% / -9 mm: 5.8 and 6.8 mm off with 2.5 and 2.8 mm predicted before)
-            fit.depth["depth_correction"] += (
-                f"; the offset left out moved X by {selection['translation_mm']:.1f} mm / "
-                f"{selection['rotation_deg']:.2f} deg, which counts in the predicted error")
-            fit.depth["depth_correction_doubt"] = dict(selection)
+        _record_doubts(fit, doubts)
         fit.icp_reason = "; ".join(r for r in (fit.icp_reason, reason) if r)
         return fit
     fit.depth["depth_correction_applied"] = True  # read by the predicted-error gate
@@ -70,31 +70,32 @@ def correct_depth(fit, table, ref, cfg):
                                      f"{shift_mm:.1f} mm / {shift_deg:.2f} deg)")
     margin = gates.depth_model_margin(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc, scale_only=scale_only)
-    doubts = []
     if margin < rc.depth_weak_margin:
         # a weak decision: the model is barely clear of its threshold, so applying it may be
         # the mistake. The predicted error of X takes the move in (with_correction_doubt)
         fit.depth["depth_correction"] += (f"; a weak correction ({margin:.1f}x its "
                                           "threshold): its move counts in the predicted error")
         doubts.append(fit.depth["depth_correction_shift"])
+    _record_doubts(fit, doubts)
+    fit.T_cam_base = dfit.T_cam_base
+    fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
+    fit.forearm = apply_depth_model(fit.forearm, dfit.scale, dfit.offset_m)
+    fit.depth_model = (dfit.scale, dfit.offset_m)
+    return fit
+
+
+def _record_doubts(fit, doubts) -> None:
+    """Say the offset selection's move (when it is among ``doubts``) in the report and store
+    the doubts' quadrature sum as ``depth_correction_doubt`` (see with_correction_doubt)."""
     selection = fit.depth.get("depth_selection_shift")
-    if selection:
-        # the scale alone was applied because the offset was not significant; the covariance
-        # is the two-parameter fit's, about its own pose, and leaving the offset out moved X
-        # from there: a camera with both (its offset under the significance line) is off by
-        # about that much more (a 1% / -9 mm camera at 0.76 m: 8.3 mm off, predicted 2.5 mm)
+    if selection and any(d is selection for d in doubts):
         fit.depth["depth_correction"] += (
             f"; leaving the offset out moved X by {selection['translation_mm']:.1f} mm / "
             f"{selection['rotation_deg']:.2f} deg, which counts in the predicted error")
-        doubts.append(selection)
     if doubts:
         fit.depth["depth_correction_doubt"] = {
             k: round(float(np.hypot.reduce([d[k] for d in doubts])), 4)
             for k in ("rotation_deg", "translation_mm")}
-    fit.T_cam_base = dfit.T_cam_base
-    fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
-    fit.depth_model = (dfit.scale, dfit.offset_m)
-    return fit
 
 
 def with_correction_doubt(predicted: dict, depth: dict) -> dict:
@@ -121,8 +122,8 @@ def _shift(T_cam_base, T_cam_base_corrected) -> tuple[float, float]:
 def _fit_model(fit, table, ref, rc):
     """The depth fit of ``fit.fine`` (and the mounting surface): sets ``fit.depth`` and the
     covariances; returns (the selected DepthFit, range m, scale only)."""
-    M, N, tree = ref.with_plane() if len(table) else (ref.model, ref.normals, ref.tree)
-    P = np.vstack([fit.fine, table])
+    M, N, tree = ref.fit_model(plane=len(table) > 0)  # the forearm too, when it is fitted
+    P = np.vstack([fit.fine, fit.forearm, table])
     range_m = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
     # the depth noise grows with range^2: widen the correspondence windows with it
     grow = min(max(1.0, (range_m / rc.depth_window_range_m) ** 2), rc.depth_window_max_grow)

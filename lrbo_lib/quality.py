@@ -15,7 +15,7 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
-           "gate_predicted_error", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
+           "gate_predicted_error", "gate_forearm", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 
 
@@ -182,6 +182,17 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
             out.append(f"the {part} alone fits {rot:.0f} deg away from the whole model: the "
                        "joint state (θ1, θ2) does not belong to this cloud?")
     return out
+
+
+def gate_forearm(move_mm: float, cfg: GateConfig) -> str:
+    """The forearm joined the fit (``fit_forearm``): alone, it must stay where the joint
+    state puts it (:func:`lrbo_lib.consistency.forearm_move`, NaN: not fitted)."""
+    if np.isfinite(move_mm) and move_mm > cfg.max_forearm_move_mm:
+        return (f"the forearm alone fits its points {move_mm:.1f} mm (RMS) better than where "
+                f"the joint state puts it (limit {cfg.max_forearm_move_mm:g} mm): θ2/θ3 in joints_rad "
+                "do not belong to this cloud, or the kinematics are not the nominal ones "
+                "(set registration: {fit_forearm: false} to fit without the forearm)")
+    return ""
 
 
 def gate_tcp_pose(mode: str, has_tcp_pose: bool, cfg: GateConfig) -> str:

@@ -58,7 +58,14 @@ class Reference:
     arm: tuple  # the links beyond the reference (forearm, wrists) posed by all joints, base
     q_ref: np.ndarray | None = None  # the joints that pose the reference (θ1, θ2), radians
     support_radius_m: tuple = (0.10, 0.35)
+    #: the first link beyond the reference (UR: the forearm), posed by the full joint state:
+    #: (points, normals) base frame, at the reference's sampling; empty when not fitted
+    forearm: tuple = (np.zeros((0, 3)), np.zeros((0, 3)))
+    forearm_links: tuple = ()
+    q_full: np.ndarray | None = None
     _with_plane: tuple | None = None
+    _fit_models: dict | None = None
+    _forearm_tree: cKDTree | None = None
     _yaw_model: tuple | None = None
     _raycaster: PosedRaycaster | None = None
 
@@ -77,6 +84,27 @@ class Reference:
         return self._with_plane
 
 
+    def forearm_tree(self) -> cKDTree:
+        """KD-tree of the posed forearm samples (built once)."""
+        if self._forearm_tree is None:
+            self._forearm_tree = cKDTree(self.forearm[0])
+        return self._forearm_tree
+
+    def fit_model(self, plane: bool):
+        """(points, normals, KD-tree) of what the final fit registers to: the model, the
+        forearm when it is fitted, and (``plane``) the mounting surface. Built once each."""
+        if not len(self.forearm[0]):
+            return self.with_plane() if plane else (self.model, self.normals, self.tree)
+        if self._fit_models is None:
+            self._fit_models = {}
+        if plane not in self._fit_models:
+            M, N = [self.model, self.forearm[0]], [self.normals, self.forearm[1]]
+            if plane:
+                M, N = M + [self.plane_model], N + [self.plane_normals]
+            M, N = np.vstack(M), np.vstack(N)
+            self._fit_models[plane] = (M, N, cKDTree(M))
+        return self._fit_models[plane]
+
     def raycaster(self) -> PosedRaycaster | None:
         """The reference links' meshes and the mounting-surface annulus, for ray casting in
         the base frame; None for a robot without meshes. Each link's raycaster is built in
@@ -86,6 +114,10 @@ class Reference:
             Ts = self.robot.link_transforms(self.q_ref)
             parts = [(link_raycaster(self.robot, link), Ts[link])
                      for link in self.robot.reference_links]
+            if self.forearm_links:  # posed by the full joint state
+                Tf = self.robot.link_transforms(self.q_full)
+                parts += [(link_raycaster(self.robot, link), Tf[link])
+                          for link in self.forearm_links]
             parts = [(rc, T) for rc, T in parts if rc is not None]
             self._raycaster = PosedRaycaster([*parts, (_annulus_raycaster(
                 *self.support_radius_m), np.eye(4))])
@@ -119,7 +151,14 @@ def reference_model(capture, cfg) -> Reference:
         parts["base_shoulder"] = reference_cloud(robot, capture.joints_rad, links=links[:2])
         parts["upper_arm_link"] = (*link_part(robot, links[2]), Ts[links[2]])
     arm = posed_link_cloud(robot, capture.joints_rad, arm_links(robot))
+    forearm, fl = (np.zeros((0, 3)), np.zeros((0, 3))), ()
+    if cfg.registration.fit_forearm and robot.has_meshes and arm_links(robot):
+        fl = arm_links(robot)[:1]
+        Tf = robot.link_transforms(capture.joints_rad)[fl[0]]
+        fp, fn, _ = link_part(robot, fl[0])
+        forearm = (fp @ Tf[:3, :3].T + Tf[:3, 3], fn @ Tf[:3, :3].T)
     return Reference(robot, model, normals, cKDTree(model), rr, hh,
                      np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts, arm,
                      robot.reference_q(capture.joints_rad),
-                     tuple(cfg.registration.support_radius_m))
+                     tuple(cfg.registration.support_radius_m), forearm, fl,
+                     np.asarray(capture.joints_rad, np.float64))

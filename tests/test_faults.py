@@ -373,7 +373,7 @@ def test_scale_and_offset_that_cancel_on_a_pedestal_are_not_trusted():
     res = calibrate_capture(case.capture)
     q = res.quality
     assert q["depth_correction"].startswith("not applied (within its uncertainty")
-    assert "the offset left out moved X by" in q["depth_correction"]
+    assert "leaving the offset out moved X by" in q["depth_correction"]
     shift = q["depth_selection_shift"]["translation_mm"]
     assert shift > 3.0
     assert q["predicted_error"]["translation_mm"] >= shift

@@ -258,6 +258,10 @@ FAULTS = {
     # capture cannot tell from a depth offset of about 3% of its range (a known hole:
     # corrected as a 12-15 mm offset, X 13-23 mm off and ok; README)
     "intrinsics_lateral_1.03": (partial(wrong_intrinsics, lateral_scale=1.03), BOTH),
+    # the elbow off: the forearm joins the fit (fit_forearm) where the joints put it, so a
+    # θ3 that does not belong to the cloud pulls X (eye-to-hand X does not use θ3 otherwise)
+    "theta3_+3deg": (partial(joint_offset, joint=2, offset_deg=3.0), ("eye-to-hand",)),
+    "theta3_-1deg": (partial(joint_offset, joint=2, offset_deg=-1.0), ("eye-to-hand",)),
 }
 
 

@@ -219,11 +219,11 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
     if mount == "table":
         scene.add(*_box([1.8, 1.4, 0.05], make_transform(t=[cx, cy, -0.025])), 0, name="table")
     else:
-        h, a = PEDESTAL_HEIGHT_M, PEDESTAL_SIZE_M
-        scene.add(*_box([a, a, h], make_transform(t=[0.0, 0.0, -h / 2])), 0, name="pedestal")
-        scene.add(*_box([4.0, 4.0, 0.05], make_transform(t=[0.0, 0.0, -h - 0.025])), 0,
+        ph, a = PEDESTAL_HEIGHT_M, PEDESTAL_SIZE_M
+        scene.add(*_box([a, a, ph], make_transform(t=[0.0, 0.0, -ph / 2])), 0, name="pedestal")
+        scene.add(*_box([4.0, 4.0, 0.05], make_transform(t=[0.0, 0.0, -ph - 0.025])), 0,
                   name="floor")
-        floor_z = -h
+        floor_z = -ph
     if clutter:
         n = int(rng.integers(3, 9)) if n_clutter is None else n_clutter
         for _ in range(n):
