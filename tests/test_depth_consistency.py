@@ -406,8 +406,10 @@ def test_an_ambiguous_depth_model_is_flagged_saying_how_much_it_matters():
     0.76 m that is about 1.5 mm, at 0.98 m about 5 mm. A small move does not clear the
     flag: on the fault sets small moves came with wrong answers as often as right ones (a
     θ1 +90° capture moved 1.2 mm). The ray fit (the default) finds no depth model there
-    (1.0003 and 0.9989, offsets not significant): nothing to apply, no ambiguity."""
-    nearest = CalibrationConfig().replace(depth_association="nearest")
+    (1.0003 and 0.9989, offsets not significant): nothing to apply, no ambiguity. The
+    forearm is left out of both fits (as before it joined): its points span other depths
+    than the base's, and with them the nearest-sample fit tells scale from offset here."""
+    nearest = CalibrationConfig().replace(depth_association="nearest", fit_forearm=False)
     for seed, low, high in ((3004, 0.5, 3.0), (3009, 3.0, 8.0)):
         r = calibrate_capture(_cell_b("eye-to-hand", seed), nearest)
         q = r.quality
@@ -416,7 +418,8 @@ def test_an_ambiguous_depth_model_is_flagged_saying_how_much_it_matters():
         assert "applying it would move X by" in q["reason"]
         assert low < q["depth_correction_shift"]["translation_mm"] < high
         assert r.error["translation_mm"] < 2.0  # the answer itself is right
-        r = calibrate_capture(_cell_b("eye-to-hand", seed))
+        r = calibrate_capture(_cell_b("eye-to-hand", seed), nearest.replace(
+            depth_association="ray"))
         assert r.quality["depth_correction"].startswith("not applied (within its uncertainty")
         assert abs(r.quality["depth_scale"] - 1.0) < 0.002
         assert "ambiguous" not in r.quality["reason"] and r.error["translation_mm"] < 2.0
@@ -427,6 +430,12 @@ def test_an_applied_correction_says_how_far_it_moved_x():
     q = calibrate_capture(cap).quality
     assert q["depth_correction"].startswith("applied") and "X moved" in q["depth_correction"]
     assert q["depth_correction_shift"]["translation_mm"] > 10.0  # 3% of the ~0.9 m range
+
+
+def _not_wrong_and_ok(result):
+    """Flagged, or right: within 1 deg / 5 mm of the simulated truth."""
+    if result.ok:
+        assert result.error["rotation_deg"] <= 1.0 and result.error["translation_mm"] <= 5.0
 
 
 def test_a_weak_correction_counts_its_move_in_the_predicted_error():
@@ -443,7 +452,11 @@ def test_a_weak_correction_counts_its_move_in_the_predicted_error():
                               camera=_cell_b_camera())
     rng = np.random.default_rng([3009, list(FAULTS).index("depth_scale_1.01_offset_-9mm")])
     cap = FAULTS["depth_scale_1.01_offset_-9mm"][0](source, rng)
-    r = calibrate_capture(cap, CalibrationConfig().replace(depth_association="nearest"))
+    nearest = CalibrationConfig().replace(depth_association="nearest")
+    _not_wrong_and_ok(calibrate_capture(cap, nearest))  # the forearm in the fit (default)
+    # the mechanism, on the fit as found (without the forearm, whose points at other depths
+    # keep the scale within its uncertainty here)
+    r = calibrate_capture(cap, nearest.replace(fit_forearm=False))
     q = r.quality
     assert r.error["translation_mm"] > 5.0  # the answer is wrong ...
     assert not r.ok and "predicted error of X too large" in q["reason"]  # ... and flagged
@@ -466,7 +479,9 @@ def test_leaving_a_small_offset_out_counts_in_the_predicted_error():
                               camera=CameraModel(width=640, height=400, hfov_deg=70.0,
                                                  vfov_deg=45.0))
     rng = np.random.default_rng([4005, list(FAULTS).index("depth_scale_1.01_offset_-9mm")])
-    r = calibrate_capture(FAULTS["depth_scale_1.01_offset_-9mm"][0](source, rng))
+    cap = FAULTS["depth_scale_1.01_offset_-9mm"][0](source, rng)
+    _not_wrong_and_ok(calibrate_capture(cap))  # the forearm in the fit (default): 4.7 mm
+    r = calibrate_capture(cap, CalibrationConfig().replace(fit_forearm=False))  # as found
     q = r.quality
     assert r.error["translation_mm"] > 5.0  # wrong ...
     assert not r.ok and "predicted error of X too large" in q["reason"]  # ... and flagged

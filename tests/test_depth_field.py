@@ -32,11 +32,16 @@ def smooth_far():
 
 
 def test_a_smooth_depth_error_is_flagged_where_the_sandwich_passed_a_wrong_answer(smooth_far):
-    before = calibrate_capture(smooth_far, _config(False))
+    """Fitted without the forearm, as when the hole was found (with it, the default, the
+    answer is flagged or right either way)."""
+    default = calibrate_capture(smooth_far)
+    if default.ok:
+        assert default.error["translation_mm"] <= 5.0 and default.error["rotation_deg"] <= 1.0
+    before = calibrate_capture(smooth_far, _config(False).replace(fit_forearm=False))
     assert before.ok  # the hole: the sandwich alone predicts about 1.3 mm ...
     assert before.error["translation_mm"] > 5.0  # ... for an X 7 mm off
     assert before.quality["predicted_error"]["translation_mm"] < 2.0
-    after = calibrate_capture(smooth_far, _config(True))
+    after = calibrate_capture(smooth_far, _config(True).replace(fit_forearm=False))
     assert not after.ok
     assert "predicted error of X too large" in after.quality["reason"]
     q = after.quality

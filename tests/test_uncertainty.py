@@ -286,20 +286,23 @@ def test_a_fused_far_capture_is_not_trusted_on_its_shrunken_residuals():
                     np.random.default_rng([1035, k])).points_cam for k in range(10)]
     cap = replace(sim.capture, points_cam=fuse_clouds(shots),
                   meta={**sim.capture.meta, "n_clouds_fused": 10})
-    r = calibrate_capture(cap)
-    err, pred = r.error["translation_mm"], r.quality["predicted_error"]["translation_mm"]
-    assert err / pred < 1.5, (err, pred)
     from lrbo_lib.config import CalibrationConfig
 
+    default = calibrate_capture(cap)  # the forearm in the fit: 0.5 mm off here
+    assert default.error["translation_mm"] < 5.0 or not default.ok
+    base = CalibrationConfig().replace(fit_forearm=False)  # the fit as the case was found
+    r = calibrate_capture(cap, base)
+    err, pred = r.error["translation_mm"], r.quality["predicted_error"]["translation_mm"]
+    assert err / pred < 1.5, (err, pred)
     # without the shot count, the sandwich alone (the gate before the field term) is 4x
     # overconfident: what the count mends
-    sandwich_only = CalibrationConfig().replace(depth_field_error=False)
+    sandwich_only = base.replace(depth_field_error=False)
     one = replace(cap, meta={**cap.meta, "n_clouds_fused": 1})
     naive = calibrate_capture(one, sandwich_only)
     assert err / _without_doubt(naive.quality, "translation_mm") > 3.0
     # the low-frequency field read from the fused residuals sees the static wobble on its
     # own, shot count or not (2.1 mm predicted against 3.0 mm)
-    field = calibrate_capture(one).quality["predicted_error"]["translation_mm"]
+    field = calibrate_capture(one, base).quality["predicted_error"]["translation_mm"]
     assert err / field < 1.5, (err, field)
 
 
