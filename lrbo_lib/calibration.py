@@ -15,7 +15,7 @@ reason, whenever the answer should not be trusted (see :mod:`lrbo_lib.quality`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -204,41 +204,23 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     table = np.zeros((0, 3))
     if len(plane_idx) >= rc.min_support_points:
         table = P[plane_idx][stride_subsample(len(plane_idx), rc.support_max_points)]
-    forearm = _forearm_points(P, T, ref, rc)
+    forearm = ref.forearm_points(P, T, rc)
     if not len(forearm):  # the model without the forearm (a reference that has none)
-        ref = _without_forearm(ref)
+        ref = ref.without_forearm()
     M, N, tree = ref.fit_model(plane=len(table) > 0)
     both = np.vstack([fine, forearm, table])
     icp = refine_icp(both, M, N, T, schedule=rc.icp_final[-1:], tree=tree,
                      max_points=len(both))
     reasons.append(icp.reason)
-    fit = _Fit(icp.T_cam_base, roi_idx, fine, len(table), "; ".join(r for r in reasons if r),
-               forearm=forearm)
-    return correct_depth(fit, table, ref, cfg)
-
-
-def _forearm_points(P, T_cam_base, ref, rc) -> np.ndarray:
-    """Scan points within ``final_trim_m`` of the posed forearm (voxel-filtered, at most
-    ``forearm_max_points``); empty when it is not fitted or too little of it is seen."""
-    Fm = ref.forearm[0]
-    if not (rc.fit_forearm and len(Fm)):
-        return np.zeros((0, 3))
-    Pb = transform_points(invert_transform(T_cam_base), P)
-    lo, hi = Fm.min(axis=0) - rc.final_trim_m, Fm.max(axis=0) + rc.final_trim_m
-    box = np.flatnonzero(np.all((Pb >= lo) & (Pb <= hi), axis=1))
-    d, _ = ref.forearm_tree().query(Pb[box], distance_upper_bound=rc.final_trim_m)
-    near, _ = voxel_down(P[box[np.isfinite(d)]], rc.final_voxel_m)
-    if len(near) < rc.min_forearm_points:
-        return np.zeros((0, 3))
-    return near[stride_subsample(len(near), rc.forearm_max_points)]
-
-
-def _without_forearm(ref):
-    """``ref`` whose fit model and ray casts leave the forearm out."""
-    if not len(ref.forearm[0]):
-        return ref
-    return replace(ref, forearm=(np.zeros((0, 3)), np.zeros((0, 3))), forearm_links=(),
-                   _fit_models=None, _raycaster=None)
+    fit = correct_depth(_Fit(icp.T_cam_base, roi_idx, fine, len(table),
+                             "; ".join(r for r in reasons if r), forearm=forearm), table, ref, cfg)
+    if len(forearm) and fit.depth.get("depth_correction_applied"):
+        # the forearm was picked in the cloud before its depth correction, where a 1-3%
+        # scale puts it millimetres off; the fit without it is the one the depth bar was met
+        # on (simulated: 2.97 mm against 1.49 mm at 0.8-1.0 m with it)
+        fit = _finalise(P, T_init, cand, planes, ref.without_forearm(), cfg)
+        fit.depth["forearm"] = "left out: the cloud needed a depth correction"
+    return fit
 
 
 def _score(fit, ref, cfg):

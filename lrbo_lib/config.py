@@ -87,7 +87,9 @@ class RegistrationConfig:
     #: joins the last ICP stage and the depth fit when at least min_forearm_points scan
     #: points lie within final_trim_m of it: a long lever for the yaw, which the base's
     #: near-cylinder leaves loose at range. It assumes the nominal kinematics place it to
-    #: about a millimetre (simulated eye-to-hand at 0.95-1.2 m: see the README)
+    #: about a millimetre (simulated eye-to-hand at 0.95-1.2 m: see the README). When the
+    #: cloud needs a depth correction the fit is redone without it (it was picked in the
+    #: uncorrected cloud)
     fit_forearm: bool = True
     forearm_max_points: int = 3000
     min_forearm_points: int = 300
@@ -206,9 +208,10 @@ class GateConfig:
     base_yaw_min_gain: float = 0.02
     #: ... or its fine estimate (point-to-plane on the base link alone) turns by more than
     #: max(this, base_yaw_sigmas x its 1-sigma): θ1 a few degrees off, which the grid above
-    #: does not see (set from clean and θ1-faulted simulated captures, README)
+    #: does not see (set from clean and θ1-faulted simulated captures, README; 4.5 since the
+    #: forearm tightened far predictions: θ1 +3 deg at 1.18 m fitted 4.6 sigma, 51 mm off)
     max_base_yaw_fine_deg: float = 1.5
-    base_yaw_sigmas: float = 5.0
+    base_yaw_sigmas: float = 4.5
     #: eye-to-hand: flag a result whose base link is too hidden for its own yaw to be
     #: measured (θ1 then goes unchecked: a third and a fourth simulated cell passed θ1 +3°,
     #: -5° and +10° that way); False trusts joints_rad for θ1 there

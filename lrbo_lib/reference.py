@@ -7,13 +7,13 @@ the links beyond the reference, and (built on first use) the meshes for ray cast
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .detection import roi_size
-from .pointcloud import MeshRaycaster, PosedRaycaster
+from .pointcloud import MeshRaycaster, PosedRaycaster, stride_subsample, voxel_down
 from .registration import SUPPORT_MARGIN_M, prepare_yaw_model, support_plane_model
 from .robots import (
     arm_links,
@@ -23,6 +23,7 @@ from .robots import (
     posed_link_cloud,
     reference_cloud,
 )
+from .transforms import invert_transform, transform_points
 
 __all__ = ["Reference", "reference_model", "annulus_mesh"]
 
@@ -89,6 +90,37 @@ class Reference:
         if self._forearm_tree is None:
             self._forearm_tree = cKDTree(self.forearm[0])
         return self._forearm_tree
+
+    def forearm_points(self, points_cam, T_cam_base, rc) -> np.ndarray:
+        """Scan points within ``rc.final_trim_m`` of the posed forearm (voxel-filtered, at
+        most ``rc.forearm_max_points``); empty when it is not fitted (``rc.fit_forearm``)
+        or fewer than ``rc.min_forearm_points`` are seen."""
+        Fm = self.forearm[0]
+        if not (rc.fit_forearm and len(Fm)):
+            return np.zeros((0, 3))
+        P = np.asarray(points_cam, dtype=np.float64)
+        # the forearm's box in the camera frame first: only the points in it are moved
+        Fc = transform_points(T_cam_base, Fm)
+        lo, hi = Fc.min(axis=0) - rc.final_trim_m, Fc.max(axis=0) + rc.final_trim_m
+        inside = (P[:, 2] >= lo[2]) & (P[:, 2] <= hi[2])
+        for k in (0, 1):
+            inside &= (P[:, k] >= lo[k]) & (P[:, k] <= hi[k])
+        box = np.flatnonzero(inside)
+        if not len(box):
+            return np.zeros((0, 3))
+        Pb = transform_points(invert_transform(T_cam_base), P[box])
+        d, _ = self.forearm_tree().query(Pb, distance_upper_bound=rc.final_trim_m)
+        near, _ = voxel_down(P[box[np.isfinite(d)]], rc.final_voxel_m)
+        if len(near) < rc.min_forearm_points:
+            return np.zeros((0, 3))
+        return near[stride_subsample(len(near), rc.forearm_max_points)]
+
+    def without_forearm(self) -> "Reference":
+        """This reference with the forearm left out of the fit model and the ray casts."""
+        if not len(self.forearm[0]):
+            return self
+        return replace(self, forearm=(np.zeros((0, 3)), np.zeros((0, 3))), forearm_links=(),
+                       _fit_models=None, _raycaster=None)
 
     def fit_model(self, plane: bool):
         """(points, normals, KD-tree) of what the final fit registers to: the model, the

@@ -94,3 +94,18 @@ def test_forearm_move_measures_a_known_turn():
     assert gate_forearm(got, CalibrationConfig().gates)
     assert gate_forearm(float("nan"), CalibrationConfig().gates) == ""
     assert gate_forearm(0.5, CalibrationConfig().gates) == ""
+
+
+def test_a_cloud_that_needs_a_depth_correction_is_fitted_without_the_forearm():
+    """A 3% depth scale at 0.76 m (seed 1004, the forearm in view): the forearm was picked
+    in the uncorrected cloud, so the corrected fit is redone without it, and the answer is
+    the base's alone."""
+    from lrbo_lib.evaluation.faults import depth_bias
+
+    cap = depth_bias(_sim(1004), np.random.default_rng(0), scale=1.03)
+    on, off = calibrate_capture(cap), calibrate_capture(cap, _config(fit_forearm=False))
+    assert on.quality["depth_correction_applied"]
+    assert on.quality["forearm"].startswith("left out")
+    assert on.quality["n_forearm_points"] == 0
+    np.testing.assert_allclose(on.X, off.X, atol=1e-12)
+    assert on.ok and on.error["translation_mm"] < 1.5
