@@ -93,6 +93,13 @@ def _seeds(text, seed0):
     return out
 
 
+def cell_options(camera: str = "default", noise_scale: float = 1.0, mount: str = "table"):
+    """The simulator options of a cell (``--camera``, ``--noise-scale``, ``--mount``, as
+    stored in a results file's ``cell``): {"noise", "camera", "mount"}."""
+    return {"noise": NoiseModel().scaled(noise_scale) if noise_scale != 1.0 else None,
+            "camera": camera_from_spec(camera), "mount": mount}
+
+
 def camera_from_spec(text):
     """``"640x480@74x50"`` (pixels, field of view in degrees) -> CameraModel; "default"."""
     if text == "default":
@@ -174,14 +181,12 @@ def main(argv=None):
         ap.error(f"--depth-scale must be auto, fixed or a number, got {args.depth_scale!r}")
     config = CalibrationConfig().replace(depth_scale=held,
                                          depth_association=args.depth_association)
-    try:
-        camera = camera_from_spec(args.camera)
-    except ValueError as exc:
-        ap.error(str(exc))
     if not args.noise_scale > 0:
         ap.error("--noise-scale must be > 0")
-    cell = {"noise": NoiseModel().scaled(args.noise_scale) if args.noise_scale != 1.0 else None,
-            "camera": camera, "mount": args.mount}
+    try:
+        cell = cell_options(args.camera, args.noise_scale, args.mount)
+    except ValueError as exc:
+        ap.error(str(exc))
     from tqdm import tqdm
 
     names = list(FAULTS) if args.faults == "all" else args.faults.split(",")

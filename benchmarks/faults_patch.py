@@ -30,7 +30,6 @@ import faults as fb  # noqa: E402
 
 from lrbo_lib.evaluation.faults import FAULTS, evaluate_case, fault_set  # noqa: E402
 from lrbo_lib.jsonio import json_safe  # noqa: E402
-from lrbo_lib.sim.cell import NoiseModel  # noqa: E402
 
 
 def _yaw_band(q) -> bool:
@@ -50,10 +49,8 @@ def _cell_options(doc, row):
     if "cell" in row and isinstance(row["cell"], str):  # depth_faults_wide.py
         return wide.TABLE, wide.CELLS[row["cell"]][1]
     c = doc.get("cell") or {}
-    scale = float(c.get("noise_scale", 1.0))
-    camera = fb.camera_from_spec(c.get("camera", "default"))
-    return FAULTS, {"noise": NoiseModel().scaled(scale) if scale != 1.0 else None,
-                    "camera": camera, "mount": c.get("mount", "table")}
+    return FAULTS, fb.cell_options(c.get("camera", "default"), float(c.get("noise_scale", 1.0)),
+                                   c.get("mount", "table"))
 
 
 def patch(path: Path, where) -> tuple[int, int]:

@@ -77,6 +77,7 @@ from .hardware import (
                      SimRobot,
                      URRobot,
 )
+from .kinematic_doubt import link_placement_covariance
 from .reconstruction import fuse_views, plane_thickness, surface_sharpness, voxel_fuse
 from .registration import RegistrationResult, register
 from .robots import RobotModel, available_robots, get_robot, load_robot_yaml, reference_cloud
@@ -130,6 +131,7 @@ __all__ = [
     # the paper's robustness protocol, uncertainty
     "StudyConfig", "PAPER_CONFIGURATIONS_DEG", "run_study", "filter_registrations",
     "StudyResult", "error_vector", "covariance_of_x", "bootstrap_covariance", "coverage",
+    "link_placement_covariance",
     # accuracy by reconstruction, lrbo verify
     "fit_plane", "fit_sphere", "extract_object", "plane_angle_deg", "verify_captures",
     "load_calibration", "VerifyResult",

@@ -31,6 +31,7 @@ from .consistency import (
 )
 from .depth_correction import correct_depth, with_correction_doubt
 from .detection import BaseCandidate, detect_base, detect_rois, shape_signature_score
+from .kinematic_doubt import kinematic_error
 from .pointcloud import stride_subsample, voxel_down
 from .reference import reference_model
 from .registration import (
@@ -120,6 +121,8 @@ class _Fit:
     pose_covariance_field: np.ndarray | None = None
     #: scan points on the forearm that joined the last ICP stage and the depth fit
     forearm: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: mounting-surface points that joined the last ICP stage (camera frame, as ``fine``)
+    table: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def range_m(self) -> float:
@@ -213,7 +216,8 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
                      max_points=len(both))
     reasons.append(icp.reason)
     fit = correct_depth(_Fit(icp.T_cam_base, roi_idx, fine, len(table),
-                             "; ".join(r for r in reasons if r), forearm=forearm), table, ref, cfg)
+                             "; ".join(r for r in reasons if r), forearm=forearm,
+                             table=table), table, ref, cfg)
     if len(forearm) and fit.depth.get("depth_correction_applied"):
         # the forearm was picked in the cloud before its depth correction, where a 1-3%
         # scale puts it millimetres off; the fit without it is the one the depth bar was met
@@ -288,6 +292,10 @@ def _consistency(capture, fit, X, cand, ref, cfg):
             if pred_field["translation_mm"] > pred["translation_mm"]:
                 cov_field = fit.pose_covariance_field
             pred = {k: max(pred[k], pred_field[k]) for k in pred}
+    kin, kin_gated = kinematic_error(np.vstack([fit.fine, fit.forearm]), fit.table,
+                                     fit.T_cam_base, ref, X, capture, g)
+    if kin_gated:
+        pred = {k: float(np.hypot(pred[k], kin[k])) for k in pred}
     fore = float("nan")
     if len(fit.forearm):
         fore = forearm_move(fit.forearm, *ref.forearm, ref.forearm_tree(), fit.T_cam_base)
@@ -317,6 +325,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
         q["predicted_error_scale_only"] = {k: round(v, 4) for k, v in sel.items()}
     if pred_field is not None:
         q["predicted_error_field"] = {k: round(v, 4) for k, v in pred_field.items()}
+    q["predicted_error_kinematic"] = {k: round(v, 4) for k, v in kin.items()}
+    q["kinematic_in_gate"] = kin_gated
     q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
     corrected = bool(fit.depth.get("depth_correction_applied"))
     reasons.append(gates.gate_predicted_error(pred, g, corrected=corrected,

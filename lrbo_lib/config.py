@@ -256,6 +256,17 @@ class GateConfig:
     #: is mostly smooth: the sandwich alone said 0.4-1.3 mm where X was 3-8 mm off,
     #: benchmarks/correlated_depth.py); False: the sandwich's alone (before 2026-12-22)
     depth_field_error: bool = True
+    #: the links' placement against the nominal model (lrbo_lib.kinematic_doubt): 1-sigma
+    #: per axis (mm, deg) of joint 1's link and of each later one, taken from public UR
+    #: calibration files; the inflation calibrates the linear propagation on simulated arms
+    #: (benchmarks/arm_nuisance.py). Reported as predicted_error_kinematic; the
+    #: predicted-error gate takes it in (in quadrature) with gate_kinematic True, or "auto":
+    #: unless the capture says its links are exactly the nominal ones (a simulated capture
+    #: without kinematic deltas, whose meshes the simulator posed by the nominal chain)
+    kinematic_sigma_first: tuple = (0.2, 0.02)
+    kinematic_sigma_links: tuple = (0.3, 0.1)
+    kinematic_inflation: float = 1.5
+    gate_kinematic: bool | str = "auto"
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
@@ -370,6 +381,13 @@ class CalibrationConfig:
         if self.registration.depth_association not in DEPTH_ASSOCIATIONS:
             raise ValueError(f"unknown depth_association {self.registration.depth_association!r}"
                              f"; choose from {', '.join(DEPTH_ASSOCIATIONS)}")
+        if self.gates.gate_kinematic not in (True, False, "auto"):
+            raise ValueError(f"gate_kinematic must be true, false or 'auto', got "
+                             f"{self.gates.gate_kinematic!r}")
+        for name in ("kinematic_sigma_first", "kinematic_sigma_links"):
+            v = getattr(self.gates, name)
+            if not (isinstance(v, (tuple, list)) and len(v) == 2):
+                raise ValueError(f"{name} must be (sigma_mm, sigma_deg), got {v!r}")
         _check_numbers(self)
         for stage in (self.detection, self.registration):
             if stage.device not in DEVICES:

@@ -80,6 +80,7 @@ def correct_depth(fit, table, ref, cfg):
     fit.T_cam_base = dfit.T_cam_base
     fit.fine = apply_depth_model(fit.fine, dfit.scale, dfit.offset_m)
     fit.forearm = apply_depth_model(fit.forearm, dfit.scale, dfit.offset_m)
+    fit.table = apply_depth_model(fit.table, dfit.scale, dfit.offset_m)
     fit.depth_model = (dfit.scale, dfit.offset_m)
     return fit
 

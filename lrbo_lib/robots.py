@@ -168,6 +168,11 @@ class RobotModel:
         (0 = base, k = after joint k). Used when no MJCF is given.
     reference_links : tuple of str
         Links that make up the registration reference (base + shoulder + upper arm).
+    mesh_chain_deltas : dict, optional
+        ``{body name: T (4, 4)}`` applied after that MJCF body's nominal placement in its
+        parent, before its joint turns: a robot whose real links differ from the
+        nominal ones by a calibration's worth (:func:`lrbo_lib.sim.cell.kinematic_deltas`).
+        The DH kinematics (:meth:`fk`) stay nominal.
     """
 
     name: str
@@ -178,6 +183,7 @@ class RobotModel:
     mesh_links: list | None = None
     reference_links: tuple = ("base", "shoulder_link", "upper_arm_link")
     joint_limits_rad: tuple = ((-2 * np.pi, 2 * np.pi),) * 6
+    mesh_chain_deltas: dict | None = None
 
     # -- kinematics ---------------------------------------------------------
     def fk(self, q) -> np.ndarray:
@@ -220,6 +226,8 @@ class RobotModel:
             out = {}
             for b in bodies:
                 T = b.T_parent_body if b.parent < 0 else world[b.parent] @ b.T_parent_body
+                if self.mesh_chain_deltas and b.name in self.mesh_chain_deltas:
+                    T = T @ np.asarray(self.mesh_chain_deltas[b.name], dtype=np.float64)
                 if b.joint_axis is not None:
                     R = Rotation.from_rotvec(b.joint_axis * q[b.joint_index]).as_matrix()
                     T = T @ make_transform(R)

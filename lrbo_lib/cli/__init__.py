@@ -160,6 +160,17 @@ def _print_summary(captures, result, method) -> None:
     nums = [f"{label} {_fmt(q[k], nd)}" for k, label, nd in _QUALITY_KEYS if k in q]
     if nums:
         print("  " + ", ".join(nums))
+    pe, pk = q.get("predicted_error"), q.get("predicted_error_kinematic")
+    if pe:
+        line = (f"  predicted error of X (1 sigma): {_fmt(pe['rotation_deg'], 3)} deg / "
+                f"{_fmt(pe['translation_mm'], 2)} mm")
+        if pk:
+            kin = f"{_fmt(pk['rotation_deg'], 3)} deg / {_fmt(pk['translation_mm'], 2)} mm"
+            gated = q.get("kinematic_in_gate")
+            line += (f", of which the links' placement against the nominal model {kin}" if gated
+                     else f"; on a real arm the links' placement against the nominal model would "
+                     f"add {kin} (not in the gate: this simulated arm's links are nominal)")
+        print(line)
     if "depth_scale" in q:
         print(f"  depth model z' = s z + o: s = {_fmt(q['depth_scale'], 4)} +- "
               f"{_fmt(q['depth_scale_sigma'], 4)}, o = {_fmt(q['depth_offset_mm'], 1)} +- "

@@ -199,7 +199,7 @@ def cylinder_mesh(radius, height, T):
 
 def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool = True,
                 wall: bool | None = None, n_clutter: int | None = None,
-                mount: str = "table") -> Scene:
+                mount: str = "table", cable_rng: np.random.Generator | None = None) -> Scene:
     """Robot at joints ``q`` on its mounting surface (top at z = 0), plus random clutter.
 
     ``mount`` (:data:`MOUNTS`): ``"table"``, a 1.8 x 1.4 m table; ``"pedestal"``, a
@@ -207,6 +207,8 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
     floor :data:`PEDESTAL_HEIGHT_M` below (the clutter stands on the floor).
     Clutter is boxes and cylinders (some of base-like size, r <= 9 cm) whose footprint
     stays at least 0.2 m from the base axis; ``wall`` adds a vertical wall (None: with probability 0.3).
+    ``cable_rng`` adds a tool cable along the upper arm and forearm
+    (:func:`lrbo_lib.sim.arm_nuisance.arm_cable_mesh`, drawn from that generator).
     """
     if mount not in MOUNTS:
         raise ValueError(f"mount must be one of {MOUNTS}, got {mount!r}")
@@ -214,6 +216,11 @@ def build_scene(robot: RobotModel, q, rng: np.random.Generator, *, clutter: bool
     for part in robot.posed_meshes(q):
         scene.add(part.vertices_base, part.faces, _LINK_LABEL.get(part.link, 3),
                   part.is_black, part.link)
+    if cable_rng is not None:
+        from .arm_nuisance import arm_cable_mesh
+
+        black = cable_rng.random() < 0.5
+        scene.add(*arm_cable_mesh(robot, q, cable_rng), 4, black=black, name="cable")
     cx, cy = rng.uniform(-0.2, 0.2, size=2)  # drawn for either mount: the same stream after
     floor_z = 0.0
     if mount == "table":
@@ -369,11 +376,12 @@ class SimulatedCapture:
     T_base_cam: np.ndarray
 
 
-def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int = 0, *,
+def simulate_capture(robot: str | RobotModel = "ur5e", mode: str = "eye-to-hand",
+                     seed: int = 0, *,
                      noise: NoiseModel | None = None, camera: CameraModel | None = None,
                      clutter: bool = True, min_base_points: int = 1500,
                      max_tries: int = 30, rig_seed: int | None = None,
-                     mount: str = "table") -> SimulatedCapture:
+                     mount: str = "table", cable: bool = False) -> SimulatedCapture:
     """Simulate one seeded capture in which the base is visible.
 
     Viewpoints are re-drawn (deterministically, from the same seed) until at least
@@ -385,13 +393,16 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
     combined: the same ``T_flange_cam`` (eye-in-hand) or the same fixed ``T_base_cam``
     (eye-to-hand) for every ``seed``; the robot pose still varies with ``seed``.
     ``mount``: what the robot stands on (:func:`build_scene`; stored in ``meta`` when not
-    the table).
+    the table). ``robot`` may be a :class:`RobotModel` (e.g. with ``mesh_chain_deltas``,
+    :mod:`lrbo_lib.sim.arm_nuisance`); the capture names it by ``robot.name``. ``cable``
+    straps a tool cable along the upper arm and forearm (drawn from ``[seed, 0xCAB1E]``, so
+    the rest of the capture is the same as without it).
     """
     from ..capture import Capture
 
     if mode not in ("eye-in-hand", "eye-to-hand"):
         raise ValueError(f"mode must be 'eye-in-hand' or 'eye-to-hand', got {mode!r}")
-    model = get_robot(robot)
+    model = robot if isinstance(robot, RobotModel) else get_robot(robot)
     if not model.has_meshes:
         raise ValueError(f"robot {robot!r} has no meshes to simulate; load them with "
                          "load_robot_yaml()")
@@ -408,7 +419,8 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
             q, T_base_cam = sample_eye_to_hand(model, rng)
         else:
             q, T_base_cam = sample_eye_in_hand(model, rng, T_flange_cam)
-        scene = build_scene(model, q, rng, clutter=clutter, mount=mount)
+        scene = build_scene(model, q, rng, clutter=clutter, mount=mount,
+                            cable_rng=np.random.default_rng([seed, 0xCAB1E]) if cable else None)
         scan = render(scene, T_base_cam, camera, noise, rng)
         # a real operator never calibrates with the arm right in front of the lens
         too_close = np.mean((scan.depth_m == 0) & near_mask(scene, T_base_cam, camera))
@@ -425,6 +437,8 @@ def simulate_capture(robot: str = "ur5e", mode: str = "eye-to-hand", seed: int =
                         "noise": noise.__dict__ if noise else NoiseModel().__dict__,
                         **({"camera": dict(camera.__dict__)} if camera else {}),
                         **({"mount": mount} if mount != "table" else {}),
+                        **({"cable": True} if cable else {}),
+                        **({"kinematic_deltas": True} if model.mesh_chain_deltas else {}),
                         "base_visible_fraction": round(base_visible_fraction(
                             scene, T_base_cam, camera), 4)})
     return SimulatedCapture(cap, scan, scene, T_base_cam)
