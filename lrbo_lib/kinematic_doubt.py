@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .pointcloud import stride_subsample
 from .robots import link_part
 from .transforms import invert_transform, transform_points
 
@@ -55,7 +56,7 @@ def _labelled_model(points_base, robot, links, poses, window_m):
 
 def link_placement_covariance(points_cam, T_cam_base, ref, sigmas: dict, *,
                               plane_points_cam=None, window_m: float = 0.006,
-                              inflation: float = 1.0) -> np.ndarray:
+                              inflation: float = 1.0, max_points: int = 6000) -> np.ndarray:
     """(6, 6) covariance of the fit's pose update from the links' placement errors.
 
     Parameters
@@ -71,6 +72,8 @@ def link_placement_covariance(points_cam, T_cam_base, ref, sigmas: dict, *,
     window_m : the nearest-link association window
     inflation : multiplies the sigma (a calibration of the linearisation on simulated
         arms, ``benchmarks/arm_nuisance.py``)
+    max_points : the robot and plane points are thinned by one common stride fraction to
+        at most this many (the move ``H^-1 B delta`` does not depend on the count)
 
     Returns zeros for a reference without meshes or joints, inf when the fit's normal
     matrix is singular.
@@ -83,13 +86,20 @@ def link_placement_covariance(points_cam, T_cam_base, ref, sigmas: dict, *,
     Tf = robot.link_transforms(ref.q_full) if ref.forearm_links else {}
     poses = [Tf[link] if link in ref.forearm_links else Tr[link] for link in links]
     T_base_cam = invert_transform(T_cam_base)
-    p = transform_points(T_base_cam, np.asarray(points_cam, np.float64))
+    points_cam = np.asarray(points_cam, np.float64)
+    plane_points_cam = (np.zeros((0, 3)) if plane_points_cam is None
+                        else np.asarray(plane_points_cam, np.float64))
+    frac = min(1.0, max_points / max(len(points_cam) + len(plane_points_cam), 1))
+    points_cam = points_cam[stride_subsample(len(points_cam), int(frac * len(points_cam)))]
+    plane_points_cam = plane_points_cam[stride_subsample(len(plane_points_cam),
+                                                         int(frac * len(plane_points_cam)))]
+    p = transform_points(T_base_cam, points_cam)
     lab, m, n = _labelled_model(p, robot, links, poses, window_m)
     keep = lab >= 0
     p, lab, m, n = p[keep], lab[keep], m[keep], n[keep]
     J = np.hstack([np.cross(p, n), n])
     H = J.T @ J
-    if plane_points_cam is not None and len(plane_points_cam):
+    if len(plane_points_cam):
         q = transform_points(T_base_cam, np.asarray(plane_points_cam, np.float64))
         up = np.broadcast_to([0.0, 0.0, 1.0], q.shape)
         Jp = np.hstack([np.cross(q, up), up])
