@@ -330,7 +330,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
     q["predicted_error"] = {k: round(v, 4) for k, v in pred.items()}
     corrected = bool(fit.depth.get("depth_correction_applied"))
     reasons.append(gates.gate_predicted_error(pred, g, corrected=corrected,
-                                              range_m=fit.range_m))
+                                              range_m=fit.range_m,
+                                              kinematic=kin if kin_gated else None))
     return reasons, q
 
 

@@ -236,13 +236,14 @@ FAR_RANGE_M = 0.9
 
 
 def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = False,
-                         range_m: float | None = None) -> str:
+                         range_m: float | None = None, kinematic: dict | None = None) -> str:
     """The final fit's own 1-sigma error prediction for X (from its covariance) must stay
     below ``max_predicted_rotation_deg`` / ``max_predicted_translation_mm``, or
     the smaller of that and ``max_predicted_translation_corrected_mm`` when the fit's depth
     correction was applied (``corrected``): there the prediction is less sure of itself.
     ``range_m``: the camera-to-base distance; beyond :data:`FAR_RANGE_M` the reason says
-    to capture from closer."""
+    to capture from closer. ``kinematic``: the links' placement term when ``predicted``
+    took it in (:mod:`lrbo_lib.kinematic_doubt`); the reason says its share."""
     r, t = predicted.get("rotation_deg", np.inf), predicted.get("translation_mm", np.inf)
     t_max = cfg.max_predicted_translation_mm  # a corrected result never gets a looser limit
     if corrected:
@@ -254,8 +255,14 @@ def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = Fal
             far = (f": the base is {range_m:.2f} m from the camera and the depth noise grows "
                    f"with the square of the range, so capture from closer (within "
                    f"{FAR_RANGE_M:g} m)")
+        kin = ""
+        if kinematic:
+            kin = (f"; of it, the links' placement against the nominal model "
+                   f"{kinematic['rotation_deg']:.2f} deg / {kinematic['translation_mm']:.1f} mm "
+                   "(mostly a rotation times the camera's lever arm: a camera closer to the base "
+                   "shortens it)")
         return (f"predicted error of X too large ({r:.2f} deg / {t:.1f} mm, 1 sigma; limits "
-                f"{cfg.max_predicted_rotation_deg} deg / {t_max} mm{what}){far}")
+                f"{cfg.max_predicted_rotation_deg} deg / {t_max} mm{what}){far}{kin}")
     return ""
 
 

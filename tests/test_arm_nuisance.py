@@ -91,6 +91,10 @@ def test_links_off_nominal_are_flagged_or_within_twice_the_predicted_error(mode,
     if r.ok:
         assert r.error["translation_mm"] <= 2.0 * pred["translation_mm"]
         assert r.error["rotation_deg"] <= 2.0 * pred["rotation_deg"]
+    elif "predicted error" in r.quality["reason"]:  # the reason names the links' share
+        assert "links' placement against the nominal model" in r.quality["reason"]
+    if (mode, seed) == ("eye-to-hand", 1001):  # 3.96 mm off: refused by its prediction
+        assert not r.ok and "links' placement" in r.quality["reason"]
 
 
 def test_kinematic_config_is_checked():
@@ -100,3 +104,25 @@ def test_kinematic_config_is_checked():
         CalibrationConfig().replace(kinematic_sigma_links=(0.3,))
     with pytest.raises(ValueError, match="kinematic_inflation"):
         CalibrationConfig().replace(kinematic_inflation=float("nan"))
+
+
+def test_link_placement_covariance_scales_with_its_sigmas():
+    from lrbo_lib.kinematic_doubt import link_placement_covariance
+    from lrbo_lib.reference import reference_model
+
+    cap = simulate_capture("ur5e", "eye-to-hand", 1002).capture
+    cfg = CalibrationConfig()
+    r = calibrate_capture(cap, cfg)
+    ref = reference_model(cap, cfg)
+    pts = cap.points_cam[r.roi_index]
+    one = {"shoulder_link": (0.2, 0.02), "upper_arm_link": (0.3, 0.1)}
+    C1 = link_placement_covariance(pts, r.T_cam_base, ref, one)
+    C2 = link_placement_covariance(pts, r.T_cam_base, ref,
+                                   {k: (2 * a, 2 * b) for k, (a, b) in one.items()})
+    np.testing.assert_allclose(C2, 4 * C1, rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(C1, C1.T, atol=1e-15)
+    assert np.linalg.eigvalsh(C1).min() > -1e-15 and np.trace(C1) > 0
+    np.testing.assert_array_equal(link_placement_covariance(pts, r.T_cam_base, ref, {}),
+                                  np.zeros((6, 6)))  # exact links: no term
+    C3 = link_placement_covariance(pts, r.T_cam_base, ref, one, inflation=1.5)
+    np.testing.assert_allclose(C3, 2.25 * C1, rtol=1e-9, atol=1e-18)
