@@ -56,7 +56,7 @@ def _labelled_model(points_base, robot, links, poses, window_m):
 
 def link_placement_covariance(points_cam, T_cam_base, ref, sigmas: dict, *,
                               plane_points_cam=None, window_m: float = 0.006,
-                              inflation: float = 1.0, max_points: int = 6000) -> np.ndarray:
+                              inflation: float = 1.0, max_points: int = 2000) -> np.ndarray:
     """(6, 6) covariance of the fit's pose update from the links' placement errors.
 
     Parameters
