@@ -387,3 +387,18 @@ def test_scale_and_offset_that_cancel_on_a_pedestal_are_not_trusted():
     right = res.error["rotation_deg"] < 1.0 and res.error["translation_mm"] < 5.0
     assert not right and not res.ok
     assert "predicted error of X too large" in q["reason"]
+
+
+def test_theta1_three_degrees_off_at_range_on_cell_d_is_flagged():
+    """Cell D (848x480 camera, 87 x 58 deg, depth noise x1.25), eye-to-hand seed 5009, base
+    1.18 m away, θ1 claimed 3 deg off: with the forearm in the fit it was 51 mm off and
+    trusted (predicted 2.1 mm) until ``base_yaw_sigmas`` 4.5, where its base-link yaw,
+    2.5 deg at sigma 0.54 deg, is 4.6 sigma: the thinnest margin of the fault sets."""
+    camera = CameraModel(width=848, height=480, hfov_deg=87.0, vfov_deg=58.0)
+    case = next(c for c in faults.fault_set(["eye-to-hand"], [5009], ["theta1_+3deg"],
+                                            noise=NoiseModel().scaled(1.25), camera=camera)
+                if c.name == "theta1_+3deg")
+    row = faults.evaluate_case(case, roundtrip=False)
+    assert row["outcome"] in ("flagged", "corrected"), row["outcome"]
+    if row["outcome"] == "flagged":
+        assert "θ1" in row["quality"]["reason"]
