@@ -217,7 +217,7 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     reasons.append(icp.reason)
     fit = correct_depth(_Fit(icp.T_cam_base, roi_idx, fine, len(table),
                              "; ".join(r for r in reasons if r), forearm=forearm,
-                             table=table), table, ref, cfg)
+                             table=table), ref, cfg)
     if len(forearm) and fit.depth.get("depth_correction_applied"):
         # the forearm was picked in the cloud before its depth correction, where a 1-3%
         # scale puts it millimetres off; the fit without it is the one the depth bar was met
@@ -292,7 +292,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
             if pred_field["translation_mm"] > pred["translation_mm"]:
                 cov_field = fit.pose_covariance_field
             pred = {k: max(pred[k], pred_field[k]) for k in pred}
-    kin, kin_gated = kinematic_error(np.vstack([fit.fine, fit.forearm]), fit.table,
+    kin, kin_gated, cov_kin = kinematic_error(np.vstack([fit.fine, fit.forearm]), fit.table,
                                      fit.T_cam_base, ref, X, capture, g)
     if kin_gated:
         pred = {k: float(np.hypot(pred[k], kin[k])) for k in pred}
@@ -318,7 +318,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                gates.gate_forearm(fore, g)]
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
         cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"),
-        field_covariance=cov_field)
+        field_covariance=cov_field, link_covariance=cov_kin if kin_gated else None,
+        depth_doubt=fit.depth.get("depth_correction_doubt"))
     if fit.pose_covariance_selected is not None:
         sel = predicted_error(fused_shot_covariance(fit.pose_covariance_selected, capture.meta),
                               X, capture.mode, capture.T_base_flange())

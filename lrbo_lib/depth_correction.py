@@ -29,13 +29,13 @@ from .transforms import invert_transform, rotation_error_deg, translation_error_
 
 __all__ = ["correct_depth", "with_correction_doubt"]
 
-def correct_depth(fit, table, ref, cfg):
-    """Fit the depth model with the pose on the ROI and the mounting surface; with
-    ``depth_scale="auto"`` correct the cloud when the estimate differs from 1 (0 mm) by
-    more than its 1-sigma, otherwise check the model held. The quality report says what was
-    estimated and whether it was applied."""
+def correct_depth(fit, ref, cfg):
+    """Fit the depth model with the pose on the ROI (``fit.fine``, ``fit.forearm``) and the
+    mounting surface (``fit.table``); with ``depth_scale="auto"`` correct the cloud when the
+    estimate differs from 1 (0 mm) by more than its 1-sigma, otherwise check the model held.
+    The quality report says what was estimated and whether it was applied."""
     rc = cfg.registration
-    dfit, range_m, scale_only = _fit_model(fit, table, ref, rc)
+    dfit, range_m, scale_only = _fit_model(fit, ref, rc)
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
     if not dfit.ok:
@@ -120,11 +120,12 @@ def _shift(T_cam_base, T_cam_base_corrected) -> tuple[float, float]:
     return rotation_error_deg(A, B), translation_error_mm(A, B)
 
 
-def _fit_model(fit, table, ref, rc):
-    """The depth fit of ``fit.fine`` (and the mounting surface): sets ``fit.depth`` and the
+def _fit_model(fit, ref, rc):
+    """The depth fit of ``fit.fine`` (with ``fit.forearm`` and the mounting surface
+    ``fit.table``): sets ``fit.depth`` and the
     covariances; returns (the selected DepthFit, range m, scale only)."""
-    M, N, tree = ref.fit_model(plane=len(table) > 0)  # the forearm too, when it is fitted
-    P = np.vstack([fit.fine, fit.forearm, table])
+    M, N, tree = ref.fit_model(plane=len(fit.table) > 0)  # the forearm too, when fitted
+    P = np.vstack([fit.fine, fit.forearm, fit.table])
     range_m = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
     # the depth noise grows with range^2: widen the correspondence windows with it
     grow = min(max(1.0, (range_m / rc.depth_window_range_m) ** 2), rc.depth_window_max_grow)

@@ -138,8 +138,9 @@ def kinematics_in_gate(capture, gates) -> bool:
 
 def kinematic_error(points_cam, plane_points_cam, T_cam_base, ref, X, capture, gates):
     """(the 1-sigma move of X from the links' placement, ``{"rotation_deg",
-    "translation_mm"}``; whether the predicted-error gate takes it in) for the final fit's
-    points, with the sigmas and inflation of ``gates`` (:class:`lrbo_lib.config.GateConfig`)."""
+    "translation_mm"}``; whether the predicted-error gate takes it in; the (6, 6) pose
+    covariance it comes from, in the fit's convention) for the final fit's points, with the
+    sigmas and inflation of ``gates`` (:class:`lrbo_lib.config.GateConfig`)."""
     from .consistency import predicted_error
 
     chain = list(ref.robot.reference_links[1:]) + list(ref.forearm_links)
@@ -148,4 +149,4 @@ def kinematic_error(points_cam, plane_points_cam, T_cam_base, ref, X, capture, g
                                   plane_points_cam=plane_points_cam,
                                   inflation=gates.kinematic_inflation)
     return (predicted_error(C, X, capture.mode, capture.T_base_flange()),
-            kinematics_in_gate(capture, gates))
+            kinematics_in_gate(capture, gates), C)

@@ -171,7 +171,7 @@ class RobotModel:
     mesh_chain_deltas : dict, optional
         ``{body name: T (4, 4)}`` applied after that MJCF body's nominal placement in its
         parent, before its joint turns: a robot whose real links differ from the
-        nominal ones by a calibration's worth (:func:`lrbo_lib.sim.cell.kinematic_deltas`).
+        nominal ones by a calibration's worth (:func:`lrbo_lib.sim.arm_nuisance.kinematic_deltas`).
         The DH kinematics (:meth:`fk`) stay nominal.
     """
 

@@ -241,7 +241,8 @@ def fused_shot_count(meta) -> int | float:
 
 def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
                             points_cam=None, model_base=None, normals_base=None,
-                            T_cam_base=None, n_shots=None, field_covariance=None) -> dict:
+                            T_cam_base=None, n_shots=None, field_covariance=None,
+                            link_covariance=None, depth_doubt=None) -> dict:
     """The ``quality["uncertainty"]`` entry of one capture's calibration.
 
     ``fit_covariance``: the final depth fit's (6, 6) pose covariance (calibration passes it
@@ -251,12 +252,29 @@ def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
     already :func:`fused_shot_covariance`'s). ``field_covariance``: the depth fit's pose
     covariance from the low-frequency depth error its residuals show (already inflated,
     :data:`lrbo_lib.registration.depth.FIELD_INFLATION`), given where it predicts the larger
-    error; it is reported instead, at inflation 1."""
+    error; it is reported instead, at inflation 1. ``link_covariance``: the pose covariance
+    from the links' placement (:func:`lrbo_lib.kinematic_doubt.link_placement_covariance`,
+    already inflated), added where the predicted-error gate takes it in (a real arm), so
+    that the covariance carries what the gate counts. ``depth_doubt``: the depth-model
+    decision's move of X (``{"rotation_deg", "translation_mm"}``), a size with no
+    direction: it is not in the covariance, and the entry names it (``not_included``)."""
+    extra = {}
+    if depth_doubt:
+        extra["not_included"] = {
+            "depth_correction_doubt": {k: depth_doubt[k] for k in ("rotation_deg",
+                                                                   "translation_mm")},
+            "note": "a move of X without a direction, added to predicted_error only"}
+    links = None
+    if link_covariance is not None and np.all(np.isfinite(link_covariance)):
+        links = single_shot_covariance(link_covariance, X, mode, T_base_flange, inflation=1.0)
+        extra["links_included"] = True
     if field_covariance is not None and np.all(np.isfinite(field_covariance)):
         C = single_shot_covariance(field_covariance, X, mode, T_base_flange, inflation=1.0)
-        return uncertainty_report(C, "low-frequency depth error seen in the depth fit's "
-                                  "residuals (it predicts a larger error than the "
-                                  "information matrix)", inflation=1.0)
+        src = ("low-frequency depth error seen in the depth fit's residuals (it predicts a "
+               "larger error than the information matrix)")
+        if links is not None:
+            C, src = C + links, src + " + the links' placement"
+        return uncertainty_report(C, src, inflation=1.0, **extra)
     src, f = "information matrix (depth fit)", COVARIANCE_INFLATION.get(mode, 1.0)
     if fit_covariance is None:
         fit_covariance = point_to_plane_covariance(points_cam, model_base, normals_base,
@@ -265,9 +283,11 @@ def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
                   "not measured)"), 1.0
     C = single_shot_covariance(fit_covariance, X, mode, T_base_flange, inflation=f)
     n_shots = fused_shot_count({"n_clouds_fused": n_shots})  # as fused_shot_covariance read it
-    extra = {"n_shots_fused": n_shots} if n_shots != 1 else {}
-    if extra:  # the caller passed the fit covariance through fused_shot_covariance
+    if n_shots != 1:  # the caller passed the fit covariance through fused_shot_covariance
+        extra["n_shots_fused"] = n_shots
         src += f", put back at one shot's (x{n_shots} for {n_shots} fused shots)"
+    if links is not None:  # not scaled by the inflation: it has its own
+        C, src = C + links, src + " + the links' placement"
     return uncertainty_report(C, src, inflation=f, **extra)
 
 

@@ -69,6 +69,16 @@ def test_nominal_simulated_arm_keeps_the_kinematic_term_out_of_the_gate():
     p0, p1 = r.quality["predicted_error"], forced.quality["predicted_error"]
     assert p1["translation_mm"] == pytest.approx(np.hypot(p0["translation_mm"],
                                                           k["translation_mm"]), rel=1e-3)
+    # the reported covariance carries the links' term exactly where the gate does
+    u0, u1 = r.quality["uncertainty"], forced.quality["uncertainty"]
+    assert "links_included" not in u0 and u1["links_included"] is True
+    assert "links' placement" in u1["method"] and "links' placement" not in u0["method"]
+    s0, s1 = (np.linalg.norm(u["sigma_translation_mm"]) for u in (u0, u1))
+    assert s1 > s0 and s1 ** 2 == pytest.approx(s0 ** 2 + k["translation_mm"] ** 2, rel=0.02)
+    doubt = r.quality.get("depth_correction_doubt")  # a size without a direction: named
+    assert ("not_included" in u0) == bool(doubt)
+    if doubt:
+        assert u0["not_included"]["depth_correction_doubt"] == doubt
     # a real capture (no simulated flag) has real links: in the gate
     real = dataclasses.replace(cap, meta={k: v for k, v in cap.meta.items()
                                           if k != "simulated"})
