@@ -6,8 +6,7 @@ then the limit for results whose depth correction was applied (the rest at 3.0 m
 then the base-distance, standing and free-space gates (each alone, the others at
 their defaults), and prints right answers
 accepted against wrong answers accepted. theta1 +90 deg faults
-with a consistent tcp_pose, and the wrong-intrinsics fault, are left out: no gate sees them
-in one capture (README).
+with a consistent tcp_pose are left out: no gate sees them in one capture (README).
 
     python benchmarks/gate_sweep.py [--faults benchmarks/results/faults.json [more.json ...]]
 
@@ -29,8 +28,9 @@ SWEPT = re.compile(r"^(predicted error|low overlap|limits |base \d|the fitted ba
 
 
 #: faults no gate can see in one capture, left out of the sweep (README): theta1 + 90 deg
-#: with a consistent tcp_pose, and focal lengths 3% off (passed as a depth offset)
-UNSEEN = ("theta1_+90deg", "intrinsics_lateral_1.03")
+#: with a consistent tcp_pose (focal lengths 3% off, passed as a depth offset on the base
+#: alone, were left out too until the mounting surface's offset checked the applied one)
+UNSEEN = ("theta1_+90deg",)
 
 
 def _corrected(q):

@@ -95,6 +95,7 @@ from .sim import (
 )
 from .study import PAPER_CONFIGURATIONS_DEG, StudyConfig
 from .study_tables import StudyResult, filter_registrations, run_study
+from .surface_offset import surface_offset
 from .transforms import (
                      check_points,
                      check_transform,
@@ -131,7 +132,7 @@ __all__ = [
     # the paper's robustness protocol, uncertainty
     "StudyConfig", "PAPER_CONFIGURATIONS_DEG", "run_study", "filter_registrations",
     "StudyResult", "error_vector", "covariance_of_x", "bootstrap_covariance", "coverage",
-    "link_placement_covariance",
+    "link_placement_covariance", "surface_offset",
     # accuracy by reconstruction, lrbo verify
     "fit_plane", "fit_sphere", "extract_object", "plane_angle_deg", "verify_captures",
     "load_calibration", "VerifyResult",

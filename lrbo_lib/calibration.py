@@ -42,6 +42,7 @@ from .registration import (
     register_yaw_search,
     support_plane_points,
 )
+from .surface_offset import check_applied_offset
 from .transforms import invert_transform, mean_transform, transform_errors, transform_points
 from .uncertainty import combined_uncertainty, fused_shot_covariance, single_shot_uncertainty
 
@@ -316,6 +317,10 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                gates.gate_tcp_pose(capture.mode, capture.tcp_pose is not None, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g),
                gates.gate_forearm(fore, g)]
+    if fit.depth.get("depth_correction_applied"):  # its offset, against the mounting surface
+        sur, q_sur = check_applied_offset(capture.points_cam, fit.depth_model, fit.T_cam_base,
+                                          (fit.depth.get("depth_offset_sigma_mm") or 0) / 1e3, g)
+        reasons, q = [*reasons, sur], {**q, **q_sur}
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
         cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"),
         field_covariance=cov_field, link_covariance=cov_kin if kin_gated else None,

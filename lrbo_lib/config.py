@@ -267,6 +267,19 @@ class GateConfig:
     kinematic_sigma_links: tuple = (0.3, 0.1)
     kinematic_inflation: float = 1.5
     gate_kinematic: bool | str = "auto"
+    #: a depth correction that was applied must have the offset the mounting surface shows
+    #: (lrbo_lib.surface_offset: focal lengths that are off pass for an offset on the base
+    #: alone): they may differ by the floor (mm) or sigmas x their combined 1-sigma (the
+    #: surface's times the inflation), whichever is larger; the surface is the band of
+    #: surface_offset_band_m about the base's z = 0 plane. The inflation: the surface's
+    #: cell-scatter sigma fell short by 1.5-2x on simulated cameras (a smooth depth error
+    #: spans neighbouring cells); 1.5 flagged two right offset corrections (of 219 with a
+    #: surface offset, cell B) and left 15 wrong answers ok where 2.0 left 20 (README)
+    check_surface_offset: bool = True
+    surface_offset_floor_mm: float = 5.0
+    surface_offset_sigmas: float = 3.0
+    surface_offset_inflation: float = 1.5
+    surface_offset_band_m: float = 0.04
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0
@@ -310,7 +323,8 @@ _FRACTIONS = frozenset({
 _TOLERANCES_M = frozenset({
     "roi_margin_m", "min_height_m", "final_trim_m", "final_voxel_m", "quality_inlier_m",
     "depth_offset_m", "depth_offset_floor_m", "max_depth_offset_m", "max_inlier_rmse_m",
-    "max_plane_offset_m", "cross_check_max_m", "max_standing_offset_m"})
+    "max_plane_offset_m", "cross_check_max_m", "max_standing_offset_m",
+    "surface_offset_band_m"})
 #: (distance m, iterations) schedules: the distances are tolerances
 _SCHEDULES = frozenset({"icp_final", "depth_schedule"})
 TOLERANCE_MAX_M = 0.1

@@ -103,18 +103,14 @@ def test_clean_captures_are_right(mode, tmp_path):
 _INVISIBLE = pytest.mark.xfail(strict=True, reason="theta1 + 90 deg is invisible in the "
                                "geometry of a 4-fold symmetric base (known limitation)")
 #: focal lengths 3% off (wrong intrinsics): at one range the wider-looking base is fitted
-#: as a depth offset of ~3% of the range and "corrected", X 13-23 mm off and ok (known
-#: hole, README; strict so that a future defence shows up)
-_LATERAL = pytest.mark.xfail(strict=True, reason="wrong intrinsics (lateral scale) pass as a "
-                             "depth offset in one capture (known hole)")
+#: as a depth offset of ~3% of the range and "corrected", X 13-23 mm off; these were strict
+#: xfails (wrong but ok) until the mounting surface's own offset checked the applied one
+#: (lrbo_lib.surface_offset, 2026-12-24): now flagged
 #: (eye-to-hand seed 1001 stands 1.09 m away; its theta1 + 90 deg case was flagged by the
 #: predicted error at that range until the forearm joined the fit and tightened it, so it
 #: is marked again)
 _MARKS = {("theta1_+90deg", "eye-to-hand", 1000): [_INVISIBLE],
-          ("theta1_+90deg", "eye-to-hand", 1001): [_INVISIBLE],
-          ("intrinsics_lateral_1.03", "eye-in-hand", 1000): [_LATERAL],
-          ("intrinsics_lateral_1.03", "eye-in-hand", 1001): [_LATERAL],
-          ("intrinsics_lateral_1.03", "eye-to-hand", 1000): [_LATERAL]}
+          ("theta1_+90deg", "eye-to-hand", 1001): [_INVISIBLE]}
 _CASE_PARAMS = [pytest.param(n, m, s, id=f"{n}-{m}-{s}", marks=_MARKS.get((n, m, s), []))
                 for n, m, s in CASES]
 

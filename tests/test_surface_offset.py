@@ -1,0 +1,99 @@
+"""The mounting surface's own depth offset (lrbo_lib.surface_offset): a depth offset bends
+a plane's depth map, focal lengths that are off do not; and the check against the offset a
+calibration applied (SIMULATED captures)."""
+
+import numpy as np
+import pytest
+
+from lrbo_lib.calibration import calibrate_capture
+from lrbo_lib.config import CalibrationConfig
+from lrbo_lib.evaluation.faults import depth_bias, wrong_intrinsics
+from lrbo_lib.sim.cell import simulate_capture
+from lrbo_lib.surface_offset import surface_offset
+from lrbo_lib.transforms import invert_transform
+
+
+def _look_at(eye):
+    """T_base_cam of a camera at ``eye`` (base frame) looking at the base origin, +z forward."""
+    z = -np.asarray(eye, float) / np.linalg.norm(eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = eye
+    return T
+
+
+def _table(offset_m=0.0, lateral=1.0, sigma_mm=1.0, seed=0, eye=(0.65, 0.0, 0.45)):
+    """The z = 0 plane around the base seen by a 74 x 50 deg camera: depths plus the
+    z^2-growing noise and ``offset_m``, x and y times ``lateral`` (focal lengths 1 /
+    ``lateral`` of the true ones). Returns (points_cam, T_cam_base)."""
+    T_base_cam = _look_at(eye)
+    T_cam_base = invert_transform(T_base_cam)
+    u, v = np.meshgrid(np.linspace(-np.tan(np.radians(37)), np.tan(np.radians(37)), 320),
+                       np.linspace(-np.tan(np.radians(25)), np.tan(np.radians(25)), 240))
+    rays = np.column_stack([u.ravel(), v.ravel(), np.ones(u.size)])  # z = 1
+    n_cam, c_cam = T_cam_base[:3, 2], T_cam_base[:3, 3]
+    z = (n_cam @ c_cam) / (rays @ n_cam)  # depth of the plane along each ray
+    keep = (z > 0.3) & (z < 1.5)
+    rays, z = rays[keep], z[keep]
+    rng = np.random.default_rng(seed)
+    z = z + 1e-3 * sigma_mm * (z / 0.5) ** 2 * rng.normal(size=z.shape) + offset_m
+    return rays * z[:, None] * np.array([lateral, lateral, 1.0]), T_cam_base
+
+
+def test_a_depth_offset_is_read_off_the_surface_and_focal_lengths_are_not():
+    exact = surface_offset(*_table(0.015, sigma_mm=0.0))
+    assert exact["offset_m"] == pytest.approx(0.015, abs=1e-6)
+    for o in (-0.015, 0.0, 0.02):
+        res = surface_offset(*_table(o))
+        assert abs(res["offset_m"] - o) < max(3 * res["sigma_m"], 0.001), res
+        assert 0 < res["sigma_m"] < 0.003 and res["n_points"] > 2000
+        assert res["depth_span_m"] > 0.3
+    for k in (0.97, 1.03):  # focal lengths off: the surface stays a plane, no offset
+        res = surface_offset(*_table(0.0, lateral=k))
+        assert abs(res["offset_m"]) < 0.002, (k, res)
+
+
+def test_the_noise_is_weighted_by_the_model_depth_so_it_does_not_bias_the_offset():
+    """Weights from the measured depth (noise included) pulled a clean table by +6-8 mm at
+    0.9-1.2 m (simulated, found while building this); from the model's depth they do not."""
+    offsets = [surface_offset(*_table(0.0, sigma_mm=2.0, seed=s, eye=(0.95, 0.2, 0.5)))
+               ["offset_m"] for s in range(4)]
+    assert abs(np.mean(offsets)) < 0.0015, offsets
+
+
+def test_too_little_surface_gives_nan():
+    P, T = _table(0.0)
+    res = surface_offset(P[:500], T)
+    assert np.isnan(res["offset_m"]) and np.isnan(res["sigma_m"]) and res["n_points"] == 500
+    P[:, 2] += 1.0  # nothing within the band of the base plane
+    assert np.isnan(surface_offset(P, T)["offset_m"])
+
+
+@pytest.mark.parametrize("mode,seed", [("eye-to-hand", 2003), ("eye-in-hand", 2001)])
+def test_focal_lengths_off_are_flagged_and_a_true_offset_is_corrected(mode, seed):
+    """Before the surface check, focal lengths 3% short were "corrected" as a +12-13 mm
+    offset and reported ok 14-18 mm off (simulated, these seeds). A true +15 mm offset on
+    the same capture is still corrected and trusted, the surface agreeing with it."""
+    sim = simulate_capture("ur5e", mode, seed)
+    wrong = calibrate_capture(wrong_intrinsics(sim, lateral_scale=1.03))
+    q = wrong.quality
+    assert q["depth_correction_applied"] and q["depth_offset_mm"] > 8  # the offset it took
+    assert not wrong.ok and "surface the base stands on" in q["reason"]
+    assert abs(q["surface_offset_mm"]) < 3 and wrong.error["translation_mm"] > 10
+    off = calibrate_capture(depth_bias(sim, np.random.default_rng([seed, 7]), offset_m=0.015))
+    assert off.ok, off.quality["reason"]
+    assert off.error["translation_mm"] < 1.5 and off.error["rotation_deg"] < 0.1
+    assert abs(off.quality["surface_offset_mm"] - 15.0) < 3
+    unchecked = calibrate_capture(wrong_intrinsics(sim, lateral_scale=1.03),
+                                  CalibrationConfig().replace(check_surface_offset=False))
+    assert "surface_offset_mm" not in unchecked.quality
+    assert "surface the base stands on" not in unchecked.quality["reason"]
+
+
+def test_surface_offset_config_is_checked():
+    with pytest.raises(ValueError, match="surface_offset_band_m"):
+        CalibrationConfig().replace(surface_offset_band_m=40.0)  # mm given for metres
+    with pytest.raises(ValueError, match="surface_offset_sigmas"):
+        CalibrationConfig().replace(surface_offset_sigmas=float("nan"))
