@@ -6,7 +6,7 @@ then the limit for results whose depth correction was applied (the rest at 3.0 m
 then the base-distance, standing and free-space gates (each alone, the others at
 their defaults), and prints right answers
 accepted against wrong answers accepted. theta1 +90 deg faults
-with a consistent tcp_pose are left out: no gate sees them in one capture (README).
+with a consistent tcp_pose, and the wrong-intrinsics fault, are left out (README).
 
     python benchmarks/gate_sweep.py [--faults benchmarks/results/faults.json [more.json ...]]
 
@@ -27,10 +27,11 @@ SWEPT = re.compile(r"^(predicted error|low overlap|limits |base \d|the fitted ba
                    r"the camera sees through)")
 
 
-#: faults no gate can see in one capture, left out of the sweep (README): theta1 + 90 deg
-#: with a consistent tcp_pose (focal lengths 3% off, passed as a depth offset on the base
-#: alone, were left out too until the mounting surface's offset checked the applied one)
-UNSEEN = ("theta1_+90deg",)
+#: faults left out of the sweep (README): theta1 + 90 deg with a consistent tcp_pose, which
+#: no gate sees in one capture, and focal lengths 3% off, which pass as a depth offset on
+#: the base alone: since 2026-12-24 the mounting surface's offset flags most of them, and
+#: those it misses are wrong at any predicted-error limit (counted in the README instead)
+UNSEEN = ("theta1_+90deg", "intrinsics_lateral_1.03")
 
 
 def _corrected(q):

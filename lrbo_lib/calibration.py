@@ -317,7 +317,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                gates.gate_tcp_pose(capture.mode, capture.tcp_pose is not None, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g),
                gates.gate_forearm(fore, g)]
-    if fit.depth.get("depth_correction_applied"):  # its offset, against the mounting surface
+    if fit.depth.get("depth_correction_applied") and fit.depth_model[1]:  # against the table
         sur, q_sur = check_applied_offset(capture.points_cam, fit.depth_model, fit.T_cam_base,
                                           (fit.depth.get("depth_offset_sigma_mm") or 0) / 1e3, g)
         reasons, q = [*reasons, sur], {**q, **q_sur}

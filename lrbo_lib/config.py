@@ -267,7 +267,10 @@ class GateConfig:
     kinematic_sigma_links: tuple = (0.3, 0.1)
     kinematic_inflation: float = 1.5
     gate_kinematic: bool | str = "auto"
-    #: a depth correction that was applied must have the offset the mounting surface shows
+    #: a depth correction that was applied with an offset must have the offset the mounting
+    #: surface shows (scale-only corrections are not checked: one at 0.72 m, right, was
+    #: flagged by a surface reading +11.5 +- 2.4 mm, and the check caught no wrong answer
+    #: among them on the labelled sets)
     #: (lrbo_lib.surface_offset: focal lengths that are off pass for an offset on the base
     #: alone): they may differ by the floor (mm) or sigmas x their combined 1-sigma (the
     #: surface's times the inflation), whichever is larger; the surface is the band of
@@ -280,6 +283,9 @@ class GateConfig:
     surface_offset_sigmas: float = 3.0
     surface_offset_inflation: float = 1.5
     surface_offset_band_m: float = 0.04
+    #: ... and only where the surface reads its offset to this 1-sigma (mm) or better: a
+    #: pedestal's small top read +194 mm +- 20 mm and flagged two right corrections
+    surface_offset_max_sigma_mm: float = 5.0
     #: several captures: the per-capture answers must agree this well
     max_spread_deg: float = 0.5
     max_spread_mm: float = 5.0

@@ -110,14 +110,16 @@ def surface_offset(points_cam, T_cam_base, *, band_m: float = 0.04,
 def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m, gates):
     """Whether the depth model the fit applied (``depth_model`` = (scale, offset m), to the
     cloud ``points_raw_cam`` as measured; ``T_cam_base`` of the corrected cloud) has the
-    offset the mounting surface shows. Returns (gate reason or "", quality entries).
+    offset the mounting surface shows. Returns (gate reason or "", quality entries). The
+    pipeline checks the corrections that carry an offset only.
 
     The surface is picked in the corrected cloud (where ``T_cam_base`` puts it) and fitted
     as measured. They disagree when the offsets differ by more than
     ``gates.surface_offset_floor_mm`` and more than ``gates.surface_offset_sigmas`` x
     sqrt((``surface_offset_inflation`` x the surface's sigma)^2 + the fit's offset
-    sigma^2). Off (``gates.check_surface_offset`` False), too few surface points, or a
-    singular fit: no reason, and the entries say so."""
+    sigma^2). Off (``gates.check_surface_offset`` False), too few surface points, a
+    singular fit, or a surface sigma above ``gates.surface_offset_max_sigma_mm`` (a small
+    or far surface that cannot tell): no reason, and the entries say so."""
     if not gates.check_surface_offset:
         return "", {}
     P = np.asarray(points_raw_cam, dtype=np.float64)
@@ -129,6 +131,10 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
         return "", q
     q["surface_offset_mm"] = round(1000 * res["offset_m"], 2)
     q["surface_offset_sigma_mm"] = round(1000 * res["sigma_m"], 2)
+    if 1000 * res["sigma_m"] > gates.surface_offset_max_sigma_mm:
+        q["surface_offset_check"] = (f"not decided: the surface reads its offset to "
+                                     f"{1000 * res['sigma_m']:.1f} mm (1 sigma) only")
+        return "", q
     diff = abs(res["offset_m"] - off)
     sig = float(np.hypot(gates.surface_offset_inflation * res["sigma_m"], offset_sigma_m))
     limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)

@@ -97,3 +97,17 @@ def test_surface_offset_config_is_checked():
         CalibrationConfig().replace(surface_offset_band_m=40.0)  # mm given for metres
     with pytest.raises(ValueError, match="surface_offset_sigmas"):
         CalibrationConfig().replace(surface_offset_sigmas=float("nan"))
+
+
+def test_a_surface_that_cannot_tell_does_not_decide():
+    """A surface read to no better than surface_offset_max_sigma_mm decides nothing (a
+    pedestal's small top read +194 +- 20 mm and flagged two right corrections, simulated)."""
+    from lrbo_lib.surface_offset import check_applied_offset
+
+    P, T = _table(0.0, sigma_mm=1.0)
+    gates = CalibrationConfig().gates
+    reason, q = check_applied_offset(P, (1.0, 0.015), T, 0.0005, gates)
+    assert "surface the base stands on" in reason and abs(q["surface_offset_mm"]) < 2
+    loose = CalibrationConfig().replace(surface_offset_max_sigma_mm=0.01).gates
+    reason, q = check_applied_offset(P, (1.0, 0.015), T, 0.0005, loose)
+    assert reason == "" and q["surface_offset_check"].startswith("not decided")
