@@ -319,7 +319,8 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                gates.gate_forearm(fore, g)]
     if fit.depth.get("depth_correction_applied") and fit.depth_model[1]:  # against the table
         sur, q_sur = check_applied_offset(capture.points_cam, fit.depth_model, fit.T_cam_base,
-                                          (fit.depth.get("depth_offset_sigma_mm") or 0) / 1e3, g)
+                                          (fit.depth.get("depth_offset_sigma_mm") or 0) / 1e3, g,
+                                          fit.depth.get("depth_field_sigma_mm_at_0p5"))
         reasons, q = [*reasons, sur], {**q, **q_sur}
     q["uncertainty"] = single_shot_uncertainty(  # 6x6 covariance of X (lrbo_lib.uncertainty)
         cov, X, capture.mode, capture.T_base_flange(), n_shots=capture.meta.get("n_clouds_fused"),

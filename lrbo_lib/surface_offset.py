@@ -25,7 +25,13 @@ from .registration import apply_depth_model
 __all__ = ["surface_offset", "check_applied_offset"]
 
 _NAN = {"offset_m": float("nan"), "sigma_m": float("nan"), "n_points": 0,
-        "depth_span_m": float("nan")}
+        "depth_span_m": float("nan"), "cell_rms_m": float("nan")}
+
+#: a flagged surface whose cells scatter more than this many times the camera's own
+#: low-frequency depth error (as the depth fit read it on the robot) may not be flat: the
+#: reason says so. Simulated (benchmarks/surface_bow.py): flat surfaces 1.1-2.5x, a bow of
+#: 3 mm over 0.5 m 2.9-5.8x (and 0.2 mm against 0.7-1.1 mm of cell scatter at 0.5 m)
+NOT_FLAT_RATIO = 3.0
 
 
 def _tangents(n):
@@ -51,8 +57,11 @@ def surface_offset(points_cam, T_cam_base, *, band_m: float = 0.04,
     cloud's farthest point; clipping at a camera's range keeps only the near half of the
     noise there). The 1-sigma comes from a fit to the cells' (``cell_deg`` of view, at
     least ``min_cell_points`` each) mean residuals, each cell one measurement. Returns
-    ``{"offset_m", "sigma_m", "n_points", "depth_span_m"}`` (NaN / 0 when fewer than
-    ``min_points`` are on the surface or the fit is singular)."""
+    ``{"offset_m", "sigma_m", "n_points", "depth_span_m", "cell_rms_m"}`` (NaN / 0 when
+    fewer than ``min_points`` are on the surface or the fit is singular); ``cell_rms_m``
+    is that cell fit's residual RMS, in metres of depth at ``ref_range_m``: the camera's
+    smooth depth error plus whatever is not flat about the surface (a table bowed 1 mm over
+    0.5 m moves ``offset_m`` by 4-7 mm, simulated; see benchmarks/surface_bow.py)."""
     P = np.asarray(points_cam, dtype=np.float64)
     T = np.asarray(T_cam_base, dtype=np.float64)
     n, c = T[:3, 2].copy(), T[:3, 3]
@@ -104,10 +113,12 @@ def surface_offset(points_cam, T_cam_base, *, band_m: float = 0.04,
     if not (np.isfinite(o) and np.isfinite(var_o) and var_o >= 0):
         return dict(_NAN, n_points=int(len(Q)))
     return {"offset_m": float(o), "sigma_m": float(np.sqrt(var_o)),
-            "n_points": int(keep.sum()), "depth_span_m": float(np.ptp(z[keep]))}
+            "n_points": int(keep.sum()), "depth_span_m": float(np.ptp(z[keep])),
+            "cell_rms_m": float(np.sqrt(s2))}
 
 
-def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m, gates):
+def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m, gates,
+                         field_sigma_mm=None):
     """Whether the depth model the fit applied (``depth_model`` = (scale, offset m), to the
     cloud ``points_raw_cam`` as measured; ``T_cam_base`` of the corrected cloud) has the
     offset the mounting surface shows. Returns (gate reason or "", quality entries). The
@@ -119,7 +130,11 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
     sqrt((``surface_offset_inflation`` x the surface's sigma)^2 + the fit's offset
     sigma^2). Off (``gates.check_surface_offset`` False), too few surface points, a
     singular fit, or a surface sigma above ``gates.surface_offset_max_sigma_mm`` (a small
-    or far surface that cannot tell): no reason, and the entries say so."""
+    or far surface that cannot tell): no reason, and the entries say so.
+    ``field_sigma_mm``: the camera's low-frequency depth error at 0.5 m as the depth fit
+    read it on the robot (``depth_field_sigma_mm_at_0p5``); a flagged surface whose cells
+    scatter :data:`NOT_FLAT_RATIO` times more is said in the reason to be perhaps not
+    flat (the verdict is the same: a bowed surface reads an offset of its own)."""
     if not gates.check_surface_offset:
         return "", {}
     P = np.asarray(points_raw_cam, dtype=np.float64)
@@ -131,6 +146,7 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
         return "", q
     q["surface_offset_mm"] = round(1000 * res["offset_m"], 2)
     q["surface_offset_sigma_mm"] = round(1000 * res["sigma_m"], 2)
+    q["surface_residual_mm_at_0p5"] = round(1000 * res["cell_rms_m"], 3)
     if 1000 * res["sigma_m"] > gates.surface_offset_max_sigma_mm:
         q["surface_offset_check"] = (f"not decided: the surface reads its offset to "
                                      f"{1000 * res['sigma_m']:.1f} mm (1 sigma) only")
@@ -140,13 +156,19 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
     limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
     if diff <= limit:
         return "", q
+    ratio = (1000 * res["cell_rms_m"] / field_sigma_mm if field_sigma_mm else float("nan"))
+    flat = (f"; its cells scatter {1000 * res['cell_rms_m']:.2f} mm (at 0.5 m), "
+            f"{ratio:.1f}x the camera's own low-frequency depth error on the robot: the "
+            "surface may not be flat (a bowed table reads an offset of its own)"
+            if ratio >= NOT_FLAT_RATIO else "")
     return (f"the depth offset the fit applied ({1000 * off:+.1f} mm) is not the one the "
             f"surface the base stands on shows ({1000 * res['offset_m']:+.1f} +- "
-            f"{1000 * res['sigma_m']:.1f} mm; limit {1000 * limit:.1f} mm): focal lengths "
-            "that are off (the wrong intrinsics for this cloud) look like a depth offset on "
-            "the base alone; check the intrinsics the cloud was deprojected with, or give "
-            "the camera's depth model (--depth-scale); a surface that is not flat: set "
-            "gates: {check_surface_offset: false}"), q
+            f"{1000 * res['sigma_m']:.1f} mm; limit {1000 * limit:.1f} mm){flat}: focal "
+            "lengths that are off (the wrong intrinsics for this cloud) look like a depth "
+            "offset on the base alone; check the intrinsics the cloud was deprojected with, "
+            "or give the camera's depth model (--depth-scale); a surface that is not flat "
+            "(flat to about 1 mm over 0.5 m is needed): set gates: "
+            "{check_surface_offset: false}"), q
 
 
 def _on_corrected(P, scale, off, T_cam_base, gates):

@@ -270,22 +270,20 @@ def single_shot_uncertainty(fit_covariance, X, mode: str, T_base_flange=None, *,
         extra["links_included"] = True
     if field_covariance is not None and np.all(np.isfinite(field_covariance)):
         C = single_shot_covariance(field_covariance, X, mode, T_base_flange, inflation=1.0)
-        src = ("low-frequency depth error seen in the depth fit's residuals (it predicts a "
-               "larger error than the information matrix)")
-        if links is not None:
-            C, src = C + links, src + " + the links' placement"
-        return uncertainty_report(C, src, inflation=1.0, **extra)
-    src, f = "information matrix (depth fit)", COVARIANCE_INFLATION.get(mode, 1.0)
-    if fit_covariance is None:
-        fit_covariance = point_to_plane_covariance(points_cam, model_base, normals_base,
-                                                   T_cam_base)
-        src, f = ("information matrix (point-to-plane at the final pose; its coverage was "
-                  "not measured)"), 1.0
-    C = single_shot_covariance(fit_covariance, X, mode, T_base_flange, inflation=f)
-    n_shots = fused_shot_count({"n_clouds_fused": n_shots})  # as fused_shot_covariance read it
-    if n_shots != 1:  # the caller passed the fit covariance through fused_shot_covariance
-        extra["n_shots_fused"] = n_shots
-        src += f", put back at one shot's (x{n_shots} for {n_shots} fused shots)"
+        src, f = ("low-frequency depth error seen in the depth fit's residuals (it predicts a "
+                  "larger error than the information matrix)"), 1.0
+    else:
+        src, f = "information matrix (depth fit)", COVARIANCE_INFLATION.get(mode, 1.0)
+        if fit_covariance is None:
+            fit_covariance = point_to_plane_covariance(points_cam, model_base, normals_base,
+                                                       T_cam_base)
+            src, f = ("information matrix (point-to-plane at the final pose; its coverage "
+                      "was not measured)"), 1.0
+        C = single_shot_covariance(fit_covariance, X, mode, T_base_flange, inflation=f)
+        n_shots = fused_shot_count({"n_clouds_fused": n_shots})  # as fused_shot_covariance read it
+        if n_shots != 1:  # the caller passed the fit covariance through fused_shot_covariance
+            extra["n_shots_fused"] = n_shots
+            src += f", put back at one shot's (x{n_shots} for {n_shots} fused shots)"
     if links is not None:  # not scaled by the inflation: it has its own
         C, src = C + links, src + " + the links' placement"
     return uncertainty_report(C, src, inflation=f, **extra)

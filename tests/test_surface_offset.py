@@ -111,3 +111,43 @@ def test_a_surface_that_cannot_tell_does_not_decide():
     loose = CalibrationConfig().replace(surface_offset_max_sigma_mm=0.01).gates
     reason, q = check_applied_offset(P, (1.0, 0.015), T, 0.0005, loose)
     assert reason == "" and q["surface_offset_check"].startswith("not decided")
+
+
+def test_bowed_surface_moves_only_the_surface_by_its_sag():
+    from lrbo_lib.evaluation.faults import bowed_surface
+
+    sim = simulate_capture("ur5e", "eye-to-hand", 2003)
+    cap = sim.capture
+    bowed = bowed_surface(sim, sag_m=-0.003)
+    T = cap.T_cam_base_gt()
+    n, c = T[:3, 2], T[:3, 3]
+    h0, h1 = (cap.points_cam - c) @ n, (bowed.points_cam - c) @ n
+    r = np.linalg.norm((cap.points_cam - c) - h0[:, None] * n, axis=1)
+    on = (np.abs(h0) < 0.03) & (r > 0.12)
+    assert on.sum() > 10000 and np.array_equal(bowed.points_cam[~on], cap.points_cam[~on])
+    np.testing.assert_allclose((h1 - h0)[on], -0.003 * (r[on] / 0.5) ** 2, atol=1e-9)
+    rays0 = cap.points_cam / np.linalg.norm(cap.points_cam, axis=1, keepdims=True)
+    rays1 = bowed.points_cam / np.linalg.norm(bowed.points_cam, axis=1, keepdims=True)
+    np.testing.assert_allclose(rays1, rays0, atol=1e-12)  # moved along their rays
+    np.testing.assert_array_equal(bowed.T_cam_base_gt(), T)
+    assert bowed.meta["fault"]["name"] == "bowed_surface"
+
+
+def test_a_bowed_table_flags_a_right_correction_and_says_it_may_not_be_flat():
+    """A table bowed 3 mm at 0.5 m reads an offset of its own (+31 mm against the true +15
+    mm here, simulated): the right correction is flagged, never a wrong one accepted, and
+    the reason names the surface, whose cells scatter 5x the camera's own depth error.
+    benchmarks/surface_bow.py has the table (1 mm bows flag 3 of 12 right corrections)."""
+    from lrbo_lib.evaluation.faults import bowed_surface
+
+    sim = simulate_capture("ur5e", "eye-to-hand", 2003)
+    off = depth_bias(sim, np.random.default_rng([2003, 7]), offset_m=0.015)
+    flat, bowed = calibrate_capture(off), calibrate_capture(bowed_surface(off, sag_m=-0.003))
+    assert flat.ok and "may not be flat" not in flat.quality["reason"]
+    assert not bowed.ok and "surface the base stands on" in bowed.quality["reason"]
+    assert "may not be flat" in bowed.quality["reason"]
+    assert bowed.error["translation_mm"] < 2.0 and bowed.error["rotation_deg"] < 0.1
+    rf = flat.quality["surface_residual_mm_at_0p5"]
+    rb = bowed.quality["surface_residual_mm_at_0p5"]
+    assert rb > 3 * rf, (rf, rb)
+    assert bowed.quality["surface_offset_mm"] - 15.0 > 10  # the bow's own offset

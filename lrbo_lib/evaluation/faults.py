@@ -38,7 +38,7 @@ from ..transforms import make_transform, ur_pose_from_transform
 __all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "rescale_depth",
            "depth_bias", "opengl_convention", "mirrored", "tcp_position_mm",
            "tcp_rotation_deg", "tcp_other_pose", "tcp_tool_offset", "joint_offset",
-           "joints_other_moment", "wrong_intrinsics",
+           "joints_other_moment", "wrong_intrinsics", "bowed_surface",
            "ROT_TOL_DEG", "TRANS_TOL_MM"]
 
 ROT_TOL_DEG, TRANS_TOL_MM = 1.0, 5.0  # right = within these of the simulated truth (deg, mm)
@@ -75,6 +75,25 @@ def wrong_intrinsics(source, rng=None, *, lateral_scale: float = 1.03) -> Captur
     k = float(lateral_scale)
     return _derive(source, {"name": "wrong_intrinsics", "lateral_scale": k},
                    points_cam=P * np.array([k, k, 1.0]))
+
+
+def bowed_surface(source, rng=None, *, sag_m: float, radius_m: float = 0.5) -> Capture:
+    """The surface the base stands on bowed (not a camera fault; a table that is not flat):
+    its points (within 3 cm of the true base's z = 0 plane, beyond 0.12 m of its axis)
+    moved along their rays so that their height changes by ``sag_m (r / radius_m)^2`` at
+    distance r from the base axis (``sag_m`` < 0: the table falls away from the base). The
+    base, the robot and the ground truth are unchanged."""
+    cap = _capture(source)
+    P = cap.points_cam
+    T = cap.T_cam_base_gt()
+    n, c = T[:3, 2], T[:3, 3]
+    h = (P - c) @ n
+    r = np.linalg.norm((P - c) - h[:, None] * n, axis=1)
+    on = (np.abs(h) < 0.03) & (r > 0.12)
+    u = P / P[:, 2:3]
+    dz = np.where(on, float(sag_m) * (r / float(radius_m)) ** 2 / (u @ n), 0.0)
+    return _derive(source, {"name": "bowed_surface", "sag_m": float(sag_m),
+                            "radius_m": float(radius_m)}, points_cam=u * (P[:, 2] + dz)[:, None])
 
 
 def rescale_depth(source, rng=None, *, scale: float = 1.0, offset_m: float = 0.0) -> Capture:
