@@ -297,13 +297,13 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                                      fit.T_cam_base, ref, X, capture, g)
     if kin_gated:
         pred = {k: float(np.hypot(pred[k], kin[k])) for k in pred}
-    fore = float("nan")
-    if len(fit.forearm):
-        fore = forearm_move(fit.forearm, *ref.forearm, ref.forearm_tree(), fit.T_cam_base)
+    fore = (forearm_move(fit.forearm, *ref.forearm, ref.forearm_tree(), fit.T_cam_base)
+            if len(fit.forearm) else float("nan"))
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "forearm_move_mm": None if not np.isfinite(fore) else round(fore, 2),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
-         **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()}}
+         **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()},
+         **gates.theta1_resolution(parts, X, g, capture.mode)}
     # a wrong joint state can also fit the mirror image well, so both are reported
     centre = cand.centre_cam  # detected in the measured cloud: undo the fitted depth model
     if cfg.registration.depth_scale == "auto":

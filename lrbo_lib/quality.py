@@ -15,7 +15,7 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
-           "gate_predicted_error", "gate_forearm", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
+           "gate_predicted_error", "gate_forearm", "theta1_resolution", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 
 
@@ -151,6 +151,30 @@ def gate_mirror(model_score: float, mirror_score: float, pixel_order_reversed: f
             f"better ({mirror_score:.2f} vs {model_score:.2f}); check the camera's axes")
 
 
+def _base_yaw_limit(sigma_deg: float, cfg: GateConfig) -> float:
+    """The fine base yaw's limit (deg): the larger of the floor and base_yaw_sigmas x 1-sigma."""
+    return max(cfg.max_base_yaw_fine_deg, cfg.base_yaw_sigmas * sigma_deg)
+
+
+def theta1_resolution(parts: dict, X, cfg: GateConfig, mode: str) -> dict:
+    """Eye-to-hand: how finely the cloud checked θ1 in ``joints_rad``, and what an error
+    just under that would do to X (``T_base_cam``). The base link's fine yaw flags θ1 off
+    by more than its limit (:func:`gate_parts`); an error under the limit passes every gate
+    and turns X about the base axis by as much, which moves the camera by the angle times
+    its distance from the axis. ``{"theta1_checked_to_deg", "theta1_unseen_move_mm"}``
+    (None when the base link was too hidden to measure); empty for eye-in-hand, where θ1
+    turns the flange and the fitted base together and X does not depend on it."""
+    if mode != "eye-to-hand":
+        return {}
+    sig = parts.get("base_yaw_sigma_deg", np.nan)
+    if not np.isfinite(sig):
+        return {"theta1_checked_to_deg": None, "theta1_unseen_move_mm": None}
+    limit = _base_yaw_limit(sig, cfg)
+    lever_m = float(np.hypot(X[0, 3], X[1, 3]))  # the camera's distance from the base axis
+    return {"theta1_checked_to_deg": round(limit, 2),
+            "theta1_unseen_move_mm": round(1000 * np.radians(limit) * lever_m, 1)}
+
+
 def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
     """The base alone and the upper arm alone must agree with the whole model's pose (posed
     with the capture's θ1, θ2). See :func:`lrbo_lib.consistency.part_consistency`.
@@ -164,7 +188,7 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
         out.append(f"the base's own features fit {yaw:+.0f} deg about its axis away from the "
                    "pose the joints give: θ1 in joints_rad does not belong to this cloud?")
     fine, sig = parts.get("base_yaw_fine_deg", np.nan), parts.get("base_yaw_sigma_deg", np.nan)
-    limit = max(cfg.max_base_yaw_fine_deg, cfg.base_yaw_sigmas * sig)
+    limit = _base_yaw_limit(sig, cfg)
     if mode == "eye-to-hand" and not out and np.isfinite(fine) and abs(fine) > limit:
         out.append(f"the base link alone fits {fine:+.1f} deg about its axis (1 sigma "
                    f"{sig:.2f} deg; limit {limit:.1f}) away from the pose the joints give "

@@ -368,6 +368,34 @@ def test_theta1_a_few_degrees_off_is_flagged_by_the_base_link(offset_deg):
     assert abs(clean.quality["base_yaw_fine_deg"]) < 1.0
 
 
+def test_theta1_under_the_base_links_resolution_passes_and_the_report_says_how_far():
+    """The base link's fine yaw sees θ1 only to its limit (1.5 deg, or 4.5 sigma). θ1 off by
+    1 deg passes every gate and turns X by as much: the report says how finely θ1 was
+    checked and how far an error just under that would move the camera, and the true
+    error stays within it (simulated)."""
+    from lrbo_lib.config import GateConfig
+    from lrbo_lib.evaluation.faults import joint_offset
+    from lrbo_lib.quality import theta1_resolution
+
+    cap = _sim("eye-to-hand", 2003)
+    clean = calibrate_capture(cap)
+    q = clean.quality
+    sig = q["base_yaw_sigma_deg"]
+    assert q["theta1_checked_to_deg"] == pytest.approx(max(1.5, 4.5 * sig), abs=0.01)
+    lever_mm = 1000 * np.hypot(*clean.X[:2, 3])
+    assert q["theta1_unseen_move_mm"] == pytest.approx(
+        np.radians(q["theta1_checked_to_deg"]) * lever_mm, rel=0.01)
+    bad = calibrate_capture(joint_offset(cap, None, joint=0, offset_deg=1.0))
+    assert bad.ok, bad.quality["reason"]  # the blind spot: under the limit, trusted ...
+    assert bad.error["translation_mm"] > 5.0  # ... and wrong by more than 5 mm,
+    assert bad.error["translation_mm"] < bad.quality["theta1_unseen_move_mm"]  # as said
+    parts = {"base_yaw_sigma_deg": 0.2}
+    assert theta1_resolution(parts, clean.X, GateConfig(), "eye-in-hand") == {}
+    hidden = theta1_resolution({"base_yaw_sigma_deg": float("nan")}, clean.X, GateConfig(),
+                               "eye-to-hand")
+    assert hidden == {"theta1_checked_to_deg": None, "theta1_unseen_move_mm": None}
+
+
 def test_theta1_a_few_degrees_off_eye_in_hand_leaves_x_right_and_trusted():
     """Eye-in-hand, θ1 off by 3 deg with a consistent tcp_pose turns the flange pose and the
     fitted base together: X is right, so the base link's fine yaw (which sees the 3 deg) is
