@@ -120,6 +120,10 @@ def test_simulate_then_calibrate(sim_dir, tmp_path, capsys):
     assert "quality: OK" in out
     assert "(simulated ground truth)" in out
     assert "UNTRUSTED" not in out
+    # eye-to-hand: how finely θ1 was checked, and what an error under that would do
+    q = doc["quality"]
+    assert q["theta1_checked_to_deg"] >= 1.5 and q["theta1_unseen_move_mm"] > 0
+    assert f"checked against the cloud to {q['theta1_checked_to_deg']:.2f} deg" in out
 
 
 def test_mm_round_trip_eye_in_hand(tmp_path, capsys):

@@ -171,6 +171,10 @@ def _print_summary(captures, result, method) -> None:
                      else f"; on a real arm the links' placement against the nominal model would "
                      f"add {kin} (not in the gate: this simulated arm's links are nominal)")
         print(line)
+    if q.get("theta1_checked_to_deg") is not None:
+        print(f"  θ1 in joints_rad checked against the cloud to {q['theta1_checked_to_deg']:.2f} "
+              f"deg: an error under that would move the camera by up to "
+              f"{q['theta1_unseen_move_mm']:.1f} mm unseen (finer than that, X relies on joints_rad)")
     if "depth_scale" in q:
         print(f"  depth model z' = s z + o: s = {_fmt(q['depth_scale'], 4)} +- "
               f"{_fmt(q['depth_scale_sigma'], 4)}, o = {_fmt(q['depth_offset_mm'], 1)} +- "
