@@ -21,7 +21,13 @@ from pathlib import Path
 import numpy as np
 
 from lrbo_lib.calibration import calibrate_capture
-from lrbo_lib.evaluation.faults import bowed_surface, depth_bias, wrong_intrinsics
+from lrbo_lib.evaluation.faults import (
+    ROT_TOL_DEG,
+    TRANS_TOL_MM,
+    bowed_surface,
+    depth_bias,
+    wrong_intrinsics,
+)
 from lrbo_lib.sim.cell import simulate_capture
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,8 +60,8 @@ def main(argv=None):
                     field = q.get("depth_field_sigma_mm_at_0p5")
                     cells = q.get("surface_residual_mm_at_0p5")
                     row = {"mode": mode, "seed": seed, "case": name, "bow_mm": sag,
-                           "ok": res.ok, "right": bool(res.error["translation_mm"] < 5.0
-                                                       and res.error["rotation_deg"] < 1.0),
+                           "ok": res.ok, "right": bool(res.error["translation_mm"] <= TRANS_TOL_MM
+                                                       and res.error["rotation_deg"] <= ROT_TOL_DEG),
                            "translation_mm": res.error["translation_mm"],
                            "surface_offset_mm": q.get("surface_offset_mm"),
                            "surface_offset_sigma_mm": q.get("surface_offset_sigma_mm"),
