@@ -8,7 +8,8 @@ their own simulator, outside the timing), and the parent then hands capture i to
 worker and then to the other, alternating which goes first, so that both see the machine
 within a second of each other. Reported: the median time per capture of each tree, the
 median of the per-capture ratios after / before with a bootstrap 95% interval, and the
-same per stage; plus the success counts (right and ok), to show that the answers agree.
+same per stage; plus the success counts (right and ok), and how many captures got the
+same answer in both trees: X to the bit and the same quality report (a digest of both).
 
     git worktree add /tmp/before <commit>
     python benchmarks/paired_timing.py --before /tmp/before --after . --n 50
@@ -17,6 +18,7 @@ same per stage; plus the success counts (right and ok), to show that the answers
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -49,7 +51,10 @@ def worker(mode: str, n: int, seed0: int) -> None:
         err = r.error or {}
         rot, tr = err.get("rotation_deg", np.nan), err.get("translation_mm", np.nan)
         right = bool(np.isfinite(rot) and rot < ROT_OK_DEG and tr < TRANS_OK_MM)
+        digest = hashlib.sha1(np.ascontiguousarray(r.X, dtype=np.float64).tobytes()
+                              + json.dumps(r.quality, sort_keys=True, default=str).encode())
         print(json.dumps({"seed": seed, "ok": bool(r.ok), "right": right, "wall_s": wall,
+                          "answer": digest.hexdigest(),
                           "timing_s": {k: float(v) for k, v in r.timing_s.items()}}),
               flush=True)
 
@@ -105,6 +110,7 @@ def summarise(rows: dict, seed: int = 0) -> dict:
     out = {"n": len(a), "success": {k: sum(r["ok"] and r["right"] for r in v)
                                     for k, v in rows.items()},
            "wrong_ok": {k: sum(r["ok"] and not r["right"] for r in v) for k, v in rows.items()},
+           "same_answer": sum(ra.get("answer") == rb.get("answer") for ra, rb in zip(a, b)),
            "stages": {}}
     for st in STAGES:
         ta = [r["timing_s"].get(st, np.nan) for r in a]
@@ -124,7 +130,8 @@ def print_table(res: dict) -> None:
     for mode, s in res.items():
         print(f"{mode}: {s['n']} captures; right and ok before / after: "
               f"{s['success']['before']} / {s['success']['after']}; wrong but ok: "
-              f"{s['wrong_ok']['before']} / {s['wrong_ok']['after']}")
+              f"{s['wrong_ok']['before']} / {s['wrong_ok']['after']}; the same answer "
+              f"(X and quality report) in both: {s['same_answer']} / {s['n']}")
         print(f"  {'stage':14s} {'before s':>9s} {'after s':>9s}  paired ratio (95% CI)")
         for st, e in s["stages"].items():
             mb, ma = e["median_before_s"], e["median_after_s"]

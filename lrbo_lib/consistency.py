@@ -20,10 +20,15 @@ All points are metres; ``points_cam`` in the camera frame, models in the base fr
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from .pointcloud import stride_subsample
-from .registration import coverage_score, prepare_yaw_model, refine_icp, register_yaw_search
+from .pointcloud import kdtree, stride_subsample
+from .registration import (
+    NearestWithin,
+    coverage_score,
+    prepare_yaw_model,
+    refine_icp,
+    register_yaw_search,
+)
 from .transforms import invert_transform, rotation_error_deg, rotation_z, transform_points
 
 __all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "base_link_yaw",
@@ -205,11 +210,15 @@ def _turned(Q, x):
     return q
 
 
-def _plane_residuals(q, model, normals, tree, window_m):
+def _plane_residuals(q, model, normals, tree, window_m, nearest=None):
     """Point-to-plane residuals of the points within ``window_m`` of the surface, their
-    normals, and which points those are."""
-    d, idx = tree.query(q, distance_upper_bound=window_m)
-    hit = np.isfinite(d)
+    normals, and which points those are. ``nearest``: a :class:`NearestWithin` of the tree
+    at ``window_m``, for a search that moves the same points a little each call."""
+    if nearest is None:
+        d, idx = tree.query(q, distance_upper_bound=window_m)
+        hit = np.isfinite(d)
+    else:
+        hit, idx = nearest(q)
     n = normals[idx[hit]]
     return np.einsum("ij,ij->i", n, q[hit] - model[idx[hit]]), n, hit
 
@@ -249,11 +258,12 @@ def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
     best, done = None, []
     for start in starts:
         x = np.array([start, 0.0, 0.0])
+        nearest = NearestWithin(tree, model, window_m)
         for _ in range(iters):
             if any(np.all(np.abs(x - x0) < 50 * tol) for x0 in done):
                 break  # an earlier start's minimum
             q = _turned(Q, x)
-            res, n, hit = _plane_residuals(q, model, normals, tree, window_m)
+            res, n, hit = _plane_residuals(q, model, normals, tree, window_m, nearest)
             if hit.sum() < min_points:
                 break
             q = q[hit]
@@ -270,7 +280,7 @@ def base_link_yaw(points_link, model, normals, tree, *, starts_deg=(0.0,),
         if any(np.all(np.abs(x - x0) < 50 * tol) for x0 in done) or hit.sum() < min_points:
             continue
         done.append(x)
-        res, n, hit = _plane_residuals(_turned(Q, x), model, normals, tree, window_m)
+        res, n, hit = _plane_residuals(_turned(Q, x), model, normals, tree, window_m, nearest)
         cost = (float(np.sum(res ** 2)) + (len(Q) - len(res)) * window_m ** 2) / len(Q)
         if best is None or cost < best[0]:
             var = float(np.sum(res ** 2)) / max(1, len(res) - 3)
@@ -284,7 +294,7 @@ def _part(entry):
     the base frame, or (points, normals, tree, T_base_part) with the points in the part's
     own frame (a tree built once for every capture)."""
     pts, nrm, *rest = entry
-    tree = rest[0] if rest and rest[0] is not None else cKDTree(pts)
+    tree = rest[0] if rest and rest[0] is not None else kdtree(pts)
     T = rest[1] if len(rest) > 1 and rest[1] is not None else np.eye(4)
     return pts, nrm, tree, np.asarray(T, dtype=np.float64)
 

@@ -12,9 +12,21 @@ import functools
 
 import numpy as np
 
-__all__ = ["voxel_down", "stride_subsample", "downsample_with_normals", "fit_plane_ransac",
+__all__ = ["kdtree", "voxel_down", "stride_subsample", "downsample_with_normals", "fit_plane_ransac",
            "smooth_depth_along_rays", "find_planes", "axis_frame", "o3d", "o3d_cloud",
            "MeshRaycaster", "PosedRaycaster"]
+
+
+def kdtree(points):
+    """A ``scipy.spatial.cKDTree`` of (N, 3) points with sliding-midpoint splits and no
+    node compaction. Its queries find the same neighbours as a tree built with scipy's
+    defaults: they are exact, whatever the tree's shape. It is built about twice as fast,
+    and lrbo builds several per capture. Measured on the simulated cell, the answers were
+    identical and the run 6-9% shorter (benchmarks/kdtree_build.py)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(np.asarray(points, dtype=np.float64), balanced_tree=False,
+                   compact_nodes=False)
 
 
 @functools.lru_cache(maxsize=1)

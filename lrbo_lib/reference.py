@@ -13,7 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .detection import roi_size
-from .pointcloud import MeshRaycaster, PosedRaycaster, stride_subsample, voxel_down
+from .pointcloud import MeshRaycaster, PosedRaycaster, kdtree, stride_subsample, voxel_down
 from .registration import SUPPORT_MARGIN_M, prepare_yaw_model, support_plane_model
 from .robots import (
     arm_links,
@@ -81,14 +81,14 @@ class Reference:
         """(points, normals, KD-tree) of the model plus the mounting surface (built once)."""
         if self._with_plane is None:
             M = np.vstack([self.model, self.plane_model])
-            self._with_plane = (M, np.vstack([self.normals, self.plane_normals]), cKDTree(M))
+            self._with_plane = (M, np.vstack([self.normals, self.plane_normals]), kdtree(M))
         return self._with_plane
 
 
     def forearm_tree(self) -> cKDTree:
         """KD-tree of the posed forearm samples (built once)."""
         if self._forearm_tree is None:
-            self._forearm_tree = cKDTree(self.forearm[0])
+            self._forearm_tree = kdtree(self.forearm[0])
         return self._forearm_tree
 
     def forearm_points(self, points_cam, T_cam_base, rc) -> np.ndarray:
@@ -134,7 +134,7 @@ class Reference:
             if plane:
                 M, N = M + [self.plane_model], N + [self.plane_normals]
             M, N = np.vstack(M), np.vstack(N)
-            self._fit_models[plane] = (M, N, cKDTree(M))
+            self._fit_models[plane] = (M, N, kdtree(M))
         return self._fit_models[plane]
 
     def raycaster(self) -> PosedRaycaster | None:
@@ -189,7 +189,7 @@ def reference_model(capture, cfg) -> Reference:
         Tf = robot.link_transforms(capture.joints_rad)[fl[0]]
         fp, fn, _ = link_part(robot, fl[0])
         forearm = (fp @ Tf[:3, :3].T + Tf[:3, 3], fn @ Tf[:3, :3].T)
-    return Reference(robot, model, normals, cKDTree(model), rr, hh,
+    return Reference(robot, model, normals, kdtree(model), rr, hh,
                      np.array([off[0, 3], off[1, 3], 0.0]), tm, tn, parts, arm,
                      robot.reference_q(capture.joints_rad),
                      tuple(cfg.registration.support_radius_m), forearm, fl,

@@ -194,13 +194,12 @@ def point_to_plane_covariance(points_cam, model_base, normals_base, T_cam_base, 
     point-to-plane fit at ``T_cam_base``, the depth fit's sandwich with the depth model held
     (:func:`lrbo_lib.registration.depth.tukey_sandwich_covariance`, inflated by its
     ``SIGMA_INFLATION``): for fits that ran without the depth model."""
-    from scipy.spatial import cKDTree
-
+    from .pointcloud import kdtree
     from .registration.depth import SIGMA_INFLATION, tukey_sandwich_covariance
     from .transforms import invert_transform, transform_points
 
     p = transform_points(invert_transform(T_cam_base), np.asarray(points_cam, np.float64))
-    d, j = cKDTree(model_base).query(p, distance_upper_bound=3 * inlier_m)
+    d, j = kdtree(model_base).query(p, distance_upper_bound=3 * inlier_m)
     ok = np.isfinite(d)
     if ok.sum() < 50:
         return np.full((6, 6), np.inf)

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from lrbo_lib.pointcloud import kdtree
 from lrbo_lib.registration import IcpResult, refine_icp, support_plane_model, support_plane_points
-from lrbo_lib.registration.icp import MIN_ICP_MATCHES
+from lrbo_lib.registration.icp import MIN_ICP_MATCHES, NearestWithin
 from lrbo_lib.transforms import make_transform, transform_errors
 
 #: measured: 0.07-0.18 deg, 0.1-0.4 mm from 2 deg / 1 cm on default-noise scans
@@ -135,3 +136,87 @@ def test_point_plane_jacobian_matches_finite_differences():
         r1 = np.einsum("ij,ij->i", p @ T[:3, :3].T + T[:3, 3] - q, n)
         r0 = np.einsum("ij,ij->i", p - q, n)
         assert np.allclose((r1 - r0) / h, J[:, k], atol=1e-5)
+
+
+def _plain_nearest(tree, p, bound):
+    d, j = tree.query(p, distance_upper_bound=bound)
+    return np.isfinite(d), j
+
+
+@pytest.mark.parametrize("step_m", [2e-5, 3e-4, 3e-3])
+def test_nearest_within_gives_the_trees_answer_over_small_moves(step_m):
+    """The cached search must give exactly the correspondences of a full query at every
+    call: points that move a little, a lot, and ones near the bound, far out and inside."""
+    rng = np.random.default_rng(7)
+    model = rng.uniform(-0.1, 0.1, size=(4000, 3))
+    tree = kdtree(model)
+    bound = 0.004
+    p = np.vstack([model[rng.choice(4000, 1500)] + rng.normal(scale=0.002, size=(1500, 3)),
+                   rng.uniform(-0.2, 0.2, size=(500, 3))])  # many far from every sample
+    near = NearestWithin(tree, model, bound)
+    for _ in range(12):
+        ok, j = near(p)
+        ok0, j0 = _plain_nearest(tree, p, bound)
+        np.testing.assert_array_equal(ok, ok0)
+        np.testing.assert_array_equal(j[ok], j0[ok0])
+        p = p + rng.normal(scale=step_m, size=p.shape)
+    assert near.n_asked < 12 * len(p)  # it did not simply ask for every point each time
+    if step_m <= 3e-4:  # small moves: most points are answered without the tree
+        assert near.n_asked < 4 * len(p)
+
+
+def test_nearest_within_decides_points_at_the_bound_like_the_tree():
+    """Points placed at the bound, to rounding, are left to the tree's own comparison."""
+    model = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    tree = kdtree(model)
+    bound = 0.004
+    xs = bound + np.array([-1e-12, 0.0, 1e-12, -1e-6, 1e-6])
+    p = np.stack([xs, np.zeros(5), np.zeros(5)], axis=1)
+    near = NearestWithin(tree, model, bound)
+    for shift in (0.0, 1e-13, -1e-13):
+        q = p + [shift, 0.0, 0.0]
+        ok, _ = near(q)
+        np.testing.assert_array_equal(ok, _plain_nearest(tree, q, bound)[0])
+
+
+def test_refine_icp_with_the_cache_matches_a_full_query_each_iteration(reference_model,
+                                                                        render_reference):
+    """ICP's answer must be the one a query of every point at each iteration gives, to the
+    bit (the cache changes the cost only)."""
+    _, model, normals = reference_model
+    rng = np.random.default_rng(3)
+    P, T = render_reference(40.0, 30.0, seed=3)
+    T0 = _perturbation(rng, 2.0, 0.01) @ T
+    tree = kdtree(model)
+    r = refine_icp(P, model, normals, T0, tree=tree)
+
+    class _Every:  # the same tree, asked for every point every time
+        def __init__(self, tree, model, bound_m, wide=2.0):
+            self.bound = bound_m
+
+        def __call__(self, p):
+            return _plain_nearest(tree, p, self.bound)
+
+    import lrbo_lib.registration.icp as icp_module
+
+    real = icp_module.NearestWithin
+    icp_module.NearestWithin = _Every
+    try:
+        r0 = refine_icp(P, model, normals, T0, tree=tree)
+    finally:
+        icp_module.NearestWithin = real
+    np.testing.assert_array_equal(r.T_cam_base, r0.T_cam_base)
+    assert r.iterations == r0.iterations and r.n_matches == r0.n_matches
+
+
+def test_kdtree_finds_the_same_neighbours_as_scipys_default():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(11)
+    model = rng.normal(scale=0.1, size=(5000, 3))
+    q = rng.normal(scale=0.12, size=(3000, 3))
+    for bound in (np.inf, 0.01):
+        d0, j0 = cKDTree(model).query(q, distance_upper_bound=bound)
+        d1, j1 = kdtree(model).query(q, distance_upper_bound=bound)
+        np.testing.assert_array_equal(d0, d1)
+        np.testing.assert_array_equal(j0, j1)

@@ -14,10 +14,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..boxes import OrientedBox, base_box
-from ..pointcloud import axis_frame, fit_plane_ransac, voxel_down
+from ..pointcloud import axis_frame, fit_plane_ransac, kdtree, voxel_down
 from ..transforms import make_transform, rotation_z
 from .result import BaseCandidate
 
@@ -169,7 +168,7 @@ class _NearestGrid:
         self.res = res_m
         ijk = np.stack(np.meshgrid(*[np.arange(n) for n in self.shape], indexing="ij"), -1)
         centres = self.lo + (ijk.reshape(-1, 3) + 0.5) * res_m
-        _, j = cKDTree(self.points).query(centres, distance_upper_bound=margin_m)
+        _, j = kdtree(self.points).query(centres, distance_upper_bound=margin_m)
         self.flat = j.astype(np.int64)  # len(points) where no template point is near
         self.padded = np.vstack([self.points, np.full((1, 3), np.inf)])
 
@@ -193,7 +192,7 @@ def _coarse_grid(robot_name: str):
 
 @lru_cache(maxsize=4)
 def _fine_tree(robot_name: str):
-    return cKDTree(_template(robot_name)[0])
+    return kdtree(_template(robot_name)[0])
 
 
 def _fit_yaw_xy(obs, cam, robot, n_yaw=12, n_iter=8, n_fine=3):
@@ -258,7 +257,7 @@ def _fit_yaw_xy(obs, cam, robot, n_yaw=12, n_iter=8, n_fine=3):
         dx = -np.linalg.solve(H, g[..., None])[..., 0]
         dx[~good] = 0.0
         t, yaw = t + dx[:, :2], yaw + dx[:, 2]
-    obs_tree = cKDTree(obs)
+    obs_tree = kdtree(obs)
     ob = obs[:: max(1, len(obs) // 800)]
     dist = tree.query(_to_template(ob, yaw, t).reshape(-1, 3), distance_upper_bound=0.01)[0]
     dist = dist.reshape(Y, -1)

@@ -25,13 +25,20 @@ import numpy as np
 
 from .baselines import register_fgr_fpfh, register_fpfh_ransac, register_icp_centroid
 from .depth import DepthFit, apply_depth_model, refine_icp_depth
-from .icp import SUPPORT_MARGIN_M, IcpResult, refine_icp, support_plane_model, support_plane_points
+from .icp import (
+    SUPPORT_MARGIN_M,
+    IcpResult,
+    NearestWithin,
+    refine_icp,
+    support_plane_model,
+    support_plane_points,
+)
 from .learned import register_learned
 from .result import RegistrationResult, alignment_quality, coverage_score
 from .yaw_search import YawModel, prepare_yaw_model, register_yaw_search
 
 __all__ = ["register", "PAIR_METHODS", "DepthFit", "apply_depth_model", "refine_icp_depth", "RegistrationResult", "IcpResult", "alignment_quality",
-           "coverage_score", "refine_icp", "support_plane_points", "support_plane_model", "SUPPORT_MARGIN_M",
+           "coverage_score", "refine_icp", "NearestWithin", "support_plane_points", "support_plane_model", "SUPPORT_MARGIN_M",
            "register_yaw_search", "prepare_yaw_model", "YawModel", "register_learned", "register_fpfh_ransac",
            "register_fgr_fpfh", "register_icp_centroid"]
 

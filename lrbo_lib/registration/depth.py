@@ -64,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..pointcloud import stride_subsample
+from ..pointcloud import kdtree, stride_subsample
 from ..transforms import invert_transform, transform_points
 from .icp import point_plane_jacobian, se3_left_update
 
@@ -340,7 +340,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                         "depth fit: needs >= 50 points in front of the camera (z > 0)",
                         np.full((6, 6), np.inf), len(src))
     d = src / src[:, 2:3]
-    tree = tree or cKDTree(model_base)
+    tree = tree or kdtree(model_base)
     T = invert_transform(T_cam_base_init)  # T_base_cam
     alpha, beta = 1.0 / float(scale_init), 0.0
     n_par = 8 if fit_offset else 7

@@ -2,7 +2,10 @@
 
 ICP is Gauss-Newton point-to-plane with a Tukey kernel on a KD-tree of the model built
 once, coarse to fine. It reports failure (``ok`` False with the reason) when a stage
-finds too few correspondences, instead of stopping quietly.
+finds too few correspondences, instead of stopping quietly. Late iterations move the
+points by far less than the model's sample spacing, so :class:`NearestWithin` asks the
+tree again only for the points whose nearest sample may have changed: the same
+correspondences as a query of every point, at a fraction of the cost.
 """
 
 from __future__ import annotations
@@ -12,15 +15,68 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..pointcloud import stride_subsample
+from ..pointcloud import kdtree, stride_subsample
 from ..transforms import invert_transform, transform_points
 
-__all__ = ["IcpResult", "refine_icp", "support_plane_points", "support_plane_model",
+__all__ = ["IcpResult", "refine_icp", "NearestWithin", "support_plane_points", "support_plane_model",
            "SUPPORT_MARGIN_M",
            "point_plane_jacobian", "gauss_newton_step", "se3_left_update", "MIN_ICP_MATCHES"]
 
 #: fewer correspondences than this in an ICP iteration (6 unknowns) is a failure
 MIN_ICP_MATCHES = 6
+#: metres: a distance within this of a decision line is left to the KD-tree to decide
+_EXACT_M = 1e-9
+
+
+class NearestWithin:
+    """The nearest model sample within ``bound_m`` of each point, over calls whose points
+    move a little: the same answer as ``tree.query(p, distance_upper_bound=bound_m)``,
+    without asking the tree again for most points.
+
+    Each point's last query (at ``wide`` times the bound, two neighbours) gives its
+    nearest distance d1 and second distance d2. A point that has since moved by m keeps its
+    nearest sample while d1 + 2 m < d2 (the triangle inequality), and its distance to that
+    sample then decides whether it is within the bound. A point with nothing within the
+    wide bound stays unmatched while it has moved by less than the margin. Every other
+    point, and every decision within 1 nm of its line, is asked of the tree. Call it with
+    the same number of points each time (the same scan points, moved).
+    """
+
+    def __init__(self, tree, model, bound_m: float, wide: float = 2.0):
+        self.tree, self.model = tree, model
+        self.bound, self.wide = float(bound_m), float(wide) * float(bound_m)
+        self.at = None
+        self.n_asked = 0  # points asked of the tree, over all calls
+
+    def __call__(self, p) -> tuple[np.ndarray, np.ndarray]:
+        """(within the bound (N,) bool, index of the nearest sample (N,); only meaningful
+        where within) for the points ``p`` (N, 3), in the model's frame."""
+        n = len(p)
+        if self.at is None or len(self.at) != n:
+            self.at, self.d1, self.d2 = np.empty((n, 3)), np.empty(n), np.empty(n)
+            self.j = np.empty(n, dtype=np.int64)
+            ok, ask = np.zeros(n, dtype=bool), np.arange(n)
+        else:
+            dp = p - self.at
+            moved = np.sqrt(np.einsum("ij,ij->i", dp, dp))
+            has = np.isfinite(self.d1)
+            second = np.where(np.isfinite(self.d2), self.d2, self.wide)
+            same = has & (self.d1 + 2.0 * moved < second - _EXACT_M)
+            none = ~has & (self.wide - moved > self.bound + _EXACT_M)
+            r = np.full(n, np.inf)
+            diff = p[same] - self.model[self.j[same]]
+            r[same] = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+            ok = r < self.bound - _EXACT_M
+            ask = np.flatnonzero(~(none | ok | (same & (r > self.bound + _EXACT_M))))
+        if len(ask):
+            self.n_asked += len(ask)
+            d, j = self.tree.query(p[ask], k=2, distance_upper_bound=self.wide)
+            self.at[ask], self.d1[ask], self.d2[ask], self.j[ask] = p[ask], d[:, 0], d[:, 1], j[:, 0]
+            ok[ask] = d[:, 0] < self.bound
+            edge = ask[np.abs(d[:, 0] - self.bound) <= _EXACT_M]
+            if len(edge):  # at the line: the tree's own comparison decides
+                ok[edge] = np.isfinite(self.tree.query(p[edge], distance_upper_bound=self.bound)[0])
+        return ok, self.j
 
 
 @dataclass
@@ -51,16 +107,16 @@ def refine_icp(points_roi_cam, model_base, normals_base, T_cam_base_init, *,
     src = np.asarray(points_roi_cam, dtype=np.float64)
     if len(src) > max_points:  # deterministic stride subsample
         src = src[stride_subsample(len(src), max_points)]
-    tree = tree or cKDTree(model_base)
+    tree = tree or kdtree(model_base)
     T = invert_transform(T_cam_base_init)  # T_base_cam, estimated directly
     n_match, its = 0, 0
     last = len(schedule) - 1
     for stage, (dist, iters) in enumerate(schedule):
         step_tol = tol if stage == last or stage_tol is None else stage_tol
+        nearest = NearestWithin(tree, model_base, dist)
         for _ in range(iters):
             p = transform_points(T, src)
-            d, j = tree.query(p, distance_upper_bound=dist)
-            ok = np.isfinite(d)
+            ok, j = nearest(p)
             n_match = int(ok.sum())
             if n_match < MIN_ICP_MATCHES:
                 return IcpResult(invert_transform(T), False,

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..pointcloud import kdtree
 from ..transforms import invert_transform, transform_points
 
 __all__ = ["RegistrationResult", "alignment_quality", "coverage_score", "judge_fitness",
@@ -60,13 +61,13 @@ def alignment_quality(points_roi_cam, model_base, normals_base, T_cam_base, *,
     """Fitness, inlier RMSE and overlap of an alignment (see RegistrationResult)."""
     T_base_cam = invert_transform(T_cam_base)
     src = transform_points(T_base_cam, points_roi_cam)
-    tree = tree or cKDTree(model_base)
+    tree = tree or kdtree(model_base)
     d, _ = tree.query(src, distance_upper_bound=inlier_m)
     inl = np.isfinite(d)
     cam_base = T_base_cam[:3, 3]
     facing = np.einsum("ij,ij->i", normals_base, cam_base - model_base) > 0
     if facing.any() and len(src):
-        dm, _ = cKDTree(src).query(model_base[facing], distance_upper_bound=inlier_m)
+        dm, _ = kdtree(src).query(model_base[facing], distance_upper_bound=inlier_m)
         overlap = float(np.mean(np.isfinite(dm)))
     else:
         overlap = 0.0
@@ -88,6 +89,6 @@ def coverage_score(src_base, model_c, normals_c, cam_base, tree_model, tol):
     facing = np.einsum("ij,ij->i", normals_c, cam_base - model_c) > 0
     if not facing.any():
         return 0.0, fit, 0.0
-    d2, _ = cKDTree(src_base).query(model_c[facing], distance_upper_bound=tol)
+    d2, _ = kdtree(src_base).query(model_c[facing], distance_upper_bound=tol)
     cov = float(np.mean(np.isfinite(d2)))
     return fit * cov, fit, cov

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..pointcloud import axis_frame, downsample_with_normals, voxel_down
+from ..pointcloud import axis_frame, downsample_with_normals, kdtree, voxel_down
 from ..transforms import (
     make_transform,
     rotation_error_deg,
@@ -46,7 +46,7 @@ def prepare_yaw_model(model_base, normals_base, coarse_voxel_m: float = 0.02,
     KD-trees, to reuse across calls on the same model."""
     mc, nc = downsample_with_normals(model_base, normals_base, coarse_voxel_m)
     mf, nf = downsample_with_normals(model_base, normals_base, icp_voxel_m)
-    return YawModel(mc, nc, mf, nf, cKDTree(mc), cKDTree(mf))
+    return YawModel(mc, nc, mf, nf, kdtree(mc), kdtree(mf))
 
 
 def _coverage_scores(coarse_cam, poses, mc, nc, tree_c, tol):
@@ -66,7 +66,7 @@ def _coverage_scores(coarse_cam, poses, mc, nc, tree_c, tol):
     n_facing = np.array(facing_n)
     hit = np.zeros(len(poses))
     if n_facing.sum():
-        d2, _ = cKDTree(coarse_cam).query(np.vstack(models), distance_upper_bound=tol)
+        d2, _ = kdtree(coarse_cam).query(np.vstack(models), distance_upper_bound=tol)
         counts = np.bincount(np.repeat(np.arange(len(poses)), n_facing),
                              weights=np.isfinite(d2), minlength=len(poses))
         np.divide(counts, n_facing, out=hit, where=n_facing > 0)
