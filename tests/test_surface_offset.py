@@ -133,6 +133,32 @@ def test_bowed_surface_moves_only_the_surface_by_its_sag():
     assert bowed.meta["fault"]["name"] == "bowed_surface"
 
 
+@pytest.mark.parametrize("width_m", [None, 0.05])
+def test_stepped_surface_raises_only_the_surface_beyond_the_line(width_m):
+    """A mat's edge (a step) or a cable cover (a strip): the surface points beyond x = 0.2 m
+    in the base frame (and before 0.25 m for the strip) rise by the height along their
+    rays; nothing else moves."""
+    from lrbo_lib.evaluation.faults import stepped_surface
+
+    sim = simulate_capture("ur5e", "eye-to-hand", 2003)
+    cap = sim.capture
+    out = stepped_surface(sim, height_m=0.005, at_m=0.2, width_m=width_m)
+    T = cap.T_cam_base_gt()
+    n, c = T[:3, 2], T[:3, 3]
+    h0, h1 = (cap.points_cam - c) @ n, (out.points_cam - c) @ n
+    r = np.linalg.norm((cap.points_cam - c) - h0[:, None] * n, axis=1)
+    x = (cap.points_cam - c) @ T[:3, 0]
+    on = (np.abs(h0) < 0.03) & (r > 0.12) & (x > 0.2)
+    if width_m is not None:
+        on &= x < 0.25
+    assert on.sum() > 1000 and np.array_equal(out.points_cam[~on], cap.points_cam[~on])
+    np.testing.assert_allclose((h1 - h0)[on], 0.005, atol=1e-9)
+    rays0 = cap.points_cam / np.linalg.norm(cap.points_cam, axis=1, keepdims=True)
+    rays1 = out.points_cam / np.linalg.norm(out.points_cam, axis=1, keepdims=True)
+    np.testing.assert_allclose(rays1, rays0, atol=1e-12)
+    assert out.meta["fault"]["name"] == "stepped_surface"
+
+
 def test_a_bowed_table_flags_a_right_correction_and_says_it_may_not_be_flat():
     """A table bowed 3 mm at 0.5 m reads an offset of its own (+31 mm against the true +15
     mm here, simulated): the right correction is flagged, never a wrong one accepted, and

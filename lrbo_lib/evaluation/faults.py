@@ -38,7 +38,7 @@ from ..transforms import make_transform, ur_pose_from_transform
 __all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "rescale_depth",
            "depth_bias", "opengl_convention", "mirrored", "tcp_position_mm",
            "tcp_rotation_deg", "tcp_other_pose", "tcp_tool_offset", "joint_offset",
-           "joints_other_moment", "wrong_intrinsics", "bowed_surface",
+           "joints_other_moment", "wrong_intrinsics", "bowed_surface", "stepped_surface",
            "ROT_TOL_DEG", "TRANS_TOL_MM"]
 
 ROT_TOL_DEG, TRANS_TOL_MM = 1.0, 5.0  # right = within these of the simulated truth (deg, mm)
@@ -94,6 +94,30 @@ def bowed_surface(source, rng=None, *, sag_m: float, radius_m: float = 0.5) -> C
     dz = np.where(on, float(sag_m) * (r / float(radius_m)) ** 2 / (u @ n), 0.0)
     return _derive(source, {"name": "bowed_surface", "sag_m": float(sag_m),
                             "radius_m": float(radius_m)}, points_cam=u * (P[:, 2] + dz)[:, None])
+
+
+def stepped_surface(source, rng=None, *, height_m: float, at_m: float = 0.2,
+                    width_m: float | None = None) -> Capture:
+    """The surface the base stands on with a local feature, not a bow: its points (as in
+    :func:`bowed_surface`) whose base-frame x is beyond ``at_m`` raised by ``height_m``
+    along their rays. With ``width_m`` None that is a step (the edge of a mat the base
+    stands beside); with a width, a strip ``at_m`` to ``at_m + width_m`` (a cable cover).
+    The base, the robot and the ground truth are unchanged."""
+    cap = _capture(source)
+    P = cap.points_cam
+    T = cap.T_cam_base_gt()
+    n, c = T[:3, 2], T[:3, 3]
+    h = (P - c) @ n
+    r = np.linalg.norm((P - c) - h[:, None] * n, axis=1)
+    x = (P - c) @ T[:3, 0]
+    on = (np.abs(h) < 0.03) & (r > 0.12) & (x > at_m)
+    if width_m is not None:
+        on &= x < at_m + float(width_m)
+    u = P / P[:, 2:3]
+    dz = np.where(on, float(height_m) / (u @ n), 0.0)
+    return _derive(source, {"name": "stepped_surface", "height_m": float(height_m),
+                            "at_m": float(at_m), "width_m": width_m},
+                   points_cam=u * (P[:, 2] + dz)[:, None])
 
 
 def rescale_depth(source, rng=None, *, scale: float = 1.0, offset_m: float = 0.0) -> Capture:
