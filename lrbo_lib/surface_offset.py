@@ -25,7 +25,13 @@ from .registration import apply_depth_model
 __all__ = ["surface_offset", "check_applied_offset"]
 
 _NAN = {"offset_m": float("nan"), "sigma_m": float("nan"), "n_points": 0,
-        "depth_span_m": float("nan"), "cell_rms_m": float("nan")}
+        "depth_span_m": float("nan"), "cell_rms_m": float("nan"),
+        "trimmed_offset_m": float("nan"), "trimmed_sigma_m": float("nan"), "cells_dropped": 0}
+
+#: cells whose mean residual is beyond this many robust sigmas of the cells' scatter are
+#: left out of the trimmed estimate (a mat's edge or a cable cover covers a few cells; a
+#: bow moves them all)
+CELL_TRIM_SIGMAS = 3.0
 
 #: a flagged surface whose cells scatter more than this many times the camera's own
 #: low-frequency depth error (as the depth fit read it on the robot) may not be flat: the
@@ -108,13 +114,34 @@ def surface_offset(points_cam, T_cam_base, *, band_m: float = 0.04,
         xc = np.linalg.lstsq(Jc, rc, rcond=None)[0]
         s2 = float(np.sum((rc - Jc @ xc) ** 2)) / (len(rc) - 4)
         var_o = float(np.linalg.inv(Jc.T @ Jc)[3, 3]) * s2
+        trimmed = _trimmed_cells(Jc, rc, xc, o)
     except np.linalg.LinAlgError:
         return dict(_NAN, n_points=int(len(Q)))
     if not (np.isfinite(o) and np.isfinite(var_o) and var_o >= 0):
         return dict(_NAN, n_points=int(len(Q)))
     return {"offset_m": float(o), "sigma_m": float(np.sqrt(var_o)),
             "n_points": int(keep.sum()), "depth_span_m": float(np.ptp(z[keep])),
-            "cell_rms_m": float(np.sqrt(s2))}
+            "cell_rms_m": float(np.sqrt(s2)), **trimmed}
+
+
+def _trimmed_cells(Jc, rc, xc, o) -> dict:
+    """The offset refitted on the cells (their mean residuals ``rc``, Jacobian ``Jc``)
+    within :data:`CELL_TRIM_SIGMAS` robust sigmas of the cell fit ``xc``, with its 1-sigma,
+    and how many cells were dropped: the point fit's offset ``o`` moved by what leaving
+    the cells out moved the cell fit's (``o`` itself when none were)."""
+    res = rc - Jc @ xc
+    scatter = 1.4826 * float(np.median(np.abs(res)))
+    inside = np.abs(res) <= CELL_TRIM_SIGMAS * scatter
+    dropped = int(len(rc) - inside.sum())
+    if dropped == 0 or inside.sum() < 8:
+        s2 = float(np.sum(res ** 2)) / (len(rc) - 4)
+        return {"trimmed_offset_m": float(o), "cells_dropped": 0,
+                "trimmed_sigma_m": float(np.sqrt(np.linalg.inv(Jc.T @ Jc)[3, 3] * s2))}
+    J, r = Jc[inside], rc[inside]
+    xt = np.linalg.lstsq(J, r, rcond=None)[0]
+    s2 = float(np.sum((r - J @ xt) ** 2)) / (len(r) - 4)
+    return {"trimmed_offset_m": float(o + xt[3] - xc[3]), "cells_dropped": dropped,
+            "trimmed_sigma_m": float(np.sqrt(np.linalg.inv(J.T @ J)[3, 3] * s2))}
 
 
 def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m, gates,
@@ -151,11 +178,15 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
         q["surface_offset_check"] = (f"not decided: the surface reads its offset to "
                                      f"{1000 * res['sigma_m']:.1f} mm (1 sigma) only")
         return "", q
+    q["surface_cells_dropped"] = res["cells_dropped"]
+    if res["cells_dropped"]:
+        q["surface_offset_trimmed_mm"] = round(1000 * res["trimmed_offset_m"], 2)
     diff = abs(res["offset_m"] - off)
     sig = float(np.hypot(gates.surface_offset_inflation * res["sigma_m"], offset_sigma_m))
     limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
     if diff <= limit:
-        return "", q
+        trimmed = _trimmed_disagrees(res, off, offset_sigma_m, gates)
+        return trimmed, q
     ratio = (1000 * res["cell_rms_m"] / field_sigma_mm if field_sigma_mm else float("nan"))
     flat = (f"; its cells scatter {1000 * res['cell_rms_m']:.2f} mm (at 0.5 m), "
             f"{ratio:.1f}x the camera's own low-frequency depth error on the robot: the "
@@ -169,6 +200,30 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
             "or give the camera's depth model (--depth-scale); a surface that is not flat "
             "(flat to about 1 mm over 0.5 m is needed): set gates: "
             "{check_surface_offset: false}"), q
+
+
+def _trimmed_disagrees(res, off, offset_sigma_m, gates) -> str:
+    """The gate reason when the surface without its outlying cells (a mat's edge, a cable
+    cover) disagrees with the applied offset ``off`` by the same rule as the whole
+    surface; "" when it agrees or no cell was left out. It only adds a flag: simulated, a
+    5 mm cable cover 5 cm wide made the whole surface agree with a focal error taken for
+    an offset (benchmarks/surface_bow.py --shapes step,strip)."""
+    if not res["cells_dropped"] or not np.isfinite(res["trimmed_offset_m"]):
+        return ""
+    diff = abs(res["trimmed_offset_m"] - off)
+    sig = float(np.hypot(gates.surface_offset_inflation * res["trimmed_sigma_m"],
+                         offset_sigma_m))
+    limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
+    if diff <= limit:
+        return ""
+    return (f"the depth offset the fit applied ({1000 * off:+.1f} mm) is not the one the "
+            f"surface the base stands on shows once {res['cells_dropped']} of its cells "
+            f"that stand out are left out ({1000 * res['trimmed_offset_m']:+.1f} +- "
+            f"{1000 * res['trimmed_sigma_m']:.1f} mm; limit {1000 * limit:.1f} mm; all of "
+            f"it: {1000 * res['offset_m']:+.1f} mm): focal lengths that are off look like "
+            "a depth offset on the base alone, and something on the surface (a mat's edge, "
+            "a cable cover) can hide that; check the intrinsics the cloud was deprojected "
+            "with, or clear the surface around the base")
 
 
 def _on_corrected(P, scale, off, T_cam_base, gates):

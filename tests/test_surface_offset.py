@@ -177,3 +177,39 @@ def test_a_bowed_table_flags_a_right_correction_and_says_it_may_not_be_flat():
     rb = bowed.quality["surface_residual_mm_at_0p5"]
     assert rb > 3 * rf, (rf, rb)
     assert bowed.quality["surface_offset_mm"] - 15.0 > 10  # the bow's own offset
+
+
+def test_cells_that_stand_out_are_left_out_of_the_trimmed_offset():
+    """A 5 mm strip 5 cm wide across a synthetic table biases the whole surface's offset
+    and widens its sigma; the trimmed estimate leaves the strip's cells out and reads the
+    true offset (measured: 1.04 +- 0.59 mm whole, 0.01 +- 0.18 mm trimmed). On a clean
+    table the trimmed offset is the offset."""
+    P, T = _table(0.0, sigma_mm=1.0, seed=4)
+    clean = surface_offset(P, T)
+    assert clean["trimmed_offset_m"] == pytest.approx(clean["offset_m"], abs=2e-4)
+    y = (P - T[:3, 3]) @ T[:3, 1]  # base-frame y: the strip runs along x
+    strip = (y > 0.2) & (y < 0.25)
+    u = P / P[:, 2:3]
+    Q = P.copy()
+    Q[strip] = u[strip] * (P[strip, 2] + 0.005 / (u[strip] @ T[:3, 2]))[:, None]
+    res = surface_offset(Q, T)
+    assert strip.sum() > 1000 and res["cells_dropped"] > 0
+    assert abs(res["trimmed_offset_m"]) < 0.3 * abs(res["offset_m"]), res
+    assert abs(res["trimmed_offset_m"]) < 0.0005 and res["trimmed_sigma_m"] < res["sigma_m"]
+
+
+def test_a_cable_cover_no_longer_hides_a_focal_error():
+    """Eye-in-hand seed 2003, focal lengths 3% short, a 5 mm cable cover 5 cm wide at 0.2 m
+    (simulated): the whole surface agreed with the offset the focal error was taken for
+    (reported ok, 13.4 mm off, before the trimmed check); without its outlying cells it
+    does not, and the result is flagged. X itself does not change."""
+    from lrbo_lib.evaluation.faults import stepped_surface
+
+    sim = simulate_capture("ur5e", "eye-in-hand", 2003)
+    cap = stepped_surface(wrong_intrinsics(sim, lateral_scale=1.03), height_m=0.005,
+                          width_m=0.05)
+    res = calibrate_capture(cap)
+    assert res.error["translation_mm"] > 10  # wrong: it must not be trusted
+    assert not res.ok
+    assert "cells that stand out are left out" in res.quality["reason"]
+    assert res.quality["surface_cells_dropped"] > 0
