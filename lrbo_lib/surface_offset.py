@@ -181,6 +181,7 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
     q["surface_cells_dropped"] = res["cells_dropped"]
     if res["cells_dropped"]:
         q["surface_offset_trimmed_mm"] = round(1000 * res["trimmed_offset_m"], 2)
+        q["surface_offset_trimmed_sigma_mm"] = round(1000 * res["trimmed_sigma_m"], 2)
     diff = abs(res["offset_m"] - off)
     sig = float(np.hypot(gates.surface_offset_inflation * res["sigma_m"], offset_sigma_m))
     limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
@@ -211,15 +212,17 @@ def _trimmed_disagrees(res, off, offset_sigma_m, gates) -> str:
     if not res["cells_dropped"] or not np.isfinite(res["trimmed_offset_m"]):
         return ""
     diff = abs(res["trimmed_offset_m"] - off)
-    sig = float(np.hypot(gates.surface_offset_inflation * res["trimmed_sigma_m"],
-                         offset_sigma_m))
+    # the trimmed surface moves the centre, never narrows the limit: a few cells left out by
+    # their own scatter do not make the rest better measured than the whole
+    sigma = max(res["trimmed_sigma_m"], res["sigma_m"])
+    sig = float(np.hypot(gates.surface_offset_inflation * sigma, offset_sigma_m))
     limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
     if diff <= limit:
         return ""
     return (f"the depth offset the fit applied ({1000 * off:+.1f} mm) is not the one the "
             f"surface the base stands on shows once {res['cells_dropped']} of its cells "
             f"that stand out are left out ({1000 * res['trimmed_offset_m']:+.1f} +- "
-            f"{1000 * res['trimmed_sigma_m']:.1f} mm; limit {1000 * limit:.1f} mm; all of "
+            f"{1000 * sigma:.1f} mm; limit {1000 * limit:.1f} mm; all of "
             f"it: {1000 * res['offset_m']:+.1f} mm): focal lengths that are off look like "
             "a depth offset on the base alone, and something on the surface (a mat's edge, "
             "a cable cover) can hide that; check the intrinsics the cloud was deprojected "
