@@ -21,8 +21,8 @@ def kdtree(points):
     """A ``scipy.spatial.cKDTree`` of (N, 3) points with sliding-midpoint splits and no
     node compaction. Its queries find the same neighbours as a tree built with scipy's
     defaults: they are exact, whatever the tree's shape. It is built about twice as fast,
-    and lrbo builds several per capture. Measured on the simulated cell, the answers were
-    identical and the run 6-9% shorter (benchmarks/kdtree_build.py)."""
+    and lrbo builds several per capture (simulated eye-to-hand: 73 -> 40 ms of builds per
+    capture; answers identical, benchmarks/paired_timing.py)."""
     from scipy.spatial import cKDTree
 
     return cKDTree(np.asarray(points, dtype=np.float64), balanced_tree=False,
