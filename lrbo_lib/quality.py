@@ -255,7 +255,9 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
 
 #: beyond this camera-to-base range (m) a too-large predicted error says that the range is
 #: the likely cause (the depth noise grows with its square; five simulated table cells,
-#: 2026-12-23: eye-to-hand clean captures within 0.9 m 32 of 33 trusted, beyond 1.0 m 6 of 21)
+#: 2026-12-23: eye-to-hand clean captures within 0.9 m 32 of 33 trusted, beyond 1.0 m 6 of 21).
+#: Several captures of one far camera, the arm moved between them, are then the way out
+#: (benchmarks/far_rigs.py: 19 of 19 rigs at 1.06-1.19 m trusted and right with 6 captures)
 FAR_RANGE_M = 0.9
 
 
@@ -278,7 +280,9 @@ def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = Fal
         if range_m is not None and range_m > FAR_RANGE_M:
             far = (f": the base is {range_m:.2f} m from the camera and the depth noise grows "
                    f"with the square of the range, so capture from closer (within "
-                   f"{FAR_RANGE_M:g} m)")
+                   f"{FAR_RANGE_M:g} m), or, where the camera cannot move, combine several "
+                   "captures with the arm in a different pose in each (lrbo calibrate DIR1 "
+                   "DIR2 ...)")
         kin = ""
         if kinematic:
             kin = (f"; of it, the links' placement against the nominal model "

@@ -96,6 +96,21 @@ def test_clean_captures_are_right(mode, tmp_path):
     assert near.ok  # seed 1000 (0.87 m eye-to-hand) is trusted
 
 
+def test_far_fixed_camera_several_captures_are_trusted():
+    """The far-range reason's advice holds: a fixed camera 1.19 m from the base (rig 31,
+    simulated) whose single captures are partly refused for their predicted error gives a
+    trusted and right X once four captures, the arm moved between them, are combined."""
+    caps = [simulate_capture("ur5e", "eye-to-hand", s, rig_seed=31).capture
+            for s in range(3102, 3106)]
+    assert np.linalg.norm(caps[0].T_cam_base_gt()[:3, 3]) > 1.15
+    res = lrbo_lib.calibrate(caps)
+    per = res.extra["per_capture"]
+    refused = [p["reason"] for p in per if not p["ok"]]
+    assert refused and all("combine several captures" in r for r in refused), refused
+    assert res.ok and res.quality["n_used"] >= 2, res.quality["reason"]
+    assert res.error["rotation_deg"] < 0.1 and res.error["translation_mm"] < 1.5, res.error
+
+
 #: theta1 off by exactly 90 deg with a tcp_pose consistent with the wrong joints cannot be
 #: seen in the geometry: the UR5e base link is 4-fold symmetric and the shoulder and arm turn
 #: with theta1 (README "Never confidently wrong"). Kept as a strict xfail so that a future
@@ -330,6 +345,7 @@ def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied(
     # the reason names the range as the likely cause only for a far camera
     far = gate_predicted_error({**pred, "translation_mm": 3.7}, g, range_m=1.19)
     assert "the base is 1.19 m from the camera" in far and "capture from closer" in far
+    assert "combine several captures with the arm in a different pose" in far
     assert "capture from closer" not in gate_predicted_error(
         {**pred, "translation_mm": 3.7}, g, range_m=0.8)
     assert gate_predicted_error(pred, g, range_m=1.19) == ""
