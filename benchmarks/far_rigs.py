@@ -72,7 +72,11 @@ def main(argv=None) -> int:
             "single_wrong_trusted": sum(p["ok"] and not _right(p["error"]) for p in per),
             "single_errors_mm": [None if not p["error"] else round(p["error"]["translation_mm"], 2)
                                  for p in per],
+            "single_rotations_deg": [None if not p["error"] else round(p["error"]["rotation_deg"], 4)
+                                     for p in per],
             "single_ok": [bool(p["ok"]) for p in per],
+            "single_corrected": [bool(r.quality.get("depth_correction_applied"))
+                                 for r in res.extra["per_capture_results"]],
             "single_predicted_mm": [(r.quality.get("predicted_error") or {}).get("translation_mm")
                                     for r in res.extra["per_capture_results"]],
             "single_reasons": [p["reason"] for p in per],

@@ -2,13 +2,19 @@
 
 Reads benchmarks/results/faults.json (python benchmarks/faults.py), recomputes each
 non-refused row's verdict with the predicted-error limit (and the overlap gate) swept,
-then the limit for results whose depth correction was applied (the rest at 3.0 mm),
+then the limit for results without and with a depth correction applied (the other held
+at its default),
 then the base-distance, standing and free-space gates (each alone, the others at
 their defaults), and prints right answers
 accepted against wrong answers accepted. theta1 +90 deg faults
 with a consistent tcp_pose, and the wrong-intrinsics fault, are left out (README).
 
     python benchmarks/gate_sweep.py [--faults benchmarks/results/faults.json [more.json ...]]
+        [--clean benchmarks/results/single_shot_seeds1000_1249.json benchmarks/results/far_rigs.json]
+
+``--clean`` adds clean captures (``benchmarks/single_shot.py`` and ``benchmarks/far_rigs.py``
+outputs, which store each capture's predicted error and reason) to the sweep of the
+predicted-error limit, the depth-corrected ones held at their own limit.
 
 Several files are pooled (e.g. the four cells and benchmarks/results/depth_faults_wide.json).
 """
@@ -20,6 +26,14 @@ import json
 import re
 
 import numpy as np
+
+from lrbo_lib.config import GateConfig
+
+#: the gates' defaults, at which each swept gate's companions are held
+LIMIT_MM = GateConfig().max_predicted_translation_mm
+CORRECTED_LIMIT_MM = GateConfig().max_predicted_translation_corrected_mm
+#: the predicted-error limit for results without a depth correction, swept
+UNCORRECTED_LIMITS = (2.5, 2.6, 2.7, 2.75, 2.8, 2.85, 2.9, 3.0)
 
 #: reason parts recomputed here: predicted error ("limits" ends its reason), overlap, the
 #: base distance ("base 1.20 m from the camera"), the standing gate
@@ -42,7 +56,7 @@ def _corrected(q):
 
 def _accepted(row, limit_mm, min_overlap, max_rot_deg=0.3, max_distance_m=1.25,
               max_tilt_deg=2.5, max_offset_mm=10.0, max_free_fraction=0.5,
-              min_free_violations=30, corrected_limit_mm=2.5):
+              min_free_violations=30, corrected_limit_mm=CORRECTED_LIMIT_MM):
     q = row["quality"]
     if _corrected(q):
         limit_mm = corrected_limit_mm
@@ -68,6 +82,8 @@ def _right(row):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--faults", nargs="+", default=["benchmarks/results/faults.json"])
+    ap.add_argument("--clean", nargs="*", default=[],
+                    help="single_shot.py / far_rigs.py outputs with predicted errors")
     args = ap.parse_args(argv)
     rows = [r for path in args.faults for r in json.load(open(path))["rows"]
             if r.get("quality") and r["outcome"] != "refused" and r["fault"] not in UNSEEN]
@@ -81,6 +97,7 @@ def main(argv=None):
             ra = sum(a and _right(r) for a, r in zip(acc, rows))
             wa = sum(a and not _right(r) for a, r in zip(acc, rows))
             print(f"{limit:8.2f} {min_ov:11.2f} {ra:6d} ({100 * ra / n_right:5.1f}%) {wa:14d}")
+    _sweep(rows, n_right, "uncorrected limit mm", "limit_mm", UNCORRECTED_LIMITS)
     n_corr = sum(_corrected(r["quality"]) for r in rows)
     _sweep(rows, n_right, f"corrected limit mm ({n_corr} rows)", "corrected_limit_mm",
            (1.5, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5))
@@ -91,6 +108,70 @@ def main(argv=None):
     _sweep(rows, n_right, "max free-space fraction", "max_free_fraction",
            (0.1, 0.25, 0.5, 0.75, 0.9, 1.01))
     _clean_acceptance(args.faults)
+    if args.clean:
+        _clean_sweep(args.clean)
+
+
+def _clean_rows(paths):
+    """(mode, rotation_deg, translation_mm, reason, predicted_error, corrected, source) of
+    each clean capture with the base visible, from single_shot.py and far_rigs.py outputs."""
+    out = []
+    for path in paths:
+        doc = json.load(open(path))
+        rows = doc["rows"]
+        if isinstance(rows, dict):  # single_shot.py: {"<mode> / <method>": [row, ...]}
+            for key, rs in rows.items():
+                mode = key.split(" / ")[0]
+                for r in rs:
+                    if "predicted_error" not in r:
+                        raise SystemExit(f"{path}: rows without predicted_error (written "
+                                         "before 2026-12-24); run benchmarks/single_shot.py again")
+                    if (r.get("base_visible_fraction") or 0) < 0.5 or r["rotation_deg"] is None \
+                            or not np.isfinite(r["rotation_deg"]):
+                        continue
+                    out.append((mode, r["rotation_deg"], r["translation_mm"], r["reason"],
+                                r["predicted_error"], r["depth_correction_applied"],
+                                f"{path}:{r['seed']}"))
+        else:  # far_rigs.py: one row per rig, per-capture lists
+            for r in rows:
+                for i in range(r["n"]):
+                    if r["single_errors_mm"][i] is None:
+                        continue
+                    out.append(("eye-to-hand", r["single_rotations_deg"][i],
+                                r["single_errors_mm"][i], r["single_reasons"][i],
+                                {"translation_mm": r["single_predicted_mm"][i],
+                                 "rotation_deg": 0.0}, r["single_corrected"][i],
+                                f"{path}:rig {r['rig']} seed {100 * r['rig'] + i}"))
+    return out
+
+
+def _clean_accepted(reason, pred, corrected, limit_mm, max_rot_deg=0.3):
+    parts = [p.strip() for p in reason.replace("1 sigma; limits", "1 sigma, limits").split(";")]
+    others = [p for p in parts if p and not p.startswith("predicted error of X too large")]
+    lim = min(limit_mm, CORRECTED_LIMIT_MM) if corrected else limit_mm
+    pred = pred or {}
+    return (not others and (pred.get("translation_mm") or np.inf) <= lim
+            and (pred.get("rotation_deg") or 0.0) <= max_rot_deg)
+
+
+def _clean_sweep(paths):
+    rows = _clean_rows(paths)
+    print(f"\nclean captures (base visible), the predicted-error limit swept (corrected ones "
+          f"at {CORRECTED_LIMIT_MM} mm):")
+    for mode in ("eye-in-hand", "eye-to-hand"):
+        mr = [r for r in rows if r[0] == mode]
+        if not mr:
+            continue
+        right = [r[1] < 1.0 and r[2] < 5.0 for r in mr]
+        print(f"{mode}: {len(mr)} captures, {sum(right)} right")
+        print(f"{'limit mm':>8s} {'right accepted':>15s} {'wrong accepted':>14s}  wrong ones")
+        for L in UNCORRECTED_LIMITS:
+            acc = [_clean_accepted(r[3], r[4], r[5], L) for r in mr]
+            ra = sum(a and g for a, g in zip(acc, right))
+            wrong = [f"{r[6]} ({r[2]:.2f} mm, {r[4]['translation_mm']:.2f} predicted)"
+                     for a, g, r in zip(acc, right, mr) if a and not g]
+            print(f"{L:8.2f} {ra:6d} ({100 * ra / max(sum(right), 1):5.1f}%) {len(wrong):14d}  "
+                  f"{'; '.join(wrong)}")
 
 
 def _clean_acceptance(paths):
@@ -113,11 +194,12 @@ def _clean_acceptance(paths):
 
 
 def _sweep(rows, n_right, title, key, values):
-    """One gate swept, the others at their defaults (predicted error 3.0 mm, 2.5 mm where
-    the depth correction was applied, overlap 0.25)."""
+    """One gate swept, the others at their defaults (predicted error LIMIT_MM, and
+    CORRECTED_LIMIT_MM where the depth correction was applied; overlap 0.25)."""
     print(f"\n{title:>22s} {'right accepted':>15s} {'wrong accepted':>14s}")
     for v in values:
-        acc = [_accepted(r, 3.0, 0.25, **{key: v}) for r in rows]
+        kw = {key: v} if key != "limit_mm" else {}
+        acc = [_accepted(r, v if key == "limit_mm" else LIMIT_MM, 0.25, **kw) for r in rows]
         ra = sum(a and _right(r) for a, r in zip(acc, rows))
         wa = sum(a and not _right(r) for a, r in zip(acc, rows))
         print(f"{v:22g} {ra:6d} ({100 * ra / n_right:5.1f}%) {wa:14d}")

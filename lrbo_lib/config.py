@@ -240,12 +240,16 @@ class GateConfig:
     max_flange_cam_m: float = 0.3
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto).
-    #: 3.0 mm: on the labelled simulated fault set of 20 seeds per mode (600 cases,
-    #: benchmarks/gate_sweep.py) the largest limit that accepted no wrong answer (252 of 271
-    #: right ones; 2.5 mm: 247, and it refused lrbo demo's camera at 1.07 m, predicted 2.5
-    #: mm); 3.5 mm accepted one wrong answer (README "Gates chosen on labelled faults")
+    #: 2.8 mm since 2026-12-24 (3.0 mm before): a clean eye-to-hand capture of a fixed camera
+    #: 1.16 m away (benchmarks/far_rigs.py, rig 21, seed 2102) was 5.83 mm off with 2.87 mm
+    #: predicted and passed 3.0. On the labelled simulated rows (the six stored fault sets,
+    #: benchmarks/gate_sweep.py, and 420 clean eye-to-hand captures: seeds 1000-1249 and the
+    #: far rigs) 2.8 accepts no wrong answer; 3.0 accepted that one. 2.8 refuses 5 of 1098
+    #: right fault rows and 7 of 337 right clean ones that 3.0 accepted (README, "The
+    #: predicted-error limit, 3.0 -> 2.8 mm"). First chosen, 3.0 mm, on 600 cases of the default
+    #: cell (252 of 271 right accepted; 2.5 mm refused lrbo demo's camera at 1.07 m, 2.5 mm)
     max_predicted_rotation_deg: float = 0.3
-    max_predicted_translation_mm: float = 3.0
+    max_predicted_translation_mm: float = 2.8
     #: ... and where the fit's depth correction was applied: 2.5 mm. There the true error
     #: runs further past the prediction (true / predicted on the labelled rows: p90 1.52,
     #: p99 2.17, against 1.07 / 1.55 uncorrected), and one such answer, 5.6 mm off with a

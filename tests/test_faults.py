@@ -96,6 +96,20 @@ def test_clean_captures_are_right(mode, tmp_path):
     assert near.ok  # seed 1000 (0.87 m eye-to-hand) is trusted
 
 
+def test_far_clean_capture_past_its_prediction_is_not_trusted():
+    """A clean capture of a fixed camera 1.16 m from the base (benchmarks/far_rigs.py, rig
+    21, seed 2102; simulated) is 5.8 mm off with 2.87 mm predicted: trusted at the former
+    3.0 mm limit, flagged at 2.8 mm (chosen on the labelled rows, README)."""
+    cap = simulate_capture("ur5e", "eye-to-hand", 2102, rig_seed=21).capture
+    res = lrbo_lib.calibrate_capture(cap)
+    if res.error["translation_mm"] < faults.TRANS_TOL_MM:
+        raise RuntimeError(f"the capture is right ({res.error}): the test no longer tests it")
+    assert not res.ok
+    assert res.quality["reason"].startswith("predicted error of X too large"), \
+        res.quality["reason"]
+    assert "capture from closer" in res.quality["reason"]
+
+
 def test_far_fixed_camera_several_captures_are_trusted():
     """The far-range reason's advice holds: a fixed camera 1.19 m from the base (rig 31,
     simulated) whose single captures are partly refused for their predicted error gives a

@@ -186,6 +186,9 @@ def run_single_shot(captures, config: CalibrationConfig | None = None, *, progre
                      "n_roi_points": r.quality.get("n_roi_points", 0),
                      "base_distance_m": float(np.linalg.norm(cap.T_cam_base_gt()[:3, 3])),
                      "base_visible_fraction": cap.meta.get("base_visible_fraction", np.nan),
+                     # what benchmarks/gate_sweep.py --clean re-judges at other limits
+                     "predicted_error": r.quality.get("predicted_error"),
+                     "depth_correction_applied": bool(r.quality.get("depth_correction_applied")),
                      "timing_s": r.timing_s})
     return rows
 
