@@ -123,6 +123,13 @@ def test_far_fixed_camera_several_captures_are_trusted():
     assert refused and all("combine several captures" in r for r in refused), refused
     assert res.ok and res.quality["n_used"] >= 2, res.quality["reason"]
     assert res.error["rotation_deg"] < 0.1 and res.error["translation_mm"] < 1.5, res.error
+    # none trusted: the combined reason counts why (each capture's first clause)
+    bad = [c for c, p in zip(caps, per) if not p["ok"]][0]
+    none = lrbo_lib.calibrate([bad, bad])
+    assert not none.ok and np.isnan(none.X).all()
+    assert none.quality["reason"] == ("no capture gave a trusted result "
+                                      "(2 x predicted error of X too large)"), \
+        none.quality["reason"]
 
 
 #: theta1 off by exactly 90 deg with a tcp_pose consistent with the wrong joints cannot be
