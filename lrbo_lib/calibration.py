@@ -447,16 +447,6 @@ def _other_mode_hint(captures, results, spread_deg, spread_mm, cfg) -> str:
             f"labelled {mode})?")
 
 
-def _refusal_summary(results) -> str:
-    """Why the captures were refused, each reason's first clause with its count, most
-    common first: " (3 x predicted error of X too large; 1 x base not found)"."""
-    heads = [r.quality.get("reason", "").split(":")[0].split(" (")[0].strip() or "untrusted"
-             for r in results]
-    counts = sorted(((heads.count(h), h) for h in dict.fromkeys(heads)),
-                    key=lambda c: -c[0])
-    return " (" + "; ".join(f"{n} x {h}" for n, h in counts) + ")"
-
-
 def calibrate(captures, config: CalibrationConfig | None = None,
               progress: bool = False) -> CalibrationResult:
     """Calibrate from one or several captures of the same mode.
@@ -487,16 +477,15 @@ def calibrate(captures, config: CalibrationConfig | None = None,
     extra = {"per_capture": per, "per_capture_results": results,
              "simulated": bool(captures[0].meta.get("simulated"))}
     if not good:
-        q = {"ok": False, "reason": "no capture gave a trusted result" + _refusal_summary(results),
-             "n_used": 0,
-             "n_captures": len(results)}
+        q = {"ok": False, "n_used": 0, "n_captures": len(results), "reason": "no capture gave a "
+             f"trusted result ({gates.refusal_summary(r.quality['reason'] for r in results)})"}
         nan = np.full((4, 4), np.nan)
         return CalibrationResult(captures[0].mode, nan, nan, q, timing, extra=extra,
                                  config=cfg.to_dict())
     X, w = mean_transform([r.X for r in good])
     spread = [transform_errors(r.X, X) for r in good]
-    spread_r = float(np.median([s["rotation_deg"] for s in spread]))
-    spread_t = float(np.median([s["translation_mm"] for s in spread]))
+    spread_r, spread_t = (float(np.median([s[k] for s in spread]))
+                          for k in ("rotation_deg", "translation_mm"))
     ok, reason = gates.verdict([gates.gate_spread(spread_r, spread_t, cfg.gates),
                                 gates.gate_robust_mean(w, len(good)),
                                 _other_mode_hint(captures, results, spread_r, spread_t, cfg)])

@@ -15,7 +15,7 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
-           "gate_predicted_error", "gate_forearm", "theta1_resolution", "verdict", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
+           "gate_predicted_error", "gate_forearm", "theta1_resolution", "verdict", "refusal_summary", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 
 
@@ -292,6 +292,14 @@ def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = Fal
         return (f"predicted error of X too large ({r:.2f} deg / {t:.1f} mm, 1 sigma; limits "
                 f"{cfg.max_predicted_rotation_deg} deg / {t_max} mm{what}){far}{kin}")
     return ""
+
+
+def refusal_summary(reasons) -> str:
+    """Why several results were refused: each reason's first clause with its count, most
+    common first ("3 x predicted error of X too large; 1 x base not found")."""
+    heads = [r.split(":")[0].split(" (")[0].strip() or "untrusted" for r in reasons]
+    counts = sorted(((heads.count(h), h) for h in dict.fromkeys(heads)), key=lambda c: -c[0])
+    return "; ".join(f"{n} x {h}" for n, h in counts)
 
 
 def verdict(reasons) -> tuple[bool, str]:

@@ -91,3 +91,13 @@ def test_verdict_joins_the_failed_reasons():
     assert q.verdict([]) == (True, "")
     assert q.verdict(["low fitness 0.1 < 0.2", "", "ambiguous yaw"]) == (
         False, "low fitness 0.1 < 0.2; ambiguous yaw")
+
+
+def test_refusal_summary_counts_first_clauses():
+    from lrbo_lib.quality import refusal_summary
+
+    reasons = ["predicted error of X too large (0.20 deg / 3.5 mm, 1 sigma; limits 0.3 deg / "
+               "2.8 mm): the base is 1.19 m from the camera", "base not found: best score 0.4",
+               "predicted error of X too large (0.30 deg / 4.1 mm, 1 sigma; limits ...)", ""]
+    assert refusal_summary(reasons) == ("2 x predicted error of X too large; "
+                                        "1 x base not found; 1 x untrusted")
