@@ -114,7 +114,7 @@ def surface_offset(points_cam, T_cam_base, *, band_m: float = 0.04,
         xc = np.linalg.lstsq(Jc, rc, rcond=None)[0]
         s2 = float(np.sum((rc - Jc @ xc) ** 2)) / (len(rc) - 4)
         var_o = float(np.linalg.inv(Jc.T @ Jc)[3, 3]) * s2
-        trimmed = _trimmed_cells(Jc, rc, xc, o)
+        trimmed = _trimmed_cells(Jc, rc, xc, o, var_o)
     except np.linalg.LinAlgError:
         return dict(_NAN, n_points=int(len(Q)))
     if not (np.isfinite(o) and np.isfinite(var_o) and var_o >= 0):
@@ -124,24 +124,31 @@ def surface_offset(points_cam, T_cam_base, *, band_m: float = 0.04,
             "cell_rms_m": float(np.sqrt(s2)), **trimmed}
 
 
-def _trimmed_cells(Jc, rc, xc, o) -> dict:
+def _trimmed_cells(Jc, rc, xc, o, var_o) -> dict:
     """The offset refitted on the cells (their mean residuals ``rc``, Jacobian ``Jc``)
     within :data:`CELL_TRIM_SIGMAS` robust sigmas of the cell fit ``xc``, with its 1-sigma,
     and how many cells were dropped: the point fit's offset ``o`` moved by what leaving
-    the cells out moved the cell fit's (``o`` itself when none were)."""
+    the cells out moved the cell fit's (``o`` and the cell fit's variance ``var_o`` when
+    none were)."""
     res = rc - Jc @ xc
     scatter = 1.4826 * float(np.median(np.abs(res)))
     inside = np.abs(res) <= CELL_TRIM_SIGMAS * scatter
     dropped = int(len(rc) - inside.sum())
     if dropped == 0 or inside.sum() < 8:
-        s2 = float(np.sum(res ** 2)) / (len(rc) - 4)
         return {"trimmed_offset_m": float(o), "cells_dropped": 0,
-                "trimmed_sigma_m": float(np.sqrt(np.linalg.inv(Jc.T @ Jc)[3, 3] * s2))}
+                "trimmed_sigma_m": float(np.sqrt(var_o))}
     J, r = Jc[inside], rc[inside]
     xt = np.linalg.lstsq(J, r, rcond=None)[0]
     s2 = float(np.sum((r - J @ xt) ** 2)) / (len(r) - 4)
     return {"trimmed_offset_m": float(o + xt[3] - xc[3]), "cells_dropped": dropped,
             "trimmed_sigma_m": float(np.sqrt(np.linalg.inv(J.T @ J)[3, 3] * s2))}
+
+
+def _limit(surface_sigma_m, offset_sigma_m, gates) -> float:
+    """How far (m) the applied offset and the surface's may differ: max(floor, sigmas x
+    the hypot of the inflated surface sigma and the fit's offset sigma)."""
+    sig = float(np.hypot(gates.surface_offset_inflation * surface_sigma_m, offset_sigma_m))
+    return max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
 
 
 def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m, gates,
@@ -183,8 +190,7 @@ def check_applied_offset(points_raw_cam, depth_model, T_cam_base, offset_sigma_m
         q["surface_offset_trimmed_mm"] = round(1000 * res["trimmed_offset_m"], 2)
         q["surface_offset_trimmed_sigma_mm"] = round(1000 * res["trimmed_sigma_m"], 2)
     diff = abs(res["offset_m"] - off)
-    sig = float(np.hypot(gates.surface_offset_inflation * res["sigma_m"], offset_sigma_m))
-    limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
+    limit = _limit(res["sigma_m"], offset_sigma_m, gates)
     if diff <= limit:
         trimmed = _trimmed_disagrees(res, off, offset_sigma_m, gates)
         return trimmed, q
@@ -215,8 +221,7 @@ def _trimmed_disagrees(res, off, offset_sigma_m, gates) -> str:
     # the trimmed surface moves the centre, never narrows the limit: a few cells left out by
     # their own scatter do not make the rest better measured than the whole
     sigma = max(res["trimmed_sigma_m"], res["sigma_m"])
-    sig = float(np.hypot(gates.surface_offset_inflation * sigma, offset_sigma_m))
-    limit = max(gates.surface_offset_floor_mm / 1000.0, gates.surface_offset_sigmas * sig)
+    limit = _limit(sigma, offset_sigma_m, gates)
     if diff <= limit:
         return ""
     return (f"the depth offset the fit applied ({1000 * off:+.1f} mm) is not the one the "

@@ -77,20 +77,26 @@ def wrong_intrinsics(source, rng=None, *, lateral_scale: float = 1.03) -> Captur
                    points_cam=P * np.array([k, k, 1.0]))
 
 
+def _table_points(source):
+    """(points_cam, T_cam_base_gt, which points are the surface the base stands on: within
+    3 cm of the true base's z = 0 plane and beyond 0.12 m of its axis, their distance from
+    the axis) of a capture, for the surface faults."""
+    cap = _capture(source)
+    P, T = cap.points_cam, cap.T_cam_base_gt()
+    n, c = T[:3, 2], T[:3, 3]
+    h = (P - c) @ n
+    r = np.linalg.norm((P - c) - h[:, None] * n, axis=1)
+    return P, T, (np.abs(h) < 0.03) & (r > 0.12), r
+
+
 def bowed_surface(source, rng=None, *, sag_m: float, radius_m: float = 0.5) -> Capture:
     """The surface the base stands on bowed (not a camera fault; a table that is not flat):
     its points (within 3 cm of the true base's z = 0 plane, beyond 0.12 m of its axis)
     moved along their rays so that their height changes by ``sag_m (r / radius_m)^2`` at
     distance r from the base axis (``sag_m`` < 0: the table falls away from the base). The
     base, the robot and the ground truth are unchanged."""
-    cap = _capture(source)
-    P = cap.points_cam
-    T = cap.T_cam_base_gt()
-    n, c = T[:3, 2], T[:3, 3]
-    h = (P - c) @ n
-    r = np.linalg.norm((P - c) - h[:, None] * n, axis=1)
-    on = (np.abs(h) < 0.03) & (r > 0.12)
-    u = P / P[:, 2:3]
+    P, T, on, r = _table_points(source)
+    u, n = P / P[:, 2:3], T[:3, 2]
     dz = np.where(on, float(sag_m) * (r / float(radius_m)) ** 2 / (u @ n), 0.0)
     return _derive(source, {"name": "bowed_surface", "sag_m": float(sag_m),
                             "radius_m": float(radius_m)}, points_cam=u * (P[:, 2] + dz)[:, None])
@@ -103,17 +109,12 @@ def stepped_surface(source, rng=None, *, height_m: float, at_m: float = 0.2,
     along their rays. With ``width_m`` None that is a step (the edge of a mat the base
     stands beside); with a width, a strip ``at_m`` to ``at_m + width_m`` (a cable cover).
     The base, the robot and the ground truth are unchanged."""
-    cap = _capture(source)
-    P = cap.points_cam
-    T = cap.T_cam_base_gt()
-    n, c = T[:3, 2], T[:3, 3]
-    h = (P - c) @ n
-    r = np.linalg.norm((P - c) - h[:, None] * n, axis=1)
-    x = (P - c) @ T[:3, 0]
-    on = (np.abs(h) < 0.03) & (r > 0.12) & (x > at_m)
+    P, T, on, _ = _table_points(source)
+    x = (P - T[:3, 3]) @ T[:3, 0]
+    on &= x > at_m
     if width_m is not None:
         on &= x < at_m + float(width_m)
-    u = P / P[:, 2:3]
+    u, n = P / P[:, 2:3], T[:3, 2]
     dz = np.where(on, float(height_m) / (u @ n), 0.0)
     return _derive(source, {"name": "stepped_surface", "height_m": float(height_m),
                             "at_m": float(at_m), "width_m": width_m},
