@@ -8,13 +8,14 @@ The predicted-error gate then passes answers that are several mm off. Since 2026
 depth fit also reads the smooth error's amplitude from its own residuals and the gate takes
 the larger of the two predictions (``GateConfig.depth_field_error``).
 
-This script simulates clean captures (no fault) of both modes with six depth-noise models
+This script simulates clean captures (no fault) of both modes with seven depth-noise models
 on seeds no gate was chosen on (default 9000-9019) and calibrates each twice, with the
 field term (the default) and without it (``depth_field_error: false``, the gate before),
 side by side in one run. It counts per model: right and trusted, wrong but ok, and the
 ratio of the true translation error to each prediction. All numbers are SIMULATED.
 
     python benchmarks/correlated_depth.py [--seeds 20] [--seed0 9000] [--jobs 2] [--out F]
+    python benchmarks/correlated_depth.py --only "white 0," --seeds 60 --out F  # one model
 """
 from __future__ import annotations
 
@@ -47,6 +48,9 @@ NOISES = {
     "white 0.3, field 0.6 mm": replace(_N, sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.6),
     "white 0.3, field 0.9 mm": replace(_N, sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.9),
     "white 1.0, field 0.6 mm": replace(_N, correlated_sigma_mm=0.6),
+    # no random noise at all, the default field: a camera whose SDK smooths the depth map
+    # (or a cloud fused from many shots of a static wobble), added 2026-12-24
+    "white 0, field 0.3 mm": replace(_N, sigma_mm_at_0p5=0.0),
     # a wobble far coarser than the field term assumes (nodes about 25 deg apart, against
     # its 5 deg): mostly absorbed by the pose, so the residuals under-show it (README)
     "white 0.3, coarse field 0.6 mm": replace(_N, sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.6,
@@ -119,10 +123,15 @@ def main(argv=None):
     ap.add_argument("--seed0", type=int, default=9000)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "correlated_depth.json"))
+    ap.add_argument("--only", default="", help="run the noise models whose name contains "
+                    "this text (default: all)")
     args = ap.parse_args(argv)
     from tqdm import tqdm
 
-    units = [(n, m, s) for n in NOISES for m in MODES
+    names = [n for n in NOISES if args.only in n]
+    if not names:
+        ap.error(f"no noise model matches --only {args.only!r}; the models: {', '.join(NOISES)}")
+    units = [(n, m, s) for n in names for m in MODES
              for s in range(args.seed0, args.seed0 + args.seeds)]
     t0, rows = time.perf_counter(), []
     with ProcessPoolExecutor(args.jobs) as ex:

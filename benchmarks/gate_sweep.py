@@ -28,12 +28,13 @@ import re
 import numpy as np
 
 from lrbo_lib.config import GateConfig
+from lrbo_lib.quality import PREDICTED_ERROR_LINKS_CLAUSE, PREDICTED_ERROR_REASON
 
 #: the gates' defaults, at which each swept gate's companions are held
 LIMIT_MM = GateConfig().max_predicted_translation_mm
 CORRECTED_LIMIT_MM = GateConfig().max_predicted_translation_corrected_mm
 #: the predicted-error limit for results without a depth correction, swept
-UNCORRECTED_LIMITS = (2.5, 2.6, 2.7, 2.75, 2.8, 2.85, 2.9, 3.0)
+UNCORRECTED_LIMITS = (2.0, 2.2, 2.4, 2.5, 2.6, 2.7, 2.75, 2.8, 2.85, 2.9, 3.0)
 
 #: reason parts recomputed here: predicted error ("limits" ends its reason), overlap, the
 #: base distance ("base 1.20 m from the camera"), the standing gate
@@ -147,7 +148,8 @@ def _clean_rows(paths):
 
 def _clean_accepted(reason, pred, corrected, limit_mm, max_rot_deg=0.3):
     parts = [p.strip() for p in reason.replace("1 sigma; limits", "1 sigma, limits").split(";")]
-    others = [p for p in parts if p and not p.startswith("predicted error of X too large")]
+    others = [p for p in parts if p and not p.startswith((PREDICTED_ERROR_REASON,
+                                                           PREDICTED_ERROR_LINKS_CLAUSE))]
     lim = min(limit_mm, CORRECTED_LIMIT_MM) if corrected else limit_mm
     pred = pred or {}
     return (not others and (pred.get("translation_mm") or np.inf) <= lim

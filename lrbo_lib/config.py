@@ -239,21 +239,21 @@ class GateConfig:
     #: the robot's side of its mounting surface, outside the base, within this range
     max_flange_cam_m: float = 0.3
     max_camera_range_m: float = 3.0
-    #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto).
-    #: 2.8 mm since 2026-12-24 (3.0 mm before): a clean eye-to-hand capture of a fixed camera
-    #: 1.16 m away (benchmarks/far_rigs.py, rig 21, seed 2102) was 5.83 mm off with 2.87 mm
-    #: predicted and passed 3.0. On the labelled simulated rows (the six stored fault sets,
-    #: benchmarks/gate_sweep.py, and 420 clean eye-to-hand captures: seeds 1000-1249 and the
-    #: far rigs) 2.8 accepts no wrong answer; 3.0 accepted that one. 2.8 refuses 5 of 1098
-    #: right fault rows and 7 of 337 right clean ones that 3.0 accepted (README, "The
-    #: predicted-error limit, 3.0 -> 2.8 mm"). First chosen, 3.0 mm, on 600 cases of the default
-    #: cell (252 of 271 right accepted; 2.5 mm refused lrbo demo's camera at 1.07 m, 2.5 mm)
+    #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto),
+    #: at most 2.5 mm: twice the prediction within the 5 mm a right answer may be off. The
+    #: true error is about Gaussian about the prediction (true / predicted: median 0.5, and
+    #: a tail to 2-2.3 in a few hundred clean captures), so a 1-sigma limit of 2.8 mm passed
+    #: answers 1.8 sigma out: a clean capture from a camera whose depth error is all
+    #: low-frequency (no random noise: an SDK's smoothing), 1.18 m away, 5.98 mm off with
+    #: 2.64 mm predicted (eye-to-hand seed 1241; README, "2026-12-24, stop 35"). 2.8 mm from
+    #: 2026-12-24 (a default-camera capture 5.83 mm off with 2.87 passed 3.0), 3.0 mm before
     max_predicted_rotation_deg: float = 0.3
-    max_predicted_translation_mm: float = 2.8
-    #: ... and where the fit's depth correction was applied: 2.5 mm. There the true error
-    #: runs further past the prediction (true / predicted on the labelled rows: p90 1.52,
-    #: p99 2.17, against 1.07 / 1.55 uncorrected), and one such answer, 5.6 mm off with a
-    #: predicted 2.84 mm, passed 3.0 mm (benchmarks/depth_faults_wide.py; README)
+    max_predicted_translation_mm: float = 2.5
+    #: ... and where the fit's depth correction was applied (the same limit since
+    #: 2026-12-24, stop 35; it was the tighter one). There the true error runs further past
+    #: the prediction (true / predicted on the labelled rows: p90 1.52, p99 2.17, against
+    #: 1.07 / 1.55 uncorrected), and one such answer, 5.6 mm off with a predicted 2.84 mm,
+    #: passed 3.0 mm (benchmarks/depth_faults_wide.py; README)
     max_predicted_translation_corrected_mm: float = 2.5
     #: the predicted error is the larger of the sandwich's (independent depth noise) and the
     #: one the low-frequency depth error seen in the residuals gives (a camera whose error

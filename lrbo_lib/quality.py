@@ -7,6 +7,8 @@ ones are joined into ``quality["reason"]``. The thresholds are the fields of
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from .config import GateConfig
@@ -261,6 +263,13 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
 FAR_RANGE_M = 0.9
 
 
+#: how the predicted-error gate's reason starts, and the clause (after a "; ") in which it
+#: gives the links' share: benchmarks that re-judge stored results at other limits read
+#: these, never a copy of the wording
+PREDICTED_ERROR_REASON = "predicted error of X too large"
+PREDICTED_ERROR_LINKS_CLAUSE = "of it, the links' placement"
+
+
 def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = False,
                          range_m: float | None = None, kinematic: dict | None = None) -> str:
     """The final fit's own 1-sigma error prediction for X (from its covariance) must stay
@@ -285,21 +294,53 @@ def gate_predicted_error(predicted: dict, cfg: GateConfig, corrected: bool = Fal
                    "DIR2 ...)")
         kin = ""
         if kinematic:
-            kin = (f"; of it, the links' placement against the nominal model "
+            kin = (f"; {PREDICTED_ERROR_LINKS_CLAUSE} against the nominal model "
                    f"{kinematic['rotation_deg']:.2f} deg / {kinematic['translation_mm']:.1f} mm "
                    "(mostly a rotation times the camera's lever arm: a camera closer to the base "
                    "shortens it)")
-        return (f"predicted error of X too large ({r:.2f} deg / {t:.1f} mm, 1 sigma; limits "
+        return (f"{PREDICTED_ERROR_REASON} ({r:.2f} deg / {t:.1f} mm, 1 sigma; limits "
                 f"{cfg.max_predicted_rotation_deg} deg / {t_max} mm{what}){far}{kin}")
     return ""
 
 
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
+
+
+def _first_clause(reason: str) -> str:
+    """A gate reason's first clause without its parenthesised details: "predicted error of
+    X too large (0.20 deg / 3.5 mm, ...): the base is ..." -> "predicted error of X too
+    large"."""
+    text, prev = reason, None
+    while prev != text:  # innermost parentheses first
+        prev, text = text, re.sub(r"\s*\([^()]*\)", "", text)
+    return text.split(";")[0].split(":")[0].strip()
+
+
+def _span(members: list) -> str:
+    """One text for clauses that differ only in their numbers: each number that varies
+    as its range ("fits +2.8 to +3.2 deg")."""
+    if len(set(members)) == 1:
+        return members[0]
+    parts = _NUMBER.split(members[0])
+    cols = zip(*(_NUMBER.findall(m) for m in members))
+    text = parts[0]
+    for col, part in zip(cols, parts[1:]):
+        lo, hi = min(col, key=float), max(col, key=float)
+        text += (lo if float(lo) == float(hi) else f"{lo} to {hi}") + part
+    return text
+
+
 def refusal_summary(reasons) -> str:
     """Why several results were refused: each reason's first clause with its count, most
-    common first ("3 x predicted error of X too large; 1 x base not found")."""
-    heads = [r.split(":")[0].split(" (")[0].strip() or "untrusted" for r in reasons]
-    counts = sorted(((heads.count(h), h) for h in dict.fromkeys(heads)), key=lambda c: -c[0])
-    return "; ".join(f"{n} x {h}" for n, h in counts)
+    common first ("3 x predicted error of X too large; 1 x base not found"). Clauses that
+    differ only in their numbers count together, the numbers given as ranges ("2 x the base
+    link alone fits +2.8 to +3.1 deg about its axis")."""
+    groups: dict = {}
+    for r in reasons:
+        clause = _first_clause(r) or "untrusted"
+        groups.setdefault(_NUMBER.sub("#", clause), []).append(clause)
+    ranked = sorted(groups.values(), key=lambda m: -len(m))  # stable: ties keep their order
+    return "; ".join(f"{len(m)} x {_span(m)}" for m in ranked)
 
 
 def verdict(reasons) -> tuple[bool, str]:

@@ -99,7 +99,7 @@ def test_clean_captures_are_right(mode, tmp_path):
 def test_far_clean_capture_past_its_prediction_is_not_trusted():
     """A clean capture of a fixed camera 1.16 m from the base (benchmarks/far_rigs.py, rig
     21, seed 2102; simulated) is 5.8 mm off with 2.87 mm predicted: trusted at the former
-    3.0 mm limit, flagged at 2.8 mm (chosen on the labelled rows, README)."""
+    3.0 mm limit, flagged at 2.8 mm and at today's 2.5 mm (README)."""
     cap = simulate_capture("ur5e", "eye-to-hand", 2102, rig_seed=21).capture
     res = lrbo_lib.calibrate_capture(cap)
     if res.error["translation_mm"] < faults.TRANS_TOL_MM:
@@ -108,6 +108,21 @@ def test_far_clean_capture_past_its_prediction_is_not_trusted():
     assert res.quality["reason"].startswith("predicted error of X too large"), \
         res.quality["reason"]
     assert "capture from closer" in res.quality["reason"]
+
+
+def test_clean_capture_of_a_camera_without_random_noise_past_its_prediction_is_not_trusted():
+    """A camera whose depth error is all low-frequency (no random noise, the default smooth
+    field; an SDK that smooths the depth map), eye-to-hand seed 1241, 1.18 m (simulated):
+    X is 6.0 mm off with 2.64 mm predicted, 2.3 sigma. Trusted at the 2.8 mm limit; the
+    2.5 mm limit (twice the prediction within 5 mm) flags it."""
+    cap = simulate_capture("ur5e", "eye-to-hand", 1241, noise=NoiseModel(sigma_mm_at_0p5=0.0))
+    res = lrbo_lib.calibrate_capture(cap.capture)
+    if res.error["translation_mm"] < faults.TRANS_TOL_MM:
+        raise RuntimeError(f"the capture is right ({res.error}): the test no longer tests it")
+    assert not res.ok
+    assert res.quality["reason"].startswith("predicted error of X too large"), \
+        res.quality["reason"]
+    assert 2.5 < res.quality["predicted_error"]["translation_mm"] < 2.8
 
 
 def test_far_fixed_camera_several_captures_are_trusted():
@@ -130,6 +145,66 @@ def test_far_fixed_camera_several_captures_are_trusted():
     assert none.quality["reason"] == ("no capture gave a trusted result "
                                       "(2 x predicted error of X too large)"), \
         none.quality["reason"]
+
+
+@lru_cache(maxsize=None)
+def _rig(mode, rig, n=3):
+    """``n`` simulated captures of one camera rig (fixed camera / fixed T_flange_cam)."""
+    return tuple(simulate_capture("ur5e", mode, 100 * rig + i, rig_seed=rig) for i in range(n))
+
+
+def _all(fault, **kw):
+    return lambda sims: [fault(s, np.random.default_rng(i), **kw) for i, s in enumerate(sims)]
+
+
+def _first(fault, **kw):
+    return lambda sims: [fault(sims[0], np.random.default_rng(7), **kw),
+                         *(s.capture for s in sims[1:])]
+
+
+#: (mode, rig, how the captures are faulted, must the combination be trusted): a mistake in
+#: every capture (a camera's depth model, a joint-1 zero that is off) or in one of them (a
+#: stale joint state); rig 5 stands 0.65 m from the base, rig 7 1.10 m, rig 4 is eye-in-hand
+_COMBINED = {
+    "depth_scale_1.03_all": ("eye-to-hand", 5, _all(faults.depth_bias, scale=1.03), None),
+    "depth_scale_1.03_all_far": ("eye-to-hand", 7, _all(faults.depth_bias, scale=1.03), None),
+    "depth_offset_+15mm_all_far": ("eye-to-hand", 7, _all(faults.depth_bias, offset_m=0.015),
+                                   None),
+    "theta1_+3deg_all": ("eye-to-hand", 5, _all(faults.joint_offset, joint=0, offset_deg=3.0),
+                         None),
+    "joints_other_moment_one": ("eye-to-hand", 5, _first(faults.joints_other_moment), True),
+    "depth_scale_0.97_all_eye_in_hand": ("eye-in-hand", 4, _all(faults.depth_bias,
+                                                                scale=0.97), None),
+}
+
+
+@pytest.mark.parametrize("name", list(_COMBINED))
+def test_combined_faulted_captures_are_flagged_or_right(name):
+    """Several captures combined by ``calibrate`` (SIMULATED) with a real mistake in all of
+    them or in one: the combination is flagged or right (1 deg / 5 mm), never wrong and
+    ok. Combining uses the captures trusted on their own, so a capture the gates refuse
+    must not reach the answer, and a mistake every capture shares is caught capture by
+    capture or corrected in each."""
+    mode, rig, build, must_trust = _COMBINED[name]
+    caps = build(_rig(mode, rig))
+    res = lrbo_lib.calibrate(caps)
+    rot, tr = _errors(res)
+    assert not res.ok or (rot < 1.0 and tr < 5.0), (name, rot, tr, res.quality["reason"])
+    if must_trust:  # the stale capture is refused; the others give a right, trusted X
+        per = res.extra["per_capture"]
+        assert not per[0]["ok"], per[0]
+        assert res.ok and res.quality["n_used"] >= 1, res.quality["reason"]
+    if not res.ok:  # and says why
+        assert res.quality["reason"], res.quality
+
+
+@pytest.mark.xfail(strict=True, reason="theta1 + 90 deg in every capture is as invisible as "
+                   "in one: the base is 4-fold symmetric and the arm turns with theta1")
+def test_combined_theta1_plus_90_in_every_capture_is_not_trusted():
+    caps = _all(faults.joint_offset, joint=0, offset_deg=90.0)(_rig("eye-to-hand", 5))
+    res = lrbo_lib.calibrate(caps)
+    rot, tr = _errors(res)
+    assert not res.ok or (rot < 1.0 and tr < 5.0), (rot, tr)
 
 
 #: theta1 off by exactly 90 deg with a tcp_pose consistent with the wrong joints cannot be
@@ -359,17 +434,22 @@ def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied(
 
     g = GateConfig()
     pred = {"rotation_deg": 0.2, "translation_mm": 2.8}
-    assert gate_predicted_error(pred, g) == ""
-    msg = gate_predicted_error(pred, g, corrected=True)
+    for corrected in (False, True):  # 2.5 mm both ways since 2026-12-24, evening
+        assert "2.8 mm" in gate_predicted_error(pred, g, corrected=corrected)
+        assert gate_predicted_error({**pred, "translation_mm": 2.4}, g,
+                                    corrected=corrected) == ""
+    # a looser uncorrected limit never loosens the corrected one
+    loose = GateConfig(max_predicted_translation_mm=3.0)
+    assert gate_predicted_error(pred, loose) == ""
+    msg = gate_predicted_error(pred, loose, corrected=True)
     assert "2.8 mm" in msg and "limits 0.3 deg / 2.5 mm with the depth correction applied" in msg
-    assert gate_predicted_error({**pred, "translation_mm": 2.4}, g, corrected=True) == ""
     # the reason names the range as the likely cause only for a far camera
     far = gate_predicted_error({**pred, "translation_mm": 3.7}, g, range_m=1.19)
     assert "the base is 1.19 m from the camera" in far and "capture from closer" in far
     assert "combine several captures with the arm in a different pose" in far
     assert "capture from closer" not in gate_predicted_error(
         {**pred, "translation_mm": 3.7}, g, range_m=0.8)
-    assert gate_predicted_error(pred, g, range_m=1.19) == ""
+    assert gate_predicted_error({**pred, "translation_mm": 2.4}, g, range_m=1.19) == ""
     tight = g.__class__(max_predicted_translation_mm=2.0)  # a user's tighter general limit
     assert "limits 0.3 deg / 2.0 mm with the depth correction applied" in \
         gate_predicted_error({**pred, "translation_mm": 2.2}, tight, corrected=True)

@@ -101,3 +101,14 @@ def test_refusal_summary_counts_first_clauses():
                "predicted error of X too large (0.30 deg / 4.1 mm, 1 sigma; limits ...)", ""]
     assert refusal_summary(reasons) == ("2 x predicted error of X too large; "
                                         "1 x base not found; 1 x untrusted")
+    # clauses that differ only in their numbers count together, the numbers as ranges;
+    # parenthesised details (which may hold ';' or ':') are left out
+    turned = ["the base link alone fits {} deg about its axis (1 sigma 0.10 deg; limit 1.5) "
+              "away from the pose the joints give: θ1 in joints_rad ...".format(v)
+              for v in ("+3.1", "+2.8", "-5.8")]
+    far = ["the depth model (scale 1.0285, offset -0.0 mm) differs from the camera's, but the "
+           "base is {} m away (> 1 m); capture closer".format(v) for v in ("1.21", "1.11")]
+    assert refusal_summary([*far, *turned, "low fitness 0.16 < 0.2; the base ..."]) == (
+        "3 x the base link alone fits -5.8 to +3.1 deg about its axis away from the pose the "
+        "joints give; 2 x the depth model differs from the camera's, but the base is 1.11 to "
+        "1.21 m away; 1 x low fitness 0.16 < 0.2")
