@@ -24,15 +24,21 @@ from __future__ import annotations
 import argparse
 import json
 import re
+from functools import lru_cache
 
 import numpy as np
 
 from lrbo_lib.config import GateConfig
-from lrbo_lib.quality import PREDICTED_ERROR_LINKS_CLAUSE, PREDICTED_ERROR_REASON
+from lrbo_lib.quality import (
+    PREDICTED_ERROR_LINKS_CLAUSE,
+    PREDICTED_ERROR_REASON,
+    gate_predicted_error,
+)
 
 #: the gates' defaults, at which each swept gate's companions are held
 LIMIT_MM = GateConfig().max_predicted_translation_mm
 CORRECTED_LIMIT_MM = GateConfig().max_predicted_translation_corrected_mm
+MAX_ROT_DEG = GateConfig().max_predicted_rotation_deg
 #: the predicted-error limit for results without a depth correction, swept
 UNCORRECTED_LIMITS = (2.0, 2.2, 2.4, 2.5, 2.6, 2.7, 2.75, 2.8, 2.85, 2.9, 3.0)
 
@@ -55,18 +61,32 @@ def _corrected(q):
                       str(q.get("depth_correction", "")).startswith("applied")))
 
 
-def _accepted(row, limit_mm, min_overlap, max_rot_deg=0.3, max_distance_m=1.25,
+@lru_cache(maxsize=None)
+def _gates(limit_mm, corrected_limit_mm, max_rot_deg):
+    return GateConfig(max_predicted_translation_mm=limit_mm,
+                      max_predicted_translation_corrected_mm=corrected_limit_mm,
+                      max_predicted_rotation_deg=max_rot_deg)
+
+
+def _predicted_ok(pred, corrected, limit_mm, corrected_limit_mm=CORRECTED_LIMIT_MM,
+                  max_rot_deg=MAX_ROT_DEG) -> bool:
+    """The library's predicted-error gate (``lrbo_lib.quality.gate_predicted_error``, so the
+    corrected limit is never looser than the general one) at these limits. A missing or
+    null entry (an infinite prediction is written as null) fails."""
+    pe = {k: np.inf if v is None else v for k, v in (pred or {}).items()}
+    return gate_predicted_error(pe, _gates(limit_mm, corrected_limit_mm, max_rot_deg),
+                                corrected=corrected) == ""
+
+
+def _accepted(row, limit_mm, min_overlap, max_rot_deg=MAX_ROT_DEG, max_distance_m=1.25,
               max_tilt_deg=2.5, max_offset_mm=10.0, max_free_fraction=0.5,
               min_free_violations=30, corrected_limit_mm=CORRECTED_LIMIT_MM):
     q = row["quality"]
-    if _corrected(q):
-        limit_mm = corrected_limit_mm
     others = [p.strip() for p in q.get("reason", "").split(";")
               if p.strip() and not SWEPT.match(p.strip())]
-    pe = q.get("predicted_error") or {}
-    inf = np.inf  # an infinite predicted error is written as null
-    return (not others and (pe.get("translation_mm") or inf) <= limit_mm
-            and (pe.get("rotation_deg") or inf) <= max_rot_deg
+    return (not others
+            and _predicted_ok(q.get("predicted_error"), _corrected(q), limit_mm,
+                              corrected_limit_mm, max_rot_deg)
             and q.get("overlap", 0.0) >= min_overlap
             and q.get("base_distance_m", np.inf) <= max_distance_m
             and q.get("standing_tilt_deg", 0.0) <= max_tilt_deg
@@ -140,20 +160,18 @@ def _clean_rows(paths):
                         continue
                     out.append(("eye-to-hand", r["single_rotations_deg"][i],
                                 r["single_errors_mm"][i], r["single_reasons"][i],
+                                # far_rigs.py stores the translation only
                                 {"translation_mm": r["single_predicted_mm"][i],
                                  "rotation_deg": 0.0}, r["single_corrected"][i],
                                 f"{path}:rig {r['rig']} seed {100 * r['rig'] + i}"))
     return out
 
 
-def _clean_accepted(reason, pred, corrected, limit_mm, max_rot_deg=0.3):
+def _clean_accepted(reason, pred, corrected, limit_mm):
     parts = [p.strip() for p in reason.replace("1 sigma; limits", "1 sigma, limits").split(";")]
     others = [p for p in parts if p and not p.startswith((PREDICTED_ERROR_REASON,
                                                            PREDICTED_ERROR_LINKS_CLAUSE))]
-    lim = min(limit_mm, CORRECTED_LIMIT_MM) if corrected else limit_mm
-    pred = pred or {}
-    return (not others and (pred.get("translation_mm") or np.inf) <= lim
-            and (pred.get("rotation_deg") or 0.0) <= max_rot_deg)
+    return not others and _predicted_ok(pred, corrected, limit_mm)
 
 
 def _clean_sweep(paths):
@@ -200,8 +218,7 @@ def _sweep(rows, n_right, title, key, values):
     CORRECTED_LIMIT_MM where the depth correction was applied; overlap 0.25)."""
     print(f"\n{title:>22s} {'right accepted':>15s} {'wrong accepted':>14s}")
     for v in values:
-        kw = {key: v} if key != "limit_mm" else {}
-        acc = [_accepted(r, v if key == "limit_mm" else LIMIT_MM, 0.25, **kw) for r in rows]
+        acc = [_accepted(r, **{"limit_mm": LIMIT_MM, "min_overlap": 0.25, key: v}) for r in rows]
         ra = sum(a and _right(r) for a, r in zip(acc, rows))
         wa = sum(a and not _right(r) for a, r in zip(acc, rows))
         print(f"{v:22g} {ra:6d} ({100 * ra / n_right:5.1f}%) {wa:14d}")
