@@ -79,6 +79,8 @@ def main(argv=None) -> int:
                                  for r in res.extra["per_capture_results"]],
             "single_predicted_mm": [(r.quality.get("predicted_error") or {}).get("translation_mm")
                                     for r in res.extra["per_capture_results"]],
+            "single_predicted_deg": [(r.quality.get("predicted_error") or {}).get("rotation_deg")
+                                     for r in res.extra["per_capture_results"]],
             "single_reasons": [p["reason"] for p in per],
             "combined_ok": bool(res.ok), "combined_right": _right(res.error),
             "combined_rotation_deg": None if not res.error else round(res.error["rotation_deg"], 4),

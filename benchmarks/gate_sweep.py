@@ -33,6 +33,7 @@ from lrbo_lib.quality import (
     PREDICTED_ERROR_LINKS_CLAUSE,
     PREDICTED_ERROR_REASON,
     gate_predicted_error,
+    refusal_summary,
 )
 
 #: the gates' defaults, at which each swept gate's companions are held
@@ -160,14 +161,16 @@ def _clean_rows(paths):
                         continue
                     out.append(("eye-to-hand", r["single_rotations_deg"][i],
                                 r["single_errors_mm"][i], r["single_reasons"][i],
-                                # far_rigs.py stores the translation only
                                 {"translation_mm": r["single_predicted_mm"][i],
-                                 "rotation_deg": 0.0}, r["single_corrected"][i],
+                                 # runs before 2026-12-24, stop 36 stored the translation only
+                                 "rotation_deg": (r.get("single_predicted_deg") or
+                                                  [0.0] * r["n"])[i]},
+                                r["single_corrected"][i],
                                 f"{path}:rig {r['rig']} seed {100 * r['rig'] + i}"))
     return out
 
 
-def _clean_accepted(reason, pred, corrected, limit_mm):
+def clean_accepted(reason, pred, corrected, limit_mm):
     parts = [p.strip() for p in reason.replace("1 sigma; limits", "1 sigma, limits").split(";")]
     others = [p for p in parts if p and not p.startswith((PREDICTED_ERROR_REASON,
                                                            PREDICTED_ERROR_LINKS_CLAUSE))]
@@ -186,7 +189,7 @@ def _clean_sweep(paths):
         print(f"{mode}: {len(mr)} captures, {sum(right)} right")
         print(f"{'limit mm':>8s} {'right accepted':>15s} {'wrong accepted':>14s}  wrong ones")
         for L in UNCORRECTED_LIMITS:
-            acc = [_clean_accepted(r[3], r[4], r[5], L) for r in mr]
+            acc = [clean_accepted(r[3], r[4], r[5], L) for r in mr]
             ra = sum(a and g for a, g in zip(acc, right))
             wrong = [f"{r[6]} ({r[2]:.2f} mm, {r[4]['translation_mm']:.2f} predicted)"
                      for a, g, r in zip(acc, right, mr) if a and not g]
@@ -207,10 +210,10 @@ def _clean_acceptance(paths):
                 continue
             ok = sum(bool(r["quality"].get("ok")) and _right(r) for r in rows)
             wrong = sum(bool(r["quality"].get("ok")) and not _right(r) for r in rows)
-            flags = [r["quality"].get("reason", "").split(" (")[0].split(":")[0][:40]
-                     for r in rows if not r["quality"].get("ok") and _right(r)]
+            flags = refusal_summary(r["quality"].get("reason", "") for r in rows
+                                    if not r["quality"].get("ok") and _right(r))
             print(f"{path:48s} {mode:12s} {ok:3d} / {len(rows):3d} ({100 * ok / len(rows):5.1f}%)"
-                  f"  wrong and ok {wrong}  right but flagged by: {'; '.join(flags) or '-'}")
+                  f"  wrong and ok {wrong}  right but flagged by: {flags or '-'}")
 
 
 def _sweep(rows, n_right, title, key, values):

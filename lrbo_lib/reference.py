@@ -64,7 +64,6 @@ class Reference:
     forearm: tuple = (np.zeros((0, 3)), np.zeros((0, 3)))
     forearm_links: tuple = ()
     q_full: np.ndarray | None = None
-    _with_plane: tuple | None = None
     _fit_models: dict | None = None
     _forearm_tree: cKDTree | None = None
     _yaw_model: tuple | None = None
@@ -76,13 +75,6 @@ class Reference:
         if self._yaw_model is None:
             self._yaw_model = prepare_yaw_model(self.model, self.normals)
         return self._yaw_model
-
-    def with_plane(self):
-        """(points, normals, KD-tree) of the model plus the mounting surface (built once)."""
-        if self._with_plane is None:
-            M = np.vstack([self.model, self.plane_model])
-            self._with_plane = (M, np.vstack([self.normals, self.plane_normals]), kdtree(M))
-        return self._with_plane
 
 
     def forearm_tree(self) -> cKDTree:
@@ -125,15 +117,15 @@ class Reference:
     def fit_model(self, plane: bool):
         """(points, normals, KD-tree) of what the final fit registers to: the model, the
         forearm when it is fitted, and (``plane``) the mounting surface. Built once each."""
-        if not len(self.forearm[0]):
-            return self.with_plane() if plane else (self.model, self.normals, self.tree)
+        if not plane and not len(self.forearm[0]):
+            return self.model, self.normals, self.tree
         if self._fit_models is None:
             self._fit_models = {}
         if plane not in self._fit_models:
             M, N = [self.model, self.forearm[0]], [self.normals, self.forearm[1]]
             if plane:
                 M, N = M + [self.plane_model], N + [self.plane_normals]
-            M, N = np.vstack(M), np.vstack(N)
+            M, N = np.vstack(M), np.vstack(N)  # an empty forearm stacks as nothing
             self._fit_models[plane] = (M, N, kdtree(M))
         return self._fit_models[plane]
 
