@@ -76,7 +76,6 @@ class Reference:
             self._yaw_model = prepare_yaw_model(self.model, self.normals)
         return self._yaw_model
 
-
     def forearm_tree(self) -> cKDTree:
         """KD-tree of the posed forearm samples (built once)."""
         if self._forearm_tree is None:
