@@ -44,9 +44,11 @@ MAX_ROT_DEG = GateConfig().max_predicted_rotation_deg
 UNCORRECTED_LIMITS = (2.0, 2.2, 2.4, 2.5, 2.6, 2.7, 2.75, 2.8, 2.85, 2.9, 3.0)
 
 #: reason parts recomputed here: predicted error ("limits" ends its reason), overlap, the
-#: base distance ("base 1.20 m from the camera"), the standing gate
-SWEPT = re.compile(r"^(predicted error|low overlap|limits |base \d|the fitted base leans|"
-                   r"the camera sees through)")
+#: base distance ("base 1.20 m from the camera"), the standing gate, the base link's fine
+#: yaw ("limit 1.5) ..." ends its reason; the surface offset's "; limit" follows its own
+#: first part, which stays a stored reason)
+SWEPT = re.compile(r"^(predicted error|low overlap|limits |limit \d|base \d|"
+                   r"the fitted base leans|the camera sees through|the base link alone fits)")
 
 
 #: faults left out of the sweep (README): theta1 + 90 deg with a consistent tcp_pose, which
@@ -93,7 +95,20 @@ def _accepted(row, limit_mm, min_overlap, max_rot_deg=MAX_ROT_DEG, max_distance_
             and q.get("standing_tilt_deg", 0.0) <= max_tilt_deg
             and abs(q.get("standing_offset_mm", 0.0)) <= max_offset_mm
             and not (q.get("free_space_violations", 0) >= min_free_violations
-                     and q.get("free_space_fraction", 0.0) >= max_free_fraction))
+                     and q.get("free_space_fraction", 0.0) >= max_free_fraction)
+            and _fine_yaw_ok(row))
+
+
+def _fine_yaw_ok(row) -> bool:
+    """The base link's fine-yaw gate (eye-to-hand) at today's floor and sigma multiple,
+    from the stored fine yaw and its 1-sigma (``quality.gate_parts`` adds its reason only
+    where the coarse yaw gate passed, and that one stays a stored reason)."""
+    q = row["quality"]
+    fine, sig = q.get("base_yaw_fine_deg"), q.get("base_yaw_sigma_deg")
+    if row.get("mode") != "eye-to-hand" or fine is None or sig is None:
+        return True
+    g = GateConfig()
+    return abs(fine) <= max(g.max_base_yaw_fine_deg, g.base_yaw_sigmas * sig)
 
 
 def _right(row):

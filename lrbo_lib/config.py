@@ -209,8 +209,11 @@ class GateConfig:
     #: ... or its fine estimate (point-to-plane on the base link alone) turns by more than
     #: max(this, base_yaw_sigmas x its 1-sigma): θ1 a few degrees off, which the grid above
     #: does not see (set from clean and θ1-faulted simulated captures, README; 4.5 since the
-    #: forearm tightened far predictions: θ1 +3 deg at 1.18 m fitted 4.6 sigma, 51 mm off)
-    max_base_yaw_fine_deg: float = 1.5
+    #: forearm tightened far predictions: θ1 +3 deg at 1.18 m fitted 4.6 sigma, 51 mm off;
+    #: the floor 1.2 since 2026-12-24, stop 36: at 1.5 θ1 + 1.5 deg, 16 mm off, was trusted
+    #: on 9 of 20 default-cell seeds, at 1.2 on 1; it flags 2 of the 189 right clean answers
+    #: of seeds 1000-1249, both beyond 1 m, where clean fine yaws reach 1.2 deg)
+    max_base_yaw_fine_deg: float = 1.2
     base_yaw_sigmas: float = 4.5
     #: eye-to-hand: flag a result whose base link is too hidden for its own yaw to be
     #: measured (θ1 then goes unchecked: a third and a fourth simulated cell passed θ1 +3°,

@@ -192,8 +192,8 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
     fine, sig = parts.get("base_yaw_fine_deg", np.nan), parts.get("base_yaw_sigma_deg", np.nan)
     limit = _base_yaw_limit(sig, cfg)
     if mode == "eye-to-hand" and not out and np.isfinite(fine) and abs(fine) > limit:
-        out.append(f"the base link alone fits {fine:+.1f} deg about its axis (1 sigma "
-                   f"{sig:.2f} deg; limit {limit:.1f}) away from the pose the joints give "
+        out.append(f"the base link alone fits {fine:+.2f} deg about its axis (1 sigma "
+                   f"{sig:.2f} deg; limit {limit:.2f}) away from the pose the joints give "
                    "the shoulder: θ1 in joints_rad does not belong to this cloud, or the "
                    "robot's joint-1 zero is off")
     if mode == "eye-to-hand" and not np.isfinite(fine) and cfg.require_base_yaw_check:

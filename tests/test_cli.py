@@ -17,6 +17,7 @@ import pytest
 
 from lrbo_lib.capture import load_capture
 from lrbo_lib.cli import json_dumps, json_safe, main
+from lrbo_lib.config import GateConfig
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -122,7 +123,8 @@ def test_simulate_then_calibrate(sim_dir, tmp_path, capsys):
     assert "UNTRUSTED" not in out
     # eye-to-hand: how finely θ1 was checked, and what an error under that would do
     q = doc["quality"]
-    assert q["theta1_checked_to_deg"] >= 1.5 and q["theta1_unseen_move_mm"] > 0
+    floor = GateConfig().max_base_yaw_fine_deg
+    assert q["theta1_checked_to_deg"] >= floor and q["theta1_unseen_move_mm"] > 0
     assert f"checked against the cloud to {q['theta1_checked_to_deg']:.2f} deg" in out
 
 

@@ -369,7 +369,7 @@ def test_theta1_a_few_degrees_off_is_flagged_by_the_base_link(offset_deg):
 
 
 def test_theta1_under_the_base_links_resolution_passes_and_the_report_says_how_far():
-    """The base link's fine yaw sees θ1 only to its limit (1.5 deg, or 4.5 sigma). θ1 off by
+    """The base link's fine yaw sees θ1 only to its limit (1.2 deg, or 4.5 sigma). θ1 off by
     1 deg passes every gate and turns X by as much: the report says how finely θ1 was
     checked and how far an error just under that would move the camera, and the true
     error stays within it (simulated)."""
@@ -381,7 +381,9 @@ def test_theta1_under_the_base_links_resolution_passes_and_the_report_says_how_f
     clean = calibrate_capture(cap)
     q = clean.quality
     sig = q["base_yaw_sigma_deg"]
-    assert q["theta1_checked_to_deg"] == pytest.approx(max(1.5, 4.5 * sig), abs=0.01)
+    g = GateConfig()
+    assert q["theta1_checked_to_deg"] == pytest.approx(
+        max(g.max_base_yaw_fine_deg, g.base_yaw_sigmas * sig), abs=0.01)
     lever_mm = 1000 * np.hypot(*clean.X[:2, 3])
     assert q["theta1_unseen_move_mm"] == pytest.approx(
         np.radians(q["theta1_checked_to_deg"]) * lever_mm, rel=0.01)
@@ -394,6 +396,23 @@ def test_theta1_under_the_base_links_resolution_passes_and_the_report_says_how_f
     hidden = theta1_resolution({"base_yaw_sigma_deg": float("nan")}, clean.X, GateConfig(),
                                "eye-to-hand")
     assert hidden == {"theta1_checked_to_deg": None, "theta1_unseen_move_mm": None}
+
+
+def test_theta1_one_and_a_half_degrees_off_is_flagged_by_the_fine_yaw_floor():
+    """θ1 off by 1.5 deg (tcp_pose consistent) moves X 16 mm on this seed. The base link's
+    fine yaw reads it (+1.3 deg, 1 sigma 0.08), which the floor of 1.5 deg let through, as on
+    9 of 20 default-cell seeds; the floor of 1.2 deg (stop 36) flags it, and the reason
+    names θ1 (simulated)."""
+    from lrbo_lib.config import CalibrationConfig, GateConfig
+    from lrbo_lib.evaluation.faults import joint_offset
+
+    bad = joint_offset(_sim("eye-to-hand", 2003), None, joint=0, offset_deg=1.5)
+    r = calibrate_capture(bad)
+    assert r.error["translation_mm"] > 10.0  # wrong ...
+    assert not r.ok and "joint-1 zero is off" in r.quality["reason"]  # ... and flagged
+    assert GateConfig().max_base_yaw_fine_deg < abs(r.quality["base_yaw_fine_deg"]) < 1.5
+    old = CalibrationConfig().replace(max_base_yaw_fine_deg=1.5)
+    assert calibrate_capture(bad, old).ok  # the floor before: trusted and wrong
 
 
 def test_theta1_a_few_degrees_off_eye_in_hand_leaves_x_right_and_trusted():
