@@ -87,7 +87,7 @@ class RegistrationConfig:
     #: joins the last ICP stage and the depth fit when at least min_forearm_points scan
     #: points lie within final_trim_m of it: a long lever for the yaw, which the base's
     #: near-cylinder leaves loose at range. It assumes the nominal kinematics place it to
-    #: about a millimetre (simulated eye-to-hand at 0.95-1.2 m: see the README). When the
+    #: about a millimetre (simulated eye-to-hand at 0.95-1.2 m: benchmarks/FAULTS_LOG.md). When the
     #: cloud needs a depth correction the fit is redone without it (it was picked in the
     #: uncorrected cloud)
     fit_forearm: bool = True
@@ -113,7 +113,7 @@ class RegistrationConfig:
     #: "ray" (the default): the first hit of each point's ray on the model's meshes, with
     #: the noise kept out of the scale's regressor (unbiased; registration.depth);
     #: "nearest": the nearest model sample (biased toward s > 1, o < 0 as the depth noise
-    #: grows; the default before 2026-12-22, measured against ray in the README)
+    #: grows; the default before 2026-12-22, measured against ray in benchmarks/FAULTS_LOG.md)
     depth_association: str = "ray"
     #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
     #: further model that is significant (as auto would apply it) and moves the base's depth
@@ -208,8 +208,9 @@ class GateConfig:
     base_yaw_min_gain: float = 0.02
     #: ... or its fine estimate (point-to-plane on the base link alone) turns by more than
     #: max(this, base_yaw_sigmas x its 1-sigma): θ1 a few degrees off, which the grid above
-    #: does not see (set from clean and θ1-faulted simulated captures, README; 4.5 since the
-    #: forearm tightened far predictions: θ1 +3 deg at 1.18 m fitted 4.6 sigma, 51 mm off;
+    #: does not see (set from clean and θ1-faulted simulated captures,
+    #: benchmarks/FAULTS_LOG.md; 4.5 since the forearm tightened far predictions: θ1 +3 deg
+    #: at 1.18 m fitted 4.6 sigma, 51 mm off;
     #: the floor 1.2 since 2026-12-24, stop 36: at 1.5 θ1 + 1.5 deg, 16 mm off, was trusted
     #: on 9 of 20 default-cell seeds, at 1.2 on 1; it flags 2 of the 189 right clean answers
     #: of seeds 1000-1249, both beyond 1 m, where clean fine yaws reach 1.2 deg)
@@ -248,15 +249,16 @@ class GateConfig:
     #: a tail to 2-2.3 in a few hundred clean captures), so a 1-sigma limit of 2.8 mm passed
     #: answers 1.8 sigma out: a clean capture from a camera whose depth error is all
     #: low-frequency (no random noise: an SDK's smoothing), 1.18 m away, 5.98 mm off with
-    #: 2.64 mm predicted (eye-to-hand seed 1241; README, "2026-12-24, stop 35"). 2.8 mm from
-    #: 2026-12-24 (a default-camera capture 5.83 mm off with 2.87 passed 3.0), 3.0 mm before
+    #: 2.64 mm predicted (eye-to-hand seed 1241; benchmarks/FAULTS_LOG.md, "2026-12-24,
+    #: stop 35"). 2.8 mm from 2026-12-24 (a default-camera capture 5.83 mm off with 2.87
+    #: passed 3.0), 3.0 mm before
     max_predicted_rotation_deg: float = 0.3
     max_predicted_translation_mm: float = 2.5
     #: ... and where the fit's depth correction was applied (the same limit since
     #: 2026-12-24, stop 35; it was the tighter one). There the true error runs further past
     #: the prediction (true / predicted on the labelled rows: p90 1.52, p99 2.17, against
     #: 1.07 / 1.55 uncorrected), and one such answer, 5.6 mm off with a predicted 2.84 mm,
-    #: passed 3.0 mm (benchmarks/depth_faults_wide.py; README)
+    #: passed 3.0 mm (benchmarks/depth_faults_wide.py; benchmarks/FAULTS_LOG.md)
     max_predicted_translation_corrected_mm: float = 2.5
     #: the predicted error is the larger of the sandwich's (independent depth noise) and the
     #: one the low-frequency depth error seen in the residuals gives (a camera whose error
@@ -284,7 +286,8 @@ class GateConfig:
     #: surface_offset_band_m about the base's z = 0 plane. The inflation: the surface's
     #: cell-scatter sigma fell short by 1.5-2x on simulated cameras (a smooth depth error
     #: spans neighbouring cells); 1.5 flagged two right offset corrections (of 219 with a
-    #: surface offset, cell B) and left 15 wrong answers ok where 2.0 left 20 (README)
+    #: surface offset, cell B) and left 15 wrong answers ok where 2.0 left 20
+    #: (benchmarks/FAULTS_LOG.md)
     check_surface_offset: bool = True
     surface_offset_floor_mm: float = 5.0
     surface_offset_sigmas: float = 3.0

@@ -434,7 +434,7 @@ def test_predicted_error_gate_is_tighter_where_the_depth_correction_was_applied(
 
     g = GateConfig()
     pred = {"rotation_deg": 0.2, "translation_mm": 2.8}
-    for corrected in (False, True):  # 2.5 mm both ways since 2026-12-24, evening
+    for corrected in (False, True):  # 2.5 mm both ways since 2026-12-24, stop 35
         assert "2.8 mm" in gate_predicted_error(pred, g, corrected=corrected)
         assert gate_predicted_error({**pred, "translation_mm": 2.4}, g,
                                     corrected=corrected) == ""

@@ -300,7 +300,7 @@ FAULTS = {
                              ("eye-to-hand",)),
     # focal lengths 3% short: the base looks 3% wider at the right depth, which one
     # capture cannot tell from a depth offset of about 3% of its range (a known hole:
-    # corrected as a 12-15 mm offset, X 13-23 mm off and ok; README)
+    # corrected as a 12-15 mm offset, X 13-23 mm off and ok; benchmarks/FAULTS_LOG.md)
     "intrinsics_lateral_1.03": (partial(wrong_intrinsics, lateral_scale=1.03), BOTH),
     # the elbow off: the forearm joins the fit (fit_forearm) where the joints put it, so a
     # θ3 that does not belong to the cloud pulls X (eye-to-hand X does not use θ3 otherwise)

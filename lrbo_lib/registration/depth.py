@@ -38,7 +38,7 @@ m) the ray fit's offset spread 0.97 mm, and the nearest-sample sandwich at its s
 said 0.91 mm (with the inflation); the instrumental one said 1.72 mm, and 8.7 mm on one
 capture. The ray fit is the default since 2026-12-22; the nearest-sample fit, on which the
 gates were first chosen, stays selectable, and the two are measured against each other in
-the README (*The depth fit's noise bias*).
+``benchmarks/FAULTS_LOG.md`` (*The depth fit's noise bias*).
 
 The 1-sigma of the estimate comes from the Tukey M-estimator's sandwich covariance
 (:func:`tukey_sandwich_covariance`), inflated by :data:`SIGMA_INFLATION` for the spatially
@@ -46,7 +46,7 @@ correlated depth noise (which no independent-residual model sees). The sandwich 
 ``var(r) (J^T W J)^-1``, whose variance, read from the residuals inside the correspondence
 window, stops growing once the noise is wider than the window: on a camera with 1.5x the
 noise and a quarter of the pixels it under-stated the error 2-3x where the default cell's
-was right (``benchmarks/faults.py --camera``, README).
+was right (``benchmarks/faults.py --camera``, ``benchmarks/FAULTS_LOG.md``).
 
 That inflation stands for the correlated noise of the default camera, as a multiple of
 its random noise. A camera whose depth error is mostly smooth (little random noise, a
@@ -54,7 +54,8 @@ larger low-frequency wobble) breaks that ratio: the sandwich then says 0.4-1.3 m
 is 3-8 mm off. :func:`correlated_field_covariance` reads the smooth error's amplitude from
 the fit's residuals, cell by cell over the image, and propagates it to the pose; the fit
 returns it as ``pose_covariance_field`` and the predicted-error gate takes the larger of
-the two (``GateConfig.depth_field_error``; README, *Low-frequency depth error*).
+the two (``GateConfig.depth_field_error``; ``benchmarks/FAULTS_LOG.md``,
+*Low-frequency depth error*).
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ FIELD_SCALE_RAD = float(np.radians(5.0))
 #: seeds 8000-8029 eye-to-hand, 8000-8019 eye-in-hand): at 1 the true / predicted
 #: translation error had median 0.6-1.0, p90 1.0-1.5; at 1.5 median 0.4-0.65, p90
 #: 0.7-1.0, about the sandwich's with SIGMA_INFLATION on the default camera (0.55, 1.3). The benchmark is held out:
-#: benchmarks/correlated_depth.py (seeds 9000-), README
+#: benchmarks/correlated_depth.py (seeds 9000-), benchmarks/FAULTS_LOG.md
 FIELD_INFLATION = 1.5
 
 
