@@ -32,6 +32,7 @@ from lrbo_lib.config import GateConfig
 from lrbo_lib.quality import (
     PREDICTED_ERROR_LINKS_CLAUSE,
     PREDICTED_ERROR_REASON,
+    gate_parts,
     gate_predicted_error,
     refusal_summary,
 )
@@ -40,6 +41,7 @@ from lrbo_lib.quality import (
 LIMIT_MM = GateConfig().max_predicted_translation_mm
 CORRECTED_LIMIT_MM = GateConfig().max_predicted_translation_corrected_mm
 MAX_ROT_DEG = GateConfig().max_predicted_rotation_deg
+_DEFAULTS = GateConfig()
 #: the predicted-error limit for results without a depth correction, swept
 UNCORRECTED_LIMITS = (2.0, 2.2, 2.4, 2.5, 2.6, 2.7, 2.75, 2.8, 2.85, 2.9, 3.0)
 
@@ -100,15 +102,15 @@ def _accepted(row, limit_mm, min_overlap, max_rot_deg=MAX_ROT_DEG, max_distance_
 
 
 def _fine_yaw_ok(row) -> bool:
-    """The base link's fine-yaw gate (eye-to-hand) at today's floor and sigma multiple,
-    from the stored fine yaw and its 1-sigma (``quality.gate_parts`` adds its reason only
-    where the coarse yaw gate passed, and that one stays a stored reason)."""
+    """The base link's fine-yaw gate (eye-to-hand) at today's defaults, judged by the
+    library's ``quality.gate_parts`` on the stored fine yaw and its 1-sigma alone (it adds
+    that reason only where the coarse yaw gate passed, and that one stays a stored
+    reason). A row without them passes here: its stored reasons decide."""
     q = row["quality"]
     fine, sig = q.get("base_yaw_fine_deg"), q.get("base_yaw_sigma_deg")
     if row.get("mode") != "eye-to-hand" or fine is None or sig is None:
         return True
-    g = GateConfig()
-    return abs(fine) <= max(g.max_base_yaw_fine_deg, g.base_yaw_sigmas * sig)
+    return not gate_parts({"base_yaw_fine_deg": fine, "base_yaw_sigma_deg": sig}, _DEFAULTS)
 
 
 def _right(row):
