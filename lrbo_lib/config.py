@@ -289,6 +289,12 @@ class GateConfig:
     #: surface offset, cell B) and left 15 wrong answers ok where 2.0 left 20
     #: (benchmarks/FAULTS_LOG.md)
     check_surface_offset: bool = True
+    #: the camera's lateral scale (focal lengths), fitted with the depth scale and offset
+    #: (registration.depth, fit_lateral): a cloud deprojected with focal lengths 3% off
+    #: passes for a depth offset of 10-25 mm at one range, and X is 8-25 mm off. Flag when
+    #: |k - 1| exceeds max(this, lateral_scale_sigmas x its 1-sigma); inf turns it off
+    max_lateral_scale_error: float = 0.015
+    lateral_scale_sigmas: float = 4.0
     surface_offset_floor_mm: float = 5.0
     surface_offset_sigmas: float = 3.0
     surface_offset_inflation: float = 1.5

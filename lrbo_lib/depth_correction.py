@@ -36,6 +36,9 @@ def correct_depth(fit, ref, cfg):
     The quality report says what was estimated and whether it was applied."""
     rc = cfg.registration
     dfit, range_m, scale_only = _fit_model(fit, ref, rc)
+    lateral = gates.gate_lateral_scale(fit.depth.get("lateral_scale", np.nan),
+                                       fit.depth.get("lateral_scale_sigma", np.nan), cfg.gates)
+    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral) if r)
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
     if not dfit.ok:
@@ -145,6 +148,14 @@ def _fit_model(fit, ref, rc):
     scale_only = not rc.fit_depth_offset
     if not dfit.ok:
         return dfit, range_m, scale_only
+    # the camera's lateral scale (focal lengths), from the depth model's solution: a check
+    lat = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=True,
+                           fit_lateral=True, schedule=schedule[-1:],
+                           max_points=rc.depth_max_points, scale_init=dfit.scale,
+                           offset_init=dfit.offset_m, raycaster=rays, field=False)
+    if np.isfinite(lat.scale_sigma):  # it ran to its covariance (an implausible one counts)
+        fit.depth.update(lateral_scale=round(lat.lateral_scale, 5),
+                         lateral_scale_sigma=round(lat.lateral_scale_sigma, 5))
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE

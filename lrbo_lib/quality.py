@@ -210,6 +210,22 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
     return out
 
 
+def gate_lateral_scale(scale: float, sigma: float, cfg: GateConfig) -> str:
+    """The camera's lateral scale, fitted with its depth model against the base geometry
+    (``registration.refine_icp_depth(fit_lateral=True)``), must be 1: a cloud deprojected
+    with wrong focal lengths is stretched across the image, not along the rays, and no
+    pose or depth model makes it fit. NaN (not fitted) passes."""
+    if not np.isfinite(scale):
+        return ""
+    limit = max(cfg.max_lateral_scale_error, cfg.lateral_scale_sigmas * sigma)
+    if abs(scale - 1.0) > limit:
+        return (f"the cloud is {100 * (scale - 1):+.1f}% wider across the image than its depths "
+                f"say (lateral scale {scale:.4f}, 1 sigma {sigma:.4f}; limit {100 * limit:.1f}%): "
+                "the focal lengths that turned depth into points look wrong (another "
+                "stream's, another resolution's or a stale calibration's intrinsics)")
+    return ""
+
+
 def gate_forearm(move_mm: float, cfg: GateConfig) -> str:
     """The forearm joined the fit (``fit_forearm``): alone, it must stay where the joint
     state puts it (:func:`lrbo_lib.consistency.forearm_move`, NaN: not fitted)."""

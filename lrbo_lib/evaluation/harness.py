@@ -189,6 +189,8 @@ def run_single_shot(captures, config: CalibrationConfig | None = None, *, progre
                      # what benchmarks/gate_sweep.py --clean re-judges at other limits
                      "predicted_error": r.quality.get("predicted_error"),
                      "depth_correction_applied": bool(r.quality.get("depth_correction_applied")),
+                     "lateral_scale": r.quality.get("lateral_scale"),
+                     "lateral_scale_sigma": r.quality.get("lateral_scale_sigma"),
                      "timing_s": r.timing_s})
     return rows
 

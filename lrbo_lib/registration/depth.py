@@ -126,6 +126,10 @@ class DepthFit:
     #: and the number of cells it was read from
     field_sigma_mm_at_0p5: float | None = None
     field_cells: int = 0
+    #: the camera's lateral scale k (x' = k x, y' = k y at the right depth: focal lengths 1 / k
+    #: of the true ones) and its 1-sigma, when fitted (``fit_lateral``); 1 and 0 otherwise
+    lateral_scale: float = 1.0
+    lateral_scale_sigma: float = 0.0
 
 
 def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> np.ndarray:
@@ -178,19 +182,28 @@ def _associate(src, d, T, alpha, beta, dist, tree, model, normals, raycaster):
     return ok, p[ok], o + u[ok] * t[ok, None], n[ok]
 
 
-def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool):
+def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
+            kappa: float | None = None):
     """(J, Z, r): the residuals' Jacobian, the instruments that stand in for it on the left
     of the normal equations, and the residuals. For correspondences on the points' rays the
     scale column of Z uses the hit's depth instead of the measured one (module
-    docstring); otherwise Z is J."""
+    docstring); otherwise Z is J. ``kappa`` (the lateral factor, when fitted) adds its
+    column last: the corrected point's x and y over kappa (the hit's, in Z on rays)."""
     s, dd = src[idx], d[idx]
     r = np.einsum("ij,ij->i", p - q, n)
     J = _jacobian(p, n, s, dd, T, fit_offset)
+    q_cam = (q - T[:3, 3]) @ T[:3, :3]  # the match in the corrected camera frame
+    if kappa is not None:
+        lateral = np.array([1.0, 1.0, 0.0]) / kappa
+        p_cam = (p - T[:3, 3]) @ T[:3, :3]
+        J = np.column_stack([J, np.einsum("ij,ij->i", (p_cam * lateral) @ T[:3, :3].T, n)])
     if not on_ray:
         return J, J, r
     Z = J.copy()
-    z_hit = ((q - T[:3, 3]) @ T[:3, :3])[:, 2]  # the hit's depth in the corrected camera frame
+    z_hit = q_cam[:, 2]  # the hit's depth in the corrected camera frame
     Z[:, 6] = np.einsum("ij,ij->i", (dd * ((z_hit - beta) / alpha)[:, None]) @ T[:3, :3].T, n)
+    if kappa is not None:
+        Z[:, -1] = np.einsum("ij,ij->i", (q_cam * lateral) @ T[:3, :3].T, n)
     return J, Z, r
 
 
@@ -322,15 +335,19 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                      tree: cKDTree | None = None, max_points: int = 12000,
                      scale_init: float = 1.0, raycaster=None,
                      field_cell_rad: float = FIELD_CELL_RAD,
-                     field_scale_rad: float = FIELD_SCALE_RAD, field: bool = True) -> DepthFit:
-    """Point-to-plane ICP over (pose, depth scale[, depth offset]).
+                     field_scale_rad: float = FIELD_SCALE_RAD, field: bool = True,
+                     fit_lateral: bool = False, offset_init: float = 0.0) -> DepthFit:
+    """Point-to-plane ICP over (pose, depth scale[, depth offset][, lateral scale]).
 
     ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
     that already aligns them well once the cloud is divided by ``scale_init`` (the 6-DOF
     ICP's answer with 1, or an earlier depth fit's pose with its scale). ``raycaster``
     (a :class:`lrbo_lib.pointcloud.MeshRaycaster` of the model in the base frame) turns on
     the projective association and the instruments of the module docstring; the
-    ``model_base`` samples are then only used without it. Returns a :class:`DepthFit`.
+    ``model_base`` samples are then only used without it. ``fit_lateral`` also fits the
+    camera's lateral scale ``k`` (``x' = k x``, ``y' = k y``: the cloud deprojected with
+    wrong focal lengths), which a depth scale and offset otherwise absorb at one range;
+    ``offset_init`` starts the offset there (m). Returns a :class:`DepthFit`.
     """
     if not (np.isfinite(scale_init) and 0.5 < scale_init < 2.0):
         raise ValueError(f"scale_init must be in (0.5, 2), got {scale_init}")
@@ -340,14 +357,18 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
         return DepthFit(np.asarray(T_cam_base_init, float), 1.0, np.inf, 0.0, np.inf, False,
                         "depth fit: needs >= 50 points in front of the camera (z > 0)",
                         np.full((6, 6), np.inf), len(src))
+    src0, kappa = src, (1.0 if fit_lateral else None)
     d = src / src[:, 2:3]
     tree = tree or kdtree(model_base)
     T = invert_transform(T_cam_base_init)  # T_base_cam
-    alpha, beta = 1.0 / float(scale_init), 0.0
-    n_par = 8 if fit_offset else 7
+    alpha, beta = 1.0 / float(scale_init), -float(offset_init) / float(scale_init)
+    n_par = 7 + bool(fit_offset) + bool(fit_lateral)
     n_match, dist = 0, schedule[-1][0]
     for dist, iters in schedule:
         for _ in range(iters):
+            if fit_lateral:  # the measured points with the current lateral factor undone
+                src = src0 * np.array([kappa, kappa, 1.0])
+                d = src / src[:, 2:3]
             m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base,
                            raycaster)
             n_match = len(m[0])
@@ -355,7 +376,8 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                 return DepthFit(invert_transform(T), 1.0 / alpha, np.inf, -beta / alpha, np.inf,
                                 False, f"depth fit: only {n_match} matches within "
                                 f"{1000 * dist:.0f} mm", np.full((6, 6), np.inf), n_match)
-            J, Z, r = _system(src, d, T, alpha, beta, fit_offset, *m, raycaster is not None)
+            J, Z, r = _system(src, d, T, alpha, beta, fit_offset, *m, raycaster is not None,
+                              kappa)
             w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
             Zw = Z * w[:, None]
             H = Zw.T @ J
@@ -365,12 +387,17 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             alpha += x[6]
             if fit_offset:
                 beta += x[7]
+            if fit_lateral:
+                kappa += x[-1]
             if np.max(np.abs(x)) < STEP_TOL:  # every update below 20 um / 20 urad / 2e-5
                 break
     # covariance at the solution: the M-estimator's sandwich of the nearest-sample matches
     # (also for a ray fit, whose own sandwich overstates its spread; module docstring)
+    if fit_lateral:
+        src = src0 * np.array([kappa, kappa, 1.0])
+        d = src / src[:, 2:3]
     m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base, None)
-    J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False)
+    J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False, kappa)
     try:
         cov = tukey_sandwich_covariance(J, r, dist) * SIGMA_INFLATION ** 2
     except np.linalg.LinAlgError:
@@ -385,6 +412,10 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     o = -beta / alpha
     o_sigma = float(np.sqrt(cov[7, 7]) / alpha) if fit_offset else 0.0
     good = np.isfinite(s_sigma) and 0.8 < s < 1.25
+    k, k_sigma = 1.0, 0.0
+    if fit_lateral:  # x_true = kappa x': the camera's lateral scale is 1 / kappa
+        k, k_sigma = 1.0 / kappa, float(np.sqrt(cov[-1, -1])) / kappa ** 2
+        good = good and np.isfinite(k_sigma) and 0.8 < k < 1.25
     c_depth = np.einsum("ij,ij->i", d[m[0]] @ T[:3, :3].T, m[3])
     C_f, sigma_f, cells = (correlated_field_covariance(J, r, c_depth, src[m[0]], dist,
                                                        cell_rad=field_cell_rad,
@@ -393,5 +424,6 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     if C_f is not None:
         C_f = C_f * FIELD_INFLATION ** 2
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
-                    "" if good else f"depth fit: implausible scale {s:.3f}", cov[:6, :6],
-                    len(r), C_f, sigma_f, cells)
+                    "" if good else f"depth fit: implausible scale {s:.3f}" + (
+                        f", lateral scale {k:.3f}" if fit_lateral else ""), cov[:6, :6],
+                    len(r), C_f, sigma_f, cells, float(k), k_sigma)
