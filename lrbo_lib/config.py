@@ -339,7 +339,7 @@ _FRACTIONS = frozenset({
     "score_threshold", "stop_score", "keep_score_ratio", "min_fitness", "min_overlap",
     "min_yaw_margin", "max_reversed_order", "max_righthanded_order", "base_yaw_min_gain",
     "max_free_space_fraction", "depth_scale_floor", "depth_scale_only_floor",
-    "max_depth_scale_error"})
+    "max_depth_scale_error", "max_lateral_scale_error"})
 #: lengths that are tolerances (mm-sized, in metres): above TOLERANCE_MAX_M is a length
 #: given in mm (``max_inlier_rmse_m: 3.2`` would make that gate pass every fit)
 _TOLERANCES_M = frozenset({

@@ -126,6 +126,9 @@ def test_simulate_then_calibrate(sim_dir, tmp_path, capsys):
     floor = GateConfig().max_base_yaw_fine_deg
     assert q["theta1_checked_to_deg"] >= floor and q["theta1_unseen_move_mm"] > 0
     assert f"checked against the cloud to {q['theta1_checked_to_deg']:.2f} deg" in out
+    # the focal lengths checked against the base's size: 1 within its limit, and said
+    assert abs(q["lateral_scale"] - 1) < GateConfig().max_lateral_scale_error
+    assert f"lateral scale (focal lengths) against the base: {q['lateral_scale']:.4f}" in out
 
 
 def test_mm_round_trip_eye_in_hand(tmp_path, capsys):

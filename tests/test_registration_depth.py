@@ -82,6 +82,44 @@ def test_ray_fit_recovers_a_real_depth_model(far_base):
     assert f.offset_m == pytest.approx(0.010, abs=5e-4)
 
 
+@pytest.mark.parametrize("k", [1.03, 0.98])
+def test_the_lateral_fit_tells_focal_lengths_from_a_depth_offset(far_base, k):
+    """Noise-free, 1.19 m away: a cloud deprojected with focal lengths 1 / k of the true ones
+    (x and y times k, depths right). The two-parameter fit takes it for a depth offset of
+    tens of mm; with the lateral scale free, k is recovered and the offset goes back to 0."""
+    P0, T_cam_base, ref = far_base
+    measured = P0 * np.array([k, k, 1.0])
+    kw = dict(tree=ref.tree, fit_offset=True, raycaster=ref.raycaster(),
+              schedule=((0.03, 15), (0.006, 20), (0.003, 20)))
+    two = refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, **kw)
+    assert two.ok and abs(two.offset_m) > 0.01  # the focal error passes for an offset
+    assert (two.lateral_scale, two.lateral_scale_sigma) == (1.0, 0.0)  # not fitted
+    lat = refine_icp_depth(measured, ref.model, ref.normals, two.T_cam_base, fit_lateral=True,
+                           scale_init=two.scale, offset_init=two.offset_m, **kw)
+    assert lat.ok, lat.reason
+    assert lat.lateral_scale == pytest.approx(k, abs=2e-4)
+    assert 0 < lat.lateral_scale_sigma < 0.01
+    assert abs(lat.offset_m) < 5e-4 and lat.scale == pytest.approx(1.0, abs=2e-4)
+    t_err = np.linalg.norm(invert_transform(lat.T_cam_base)[:3, 3]
+                           - invert_transform(T_cam_base)[:3, 3])
+    assert t_err < 5e-4
+
+
+def test_the_lateral_fit_finds_none_on_a_right_cloud(far_base):
+    """The same view with the random noise of the default camera (1 mm at 0.5 m, growing
+    with z^2) and right focal lengths: the lateral scale is 1 within 4 of its 1-sigma."""
+    P0, T_cam_base, ref = far_base
+    z = P0[:, 2]
+    noise = 1e-3 * (z / 0.5) ** 2 * np.random.default_rng(3).normal(size=len(z))
+    measured = P0 / z[:, None] * (z + noise)[:, None]
+    f = refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, tree=ref.tree,
+                         fit_offset=True, fit_lateral=True, raycaster=ref.raycaster(),
+                         schedule=((0.008, 10), (0.006, 15)))
+    assert f.ok, f.reason
+    assert abs(f.lateral_scale - 1.0) < 4 * f.lateral_scale_sigma
+    assert f.lateral_scale_sigma < 0.015  # 4.8 mm of noise at the base
+
+
 def test_mesh_raycaster_hits_and_faces_the_origin():
     """A 2 m square at z = 1 (two triangles, wound either way): straight rays hit at 1 with
     normals toward the origin, slanted ones at 1 / cos, rays beside it miss."""

@@ -184,6 +184,9 @@ def _print_summary(captures, result, method) -> None:
         print(f"  depth model: {q['depth_correction']}")
     if q.get("depth_check"):
         print(f"  depth model held, checked against the base: {q['depth_check']}")
+    if q.get("lateral_scale") is not None:
+        print(f"  lateral scale (focal lengths) against the base: {q['lateral_scale']:.4f} +- "
+              f"{_fmt(q.get('lateral_scale_sigma'), 4)} (1 sigma; 1 = the intrinsics fit the cloud)")
     if q.get("detector_note"):
         print(f"  detection: {q['detector_note']}")
     for pc in result.extra.get("per_capture", []):

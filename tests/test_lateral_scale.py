@@ -1,0 +1,65 @@
+"""The camera's lateral scale (focal lengths) checked against the base geometry.
+
+A cloud deprojected with focal lengths 1 / k of the true ones has its depths right and its
+rays wrong: x and y are k times too large. At one range a depth offset of about
+(k - 1) x the range makes the base look as wide, so the depth model alone "corrects" it
+and X ends 8-25 mm off. The depth fit with the lateral scale free tells the two apart
+(:func:`lrbo_lib.registration.refine_icp_depth`, ``fit_lateral``), and the calibration
+flags a lateral scale off 1 (:func:`lrbo_lib.quality.gate_lateral_scale`). Every capture
+here is simulated.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from lrbo_lib import quality as q
+from lrbo_lib.calibration import calibrate_capture
+from lrbo_lib.config import CalibrationConfig, GateConfig
+from lrbo_lib.evaluation.faults import wrong_intrinsics
+from lrbo_lib.sim import simulate_capture
+
+
+def test_lateral_scale_gate_limits_and_words():
+    g = GateConfig()
+    assert q.gate_lateral_scale(math.nan, math.nan, g) == ""  # not fitted: nothing to say
+    assert q.gate_lateral_scale(1.0 + 0.9 * g.max_lateral_scale_error, 0.001, g) == ""
+    msg = q.gate_lateral_scale(1.03, 0.002, g)
+    assert "+3.0% wider" in msg and "focal lengths" in msg and "limit 1.5%" in msg
+    assert "narrower" not in q.gate_lateral_scale(0.97, 0.002, g)
+    assert q.gate_lateral_scale(0.97, 0.002, g).startswith("the cloud is -3.0%")
+    # the sigma multiple takes over where the fit is loose: 3% at 1 sigma 1% passes
+    assert q.gate_lateral_scale(1.03, 0.01, g) == ""
+    assert "limit 2.0%" in q.gate_lateral_scale(1.03, 0.005, g)
+    off = GateConfig(max_lateral_scale_error=math.inf)
+    assert q.gate_lateral_scale(1.2, 0.0, off) == ""
+
+
+def test_lateral_scale_limit_is_a_share():
+    with pytest.raises(ValueError, match="max_lateral_scale_error"):
+        CalibrationConfig().replace(max_lateral_scale_error=1.5)  # percent given for a share
+    with pytest.raises(ValueError, match="lateral_scale_sigmas"):
+        CalibrationConfig().replace(lateral_scale_sigmas=-1.0)
+
+
+@pytest.mark.parametrize("mode,seed", [("eye-in-hand", 8000), ("eye-to-hand", 8001)])
+def test_focal_lengths_off_on_a_pedestal_are_flagged_by_the_lateral_scale(mode, seed):
+    """The robot on a pedestal (no surface around the base to check an offset against):
+    focal lengths 3% short were corrected as a +13-16 mm depth offset and reported ok,
+    17-18 mm off, before the lateral scale was fitted (simulated, these seeds). Now the
+    lateral scale reads about 1.03 and the result is flagged; with that gate off the same
+    answer is trusted and wrong, so the gate is what catches it. The clean capture stays
+    trusted and right, its lateral scale within 1% of 1."""
+    sim = simulate_capture("ur5e", mode, seed, mount="pedestal")
+    clean = calibrate_capture(sim.capture)
+    assert clean.ok, clean.quality["reason"]
+    assert clean.error["translation_mm"] < 2 and abs(clean.quality["lateral_scale"] - 1) < 0.01
+    wrong = calibrate_capture(wrong_intrinsics(sim, lateral_scale=1.03))
+    assert wrong.error["translation_mm"] > 10
+    assert not wrong.ok and "wider across the image" in wrong.quality["reason"]
+    assert wrong.quality["lateral_scale"] == pytest.approx(1.03, abs=0.01)
+    gate_off = calibrate_capture(wrong_intrinsics(sim, lateral_scale=1.03),
+                                 CalibrationConfig().replace(max_lateral_scale_error=math.inf))
+    assert gate_off.ok and gate_off.error["translation_mm"] > 10  # the hole it closes
