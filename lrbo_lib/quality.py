@@ -222,7 +222,8 @@ def gate_lateral_scale(scale: float, sigma: float, cfg: GateConfig) -> str:
         return (f"the cloud is {100 * (scale - 1):+.1f}% wider across the image than its depths "
                 f"say (lateral scale {scale:.4f}, 1 sigma {sigma:.4f}; limit {100 * limit:.1f}%): "
                 "the focal lengths that turned depth into points look wrong (another "
-                "stream's, another resolution's or a stale calibration's intrinsics)")
+                "stream's, another resolution's or a stale calibration's intrinsics), or the "
+                "model posed by joints_rad does not fit this cloud")
     return ""
 
 
