@@ -32,6 +32,7 @@ from lrbo_lib.config import GateConfig
 from lrbo_lib.quality import (
     PREDICTED_ERROR_LINKS_CLAUSE,
     PREDICTED_ERROR_REASON,
+    gate_lateral_scale,
     gate_parts,
     gate_predicted_error,
     refusal_summary,
@@ -48,9 +49,11 @@ UNCORRECTED_LIMITS = (2.0, 2.2, 2.4, 2.5, 2.6, 2.7, 2.75, 2.8, 2.85, 2.9, 3.0)
 #: reason parts recomputed here: predicted error ("limits" ends its reason), overlap, the
 #: base distance ("base 1.20 m from the camera"), the standing gate, the base link's fine
 #: yaw ("limit 1.5) ..." ends its reason; the surface offset's "; limit" follows its own
-#: first part, which stays a stored reason)
+#: first part, which stays a stored reason), the lateral scale ("the cloud is +3.1% wider
+#: ..."; its "limit 1.5%): ..." part as the fine yaw's)
 SWEPT = re.compile(r"^(predicted error|low overlap|limits |limit \d|base \d|"
-                   r"the fitted base leans|the camera sees through|the base link alone fits)")
+                   r"the fitted base leans|the camera sees through|the base link alone fits|"
+                   r"the cloud is [+-]\d)")
 
 
 #: faults left out of the sweep (README): theta1 + 90 deg with a consistent tcp_pose, which
@@ -98,7 +101,15 @@ def _accepted(row, limit_mm, min_overlap, max_rot_deg=MAX_ROT_DEG, max_distance_
             and abs(q.get("standing_offset_mm", 0.0)) <= max_offset_mm
             and not (q.get("free_space_violations", 0) >= min_free_violations
                      and q.get("free_space_fraction", 0.0) >= max_free_fraction)
-            and _fine_yaw_ok(row))
+            and _fine_yaw_ok(row) and _lateral_ok(row))
+
+
+def _lateral_ok(row) -> bool:
+    """The lateral-scale gate at today's defaults (``quality.gate_lateral_scale`` on the
+    stored scale and 1-sigma). A row without them (from before the gate) passes here."""
+    q = row["quality"]
+    k, sig = q.get("lateral_scale"), q.get("lateral_scale_sigma")
+    return k is None or sig is None or not gate_lateral_scale(k, sig, _DEFAULTS)
 
 
 def _fine_yaw_ok(row) -> bool:

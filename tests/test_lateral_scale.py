@@ -27,7 +27,8 @@ def test_lateral_scale_gate_limits_and_words():
     assert q.gate_lateral_scale(math.nan, math.nan, g) == ""  # not fitted: nothing to say
     assert q.gate_lateral_scale(1.0 + 0.9 * g.max_lateral_scale_error, 0.001, g) == ""
     msg = q.gate_lateral_scale(1.03, 0.002, g)
-    assert "+3.0% wider" in msg and "focal lengths" in msg and "limit 1.5%" in msg
+    assert "+3.0% wider" in msg and "focal lengths" in msg
+    assert f"limit {100 * g.max_lateral_scale_error:.1f}%" in msg
     assert "narrower" not in q.gate_lateral_scale(0.97, 0.002, g)
     assert q.gate_lateral_scale(0.97, 0.002, g).startswith("the cloud is -3.0%")
     # the sigma multiple takes over where the fit is loose: 3% at 1 sigma 1% passes
