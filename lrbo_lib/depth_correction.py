@@ -148,11 +148,13 @@ def _fit_model(fit, ref, rc):
     scale_only = not rc.fit_depth_offset
     if not dfit.ok:
         return dfit, range_m, scale_only
-    # the camera's lateral scale (focal lengths), from the depth model's solution: a check
+    # the camera's lateral scale (focal lengths), from the depth model's solution: a check,
+    # so steps under 0.1 mm / 0.1 mrad / 1e-4 end it (k within 2e-4 of the tight tolerance's
+    # on 32 simulated captures, in half the time)
     lat = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=True,
                            fit_lateral=True, schedule=schedule[-1:],
                            max_points=rc.depth_max_points, scale_init=dfit.scale,
-                           offset_init=dfit.offset_m, raycaster=rays, field=False)
+                           offset_init=dfit.offset_m, raycaster=rays, field=False, tol=1e-4)
     if np.isfinite(lat.scale_sigma):  # it ran to its covariance (an implausible one counts)
         fit.depth.update(lateral_scale=round(lat.lateral_scale, 5),
                          lateral_scale_sigma=round(lat.lateral_scale_sigma, 5))

@@ -336,7 +336,8 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                      scale_init: float = 1.0, raycaster=None,
                      field_cell_rad: float = FIELD_CELL_RAD,
                      field_scale_rad: float = FIELD_SCALE_RAD, field: bool = True,
-                     fit_lateral: bool = False, offset_init: float = 0.0) -> DepthFit:
+                     fit_lateral: bool = False, offset_init: float = 0.0,
+                     tol: float = STEP_TOL) -> DepthFit:
     """Point-to-plane ICP over (pose, depth scale[, depth offset][, lateral scale]).
 
     ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
@@ -347,7 +348,8 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     ``model_base`` samples are then only used without it. ``fit_lateral`` also fits the
     camera's lateral scale ``k`` (``x' = k x``, ``y' = k y``: the cloud deprojected with
     wrong focal lengths), which a depth scale and offset otherwise absorb at one range;
-    ``offset_init`` starts the offset there (m). Returns a :class:`DepthFit`.
+    ``offset_init`` starts the offset there (m); a stage ends once no update component
+    exceeds ``tol`` (m, rad, 1/s, m, 1). Returns a :class:`DepthFit`.
     """
     if not (np.isfinite(scale_init) and 0.5 < scale_init < 2.0):
         raise ValueError(f"scale_init must be in (0.5, 2), got {scale_init}")
@@ -389,7 +391,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                 beta += x[7]
             if fit_lateral:
                 kappa += x[-1]
-            if np.max(np.abs(x)) < STEP_TOL:  # every update below 20 um / 20 urad / 2e-5
+            if np.max(np.abs(x)) < tol:  # by default every update below 20 um / 20 urad / 2e-5
                 break
     # covariance at the solution: the M-estimator's sandwich of the nearest-sample matches
     # (also for a ray fit, whose own sandwich overstates its spread; module docstring)
