@@ -20,7 +20,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -30,11 +29,11 @@ import numpy as np
 
 from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation.faults import FaultCase, evaluate_case, wrong_intrinsics
-from lrbo_lib.jsonio import json_safe
 from lrbo_lib.sim.cell import simulate_capture
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from faults import MOUNTS, cell_options  # noqa: E402  (the same cell options)
+from theta1_sweep import write_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = {"gate on": {}, "gate off": {"max_lateral_scale_error": float("inf")}}
@@ -119,12 +118,7 @@ def main(argv=None):
     print("\n(WRONG-ok = reported ok but off by more than 1 deg / 5 mm; 'off' = the lateral-"
           "scale gate disabled, as before it; clean: 'right&ok' is what the gate costs)")
     print(f"{len(rows)} calibrations in {wall:.0f} s wall ({args.jobs} jobs)")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(json_safe({
-        "simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),
-        "wall_s": wall, "table": table, "rows": rows}), indent=1) + "\n")
-    print(f"wrote {out}")
+    write_sweep(args.out, wall, table, rows)
 
 
 if __name__ == "__main__":

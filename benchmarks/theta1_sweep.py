@@ -113,7 +113,12 @@ def main(argv=None):
     print("\n(WRONG-ok = reported ok but off by more than 1 deg / 5 mm; 'off' = the fine-yaw "
           "gate disabled, as before it; clean: 'right&ok' is what the gate costs)")
     print(f"{len(rows)} calibrations in {wall:.0f} s wall ({args.jobs} jobs)")
-    out = Path(args.out)
+    write_sweep(args.out, wall, table, rows)
+
+
+def write_sweep(path, wall, table, rows) -> None:
+    """Write a sweep's table and rows as JSON (marked simulated, with the command line)."""
+    out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(json_safe({
         "simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),
