@@ -56,6 +56,14 @@ the fit's residuals, cell by cell over the image, and propagates it to the pose;
 returns it as ``pose_covariance_field`` and the predicted-error gate takes the larger of
 the two (``GateConfig.depth_field_error``; ``benchmarks/FAULTS_LOG.md``,
 *Low-frequency depth error*).
+
+**The lateral scale.** A cloud deprojected with wrong focal lengths has its depths right
+and x, y stretched by k: ``p' = (k x, k y, z)``. At one range that looks like a depth
+offset of about (k - 1) z, so the two-parameter fit takes it for one. With ``fit_lateral``
+the measured x and y are multiplied by a factor ``kappa = 1 / k`` fitted with the rest;
+an offset moves near points relatively more than far ones, k moves every point across the
+image alike, and over the base, the arm and the surface around them the two come apart
+(``benchmarks/FAULTS_LOG.md``, *stop 37*). Its instrument on rays is the hit's x and y.
 """
 
 from __future__ import annotations
