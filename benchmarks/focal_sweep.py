@@ -3,7 +3,7 @@ without the lateral-scale gate, side by side on the same captures (SIMULATED).
 
 A cloud deprojected with focal lengths 1 / k of the true ones (``wrong_intrinsics``: x and
 y times k, the depths right) looks, at one range, like a depth offset of about (k - 1) x the
-range, and the depth model "corrects" it: X is 5-8 mm off per percent. The depth fit with
+range, and the depth model "corrects" it: X is 2-6 mm off per percent (median). The depth fit with
 the camera's lateral scale free sees it (``quality.lateral_scale``), and the calibration
 flags |k - 1| > max(``GateConfig.max_lateral_scale_error``, ``lateral_scale_sigmas`` x its
 1-sigma). "gate off" is the same pipeline with that limit at infinity (what lrbo did
