@@ -58,8 +58,9 @@ SWEPT = re.compile(r"^(predicted error|low overlap|limits |limit \d|base \d|"
 
 #: faults left out of the sweep (README): theta1 + 90 deg with a consistent tcp_pose, which
 #: no gate sees in one capture, and focal lengths 3% off, which pass as a depth offset on
-#: the base alone: since 2026-12-24 the mounting surface's offset flags most of them, and
-#: those it misses are wrong at any predicted-error limit (counted in the README instead)
+#: the base alone: since 2026-12-24 the mounting surface's offset flags most of them and
+#: the lateral scale (stop 37) most of the rest; those left are wrong at any
+#: predicted-error limit (counted in the README instead)
 UNSEEN = ("theta1_+90deg", "intrinsics_lateral_1.03")
 
 
