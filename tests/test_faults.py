@@ -114,14 +114,15 @@ def test_clean_capture_of_a_camera_without_random_noise_past_its_prediction_is_n
     """A camera whose depth error is all low-frequency (no random noise, the default smooth
     field; an SDK that smooths the depth map), eye-to-hand seed 1241, 1.18 m (simulated):
     X is 6.0 mm off with 2.64 mm predicted, 2.3 sigma. Trusted at the 2.8 mm limit; the
-    2.5 mm limit (twice the prediction within 5 mm) flags it."""
+    2.5 mm limit (twice the prediction within 5 mm) flags it. (Since stop 37 the lateral
+    scale flags it too, k 0.987 +- 0.002: the smooth field is read as one; its reason comes
+    first.)"""
     cap = simulate_capture("ur5e", "eye-to-hand", 1241, noise=NoiseModel(sigma_mm_at_0p5=0.0))
     res = lrbo_lib.calibrate_capture(cap.capture)
     if res.error["translation_mm"] < faults.TRANS_TOL_MM:
         raise RuntimeError(f"the capture is right ({res.error}): the test no longer tests it")
     assert not res.ok
-    assert res.quality["reason"].startswith("predicted error of X too large"), \
-        res.quality["reason"]
+    assert "predicted error of X too large" in res.quality["reason"], res.quality["reason"]
     assert 2.5 < res.quality["predicted_error"]["translation_mm"] < 2.8
 
 
