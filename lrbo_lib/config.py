@@ -293,11 +293,13 @@ class GateConfig:
     #: (registration.depth, fit_lateral): a cloud deprojected with focal lengths 3% off
     #: passes for a depth offset of 10-25 mm at one range, and X is 8-25 mm off. Flag when
     #: |k - 1| exceeds max(this, lateral_scale_sigmas x its 1-sigma); inf turns it off.
-    #: Chosen on the six labelled fault sets, the single shots of seeds 1000-1249 and
-    #: benchmarks/focal_sweep.py (stop 37): any floor from 0.96% to 1.49% at 4 sigma flags
-    #: the same right answer (one) and no clean one; 1.2% sits between a 5% depth scale that
-    #: read k 1.0095 and focal lengths 2% off that read 1.0150 (8 mm off, trusted at 1.5%)
-    max_lateral_scale_error: float = 0.012
+    #: Chosen on the six labelled fault sets, the single shots of seeds 1000-1249,
+    #: benchmarks/focal_sweep.py and benchmarks/correlated_depth.py (stop 37): cameras whose
+    #: depth error is mostly smooth read k up to 1.37% off on right answers (the field taken
+    #: for a lateral scale at a 1-sigma of 0.1-0.3%), and focal lengths 2% off read 1.0148
+    #: (8 mm off, trusted at 1.5%); any floor between flags the same one right answer of
+    #: the fault sets and no clean capture
+    max_lateral_scale_error: float = 0.014
     lateral_scale_sigmas: float = 4.0
     surface_offset_floor_mm: float = 5.0
     surface_offset_sigmas: float = 3.0
