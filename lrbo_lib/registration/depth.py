@@ -200,13 +200,13 @@ def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
     s, dd = src[idx], d[idx]
     r = np.einsum("ij,ij->i", p - q, n)
     J = _jacobian(p, n, s, dd, T, fit_offset)
-    q_cam = (q - T[:3, 3]) @ T[:3, :3]  # the match in the corrected camera frame
     if kappa is not None:
         lateral = np.array([1.0, 1.0, 0.0]) / kappa
         p_cam = (p - T[:3, 3]) @ T[:3, :3]
         J = np.column_stack([J, np.einsum("ij,ij->i", (p_cam * lateral) @ T[:3, :3].T, n)])
     if not on_ray:
         return J, J, r
+    q_cam = (q - T[:3, 3]) @ T[:3, :3]  # the match in the corrected camera frame
     Z = J.copy()
     z_hit = q_cam[:, 2]  # the hit's depth in the corrected camera frame
     Z[:, 6] = np.einsum("ij,ij->i", (dd * ((z_hit - beta) / alpha)[:, None]) @ T[:3, :3].T, n)
