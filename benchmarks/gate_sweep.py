@@ -107,10 +107,12 @@ def _accepted(row, limit_mm, min_overlap, max_rot_deg=MAX_ROT_DEG, max_distance_
 
 def _lateral_ok(row) -> bool:
     """The lateral-scale gate at today's defaults (``quality.gate_lateral_scale`` on the
-    stored scale and 1-sigma). A row without them (from before the gate) passes here."""
+    stored scale and 1-sigma, and the per-axis ones where stored). A row without them (from
+    before the gate) passes here."""
     q = row["quality"]
     k, sig = q.get("lateral_scale"), q.get("lateral_scale_sigma")
-    return k is None or sig is None or not gate_lateral_scale(k, sig, _DEFAULTS)
+    return k is None or sig is None or not gate_lateral_scale(
+        k, sig, _DEFAULTS, q.get("lateral_scale_xy"), q.get("lateral_scale_xy_sigma"))
 
 
 def _fine_yaw_ok(row) -> bool:

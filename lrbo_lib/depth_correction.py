@@ -37,7 +37,9 @@ def correct_depth(fit, ref, cfg):
     rc = cfg.registration
     dfit, range_m, scale_only = _fit_model(fit, ref, rc)
     lateral = gates.gate_lateral_scale(fit.depth.get("lateral_scale", np.nan),
-                                       fit.depth.get("lateral_scale_sigma", np.nan), cfg.gates)
+                                       fit.depth.get("lateral_scale_sigma", np.nan), cfg.gates,
+                                       fit.depth.get("lateral_scale_xy"),
+                                       fit.depth.get("lateral_scale_xy_sigma"))
     fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral) if r)
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
@@ -158,6 +160,17 @@ def _fit_model(fit, ref, rc):
     if np.isfinite(lat.scale_sigma):  # it ran to its covariance (an implausible one counts)
         fit.depth.update(lateral_scale=round(lat.lateral_scale, 5),
                          lateral_scale_sigma=round(lat.lateral_scale_sigma, 5))
+        # and x and y apart, from there: fx and fy off apart read about 1 as one k (stop 38)
+        axes = refine_icp_depth(P, M, N, lat.T_cam_base, tree=tree, fit_offset=True,
+                                fit_lateral=True, lateral_per_axis=True,
+                                lateral_init=float(np.clip(lat.lateral_scale, 0.81, 1.24)),
+                                schedule=schedule[-1:], max_points=rc.depth_max_points,
+                                scale_init=float(np.clip(lat.scale, 0.51, 1.99)),
+                                offset_init=lat.offset_m, raycaster=rays, field=False, tol=1e-4)
+        if np.isfinite(axes.scale_sigma):
+            fit.depth.update(
+                lateral_scale_xy=[round(k, 5) for k in axes.lateral_scale_xy],
+                lateral_scale_xy_sigma=[round(k, 5) for k in axes.lateral_scale_xy_sigma])
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE

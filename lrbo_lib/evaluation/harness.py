@@ -191,6 +191,8 @@ def run_single_shot(captures, config: CalibrationConfig | None = None, *, progre
                      "depth_correction_applied": bool(r.quality.get("depth_correction_applied")),
                      "lateral_scale": r.quality.get("lateral_scale"),
                      "lateral_scale_sigma": r.quality.get("lateral_scale_sigma"),
+                     "lateral_scale_xy": r.quality.get("lateral_scale_xy"),
+                     "lateral_scale_xy_sigma": r.quality.get("lateral_scale_xy_sigma"),
                      "timing_s": r.timing_s})
     return rows
 

@@ -64,6 +64,9 @@ the measured x and y are multiplied by a factor ``kappa = 1 / k`` fitted with th
 an offset moves near points relatively more than far ones, k moves every point across the
 image alike, and over the base, the arm and the surface around them the two come apart
 (``benchmarks/FAULTS_LOG.md``, *stop 37*). Its instrument on rays is the hit's x and y.
+With ``lateral_per_axis`` x and y get a factor each (``kappa_x = 1 / k_x``, ``kappa_y``):
+focal lengths off along one axis only, or in opposite directions (fx 3% long, fy 3% short),
+read about 1 as one k, whose fit leans on the axis the base and arm extend along (*stop 38*).
 """
 
 from __future__ import annotations
@@ -138,6 +141,10 @@ class DepthFit:
     #: of the true ones) and its 1-sigma, when fitted (``fit_lateral``); 1 and 0 otherwise
     lateral_scale: float = 1.0
     lateral_scale_sigma: float = 0.0
+    #: with ``lateral_per_axis``: (k_x, k_y) and their 1-sigmas (k_x: the image's columns,
+    #: fx); ``lateral_scale`` is then their mean. (1, 1) and (0, 0) otherwise
+    lateral_scale_xy: tuple = (1.0, 1.0)
+    lateral_scale_xy_sigma: tuple = (0.0, 0.0)
 
 
 def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> np.ndarray:
@@ -190,28 +197,35 @@ def _associate(src, d, T, alpha, beta, dist, tree, model, normals, raycaster):
     return ok, p[ok], o + u[ok] * t[ok, None], n[ok]
 
 
+#: the image axes each lateral factor scales: one for both, or one each (x, then y)
+LATERAL_AXES = {False: (np.array([1.0, 1.0, 0.0]),),
+                True: (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))}
+
+
 def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
-            kappa: float | None = None):
+            kappa: np.ndarray | None = None, per_axis: bool = False):
     """(J, Z, r): the residuals' Jacobian, the instruments that stand in for it on the left
     of the normal equations, and the residuals. For correspondences on the points' rays the
     scale column of Z uses the hit's depth instead of the measured one (module
-    docstring); otherwise Z is J. ``kappa`` (the lateral factor, when fitted) adds its
-    column last: the corrected point's x and y over kappa (the hit's, in Z on rays)."""
+    docstring); otherwise Z is J. ``kappa`` ((3,) the lateral factors of x, y and 1, when
+    fitted) adds its columns last (one, or x's and y's with ``per_axis``): the corrected
+    point's coordinates along them over their factor (the hit's, in Z on rays)."""
     s, dd = src[idx], d[idx]
     r = np.einsum("ij,ij->i", p - q, n)
     J = _jacobian(p, n, s, dd, T, fit_offset)
-    if kappa is not None:
-        lateral = np.array([1.0, 1.0, 0.0]) / kappa
+    lateral = () if kappa is None else [a / kappa for a in LATERAL_AXES[per_axis]]
+    if lateral:
         p_cam = (p - T[:3, 3]) @ T[:3, :3]
-        J = np.column_stack([J, np.einsum("ij,ij->i", (p_cam * lateral) @ T[:3, :3].T, n)])
+        J = np.column_stack([J, *(np.einsum("ij,ij->i", (p_cam * a) @ T[:3, :3].T, n)
+                                  for a in lateral)])
     if not on_ray:
         return J, J, r
     q_cam = (q - T[:3, 3]) @ T[:3, :3]  # the match in the corrected camera frame
     Z = J.copy()
     z_hit = q_cam[:, 2]  # the hit's depth in the corrected camera frame
     Z[:, 6] = np.einsum("ij,ij->i", (dd * ((z_hit - beta) / alpha)[:, None]) @ T[:3, :3].T, n)
-    if kappa is not None:
-        Z[:, -1] = np.einsum("ij,ij->i", (q_cam * lateral) @ T[:3, :3].T, n)
+    for j, a in enumerate(lateral):
+        Z[:, J.shape[1] - len(lateral) + j] = np.einsum("ij,ij->i", (q_cam * a) @ T[:3, :3].T, n)
     return J, Z, r
 
 
@@ -345,7 +359,8 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                      field_cell_rad: float = FIELD_CELL_RAD,
                      field_scale_rad: float = FIELD_SCALE_RAD, field: bool = True,
                      fit_lateral: bool = False, offset_init: float = 0.0,
-                     tol: float = STEP_TOL) -> DepthFit:
+                     tol: float = STEP_TOL, lateral_per_axis: bool = False,
+                     lateral_init=1.0) -> DepthFit:
     """Point-to-plane ICP over (pose, depth scale[, depth offset][, lateral scale]).
 
     ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
@@ -356,8 +371,9 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     ``model_base`` samples are then only used without it. ``fit_lateral`` also fits the
     camera's lateral scale ``k`` (``x' = k x``, ``y' = k y``: the cloud deprojected with
     wrong focal lengths), which a depth scale and offset otherwise absorb at one range;
-    ``offset_init`` starts the offset there (m); a stage ends once no update component
-    exceeds ``tol`` (m, rad, 1/s, m, 1). Returns a :class:`DepthFit`.
+    with ``lateral_per_axis`` one for x and one for y, started at ``lateral_init`` (k, or
+    (k_x, k_y)). ``offset_init`` starts the offset there (m); a stage ends once no update
+    component exceeds ``tol`` (m, rad, 1/s, m, 1). Returns a :class:`DepthFit`.
     """
     if not (np.isfinite(scale_init) and 0.5 < scale_init < 2.0):
         raise ValueError(f"scale_init must be in (0.5, 2), got {scale_init}")
@@ -367,17 +383,24 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
         return DepthFit(np.asarray(T_cam_base_init, float), 1.0, np.inf, 0.0, np.inf, False,
                         "depth fit: needs >= 50 points in front of the camera (z > 0)",
                         np.full((6, 6), np.inf), len(src))
-    src0, kappa = src, (1.0 if fit_lateral else None)
+    n_lat = (1 + bool(lateral_per_axis)) if fit_lateral else 0
+    k0 = np.broadcast_to(np.asarray(lateral_init, dtype=np.float64), (2,))
+    if fit_lateral and not np.all(np.isfinite(k0) & (k0 > 0.5) & (k0 < 2.0)):
+        raise ValueError(f"lateral_init must be in (0.5, 2), got {lateral_init}")
+    if fit_lateral and not lateral_per_axis and k0[0] != k0[1]:
+        raise ValueError("one lateral scale for x and y: lateral_init must be one number")
+    # the lateral factors of x and y (1 / k), and 1 for z
+    src0, kappa = src, (np.array([1.0 / k0[0], 1.0 / k0[1], 1.0]) if fit_lateral else None)
     d = src / src[:, 2:3]
     tree = tree or kdtree(model_base)
     T = invert_transform(T_cam_base_init)  # T_base_cam
     alpha, beta = 1.0 / float(scale_init), -float(offset_init) / float(scale_init)
-    n_par = 7 + bool(fit_offset) + bool(fit_lateral)
+    n_par = 7 + bool(fit_offset) + n_lat
     n_match, dist = 0, schedule[-1][0]
     for dist, iters in schedule:
         for _ in range(iters):
-            if fit_lateral:  # the measured points with the current lateral factor undone
-                src = src0 * np.array([kappa, kappa, 1.0])
+            if fit_lateral:  # the measured points with the current lateral factors undone
+                src = src0 * kappa
                 d = src / src[:, 2:3]
             m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base,
                            raycaster)
@@ -387,7 +410,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                                 False, f"depth fit: only {n_match} matches within "
                                 f"{1000 * dist:.0f} mm", np.full((6, 6), np.inf), n_match)
             J, Z, r = _system(src, d, T, alpha, beta, fit_offset, *m, raycaster is not None,
-                              kappa)
+                              kappa, lateral_per_axis)
             w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
             Zw = Z * w[:, None]
             H = Zw.T @ J
@@ -398,16 +421,16 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             if fit_offset:
                 beta += x[7]
             if fit_lateral:
-                kappa += x[-1]
+                kappa[:2] += x[-2:] if lateral_per_axis else x[-1]
             if np.max(np.abs(x)) < tol:  # by default every update below 20 um / 20 urad / 2e-5
                 break
     # covariance at the solution: the M-estimator's sandwich of the nearest-sample matches
     # (also for a ray fit, whose own sandwich overstates its spread; module docstring)
     if fit_lateral:
-        src = src0 * np.array([kappa, kappa, 1.0])
+        src = src0 * kappa
         d = src / src[:, 2:3]
     m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base, None)
-    J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False, kappa)
+    J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False, kappa, lateral_per_axis)
     try:
         cov = tukey_sandwich_covariance(J, r, dist) * SIGMA_INFLATION ** 2
     except np.linalg.LinAlgError:
@@ -422,10 +445,17 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     o = -beta / alpha
     o_sigma = float(np.sqrt(cov[7, 7]) / alpha) if fit_offset else 0.0
     good = np.isfinite(s_sigma) and 0.8 < s < 1.25
-    k, k_sigma = 1.0, 0.0
+    k, k_sigma, kxy, kxy_sigma = 1.0, 0.0, (1.0, 1.0), (0.0, 0.0)
     if fit_lateral:  # x_true = kappa x': the camera's lateral scale is 1 / kappa
-        k, k_sigma = 1.0 / kappa, float(np.sqrt(cov[-1, -1])) / kappa ** 2
-        good = good and np.isfinite(k_sigma) and 0.8 < k < 1.25
+        kk = 1.0 / kappa[:2]
+        if lateral_per_axis:  # dk = -dkappa / kappa^2, per axis
+            G = np.diag(-kk ** 2)
+            C = G @ cov[-2:, -2:] @ G
+            kxy, kxy_sigma = tuple(map(float, kk)), tuple(map(float, np.sqrt(np.diag(C))))
+            k, k_sigma = float(kk.mean()), float(np.sqrt(C.sum()) / 2.0)
+        else:
+            k, k_sigma = float(kk[0]), float(np.sqrt(cov[-1, -1])) / float(kappa[0]) ** 2
+        good = good and np.isfinite(k_sigma) and bool(np.all((0.8 < kk) & (kk < 1.25)))
     c_depth = np.einsum("ij,ij->i", d[m[0]] @ T[:3, :3].T, m[3])
     C_f, sigma_f, cells = (correlated_field_covariance(J, r, c_depth, src[m[0]], dist,
                                                        cell_rad=field_cell_rad,
@@ -436,4 +466,4 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
                     "" if good else f"depth fit: implausible scale {s:.3f}" + (
                         f", lateral scale {k:.3f}" if fit_lateral else ""), cov[:6, :6],
-                    len(r), C_f, sigma_f, cells, float(k), k_sigma)
+                    len(r), C_f, sigma_f, cells, float(k), k_sigma, kxy, kxy_sigma)
