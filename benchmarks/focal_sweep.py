@@ -40,6 +40,19 @@ CONFIGS = {"gate on": {}, "gate off": {"max_lateral_scale_error": float("inf")}}
 MODES = ("eye-in-hand", "eye-to-hand")
 
 
+def _parse_scale(text: str):
+    """"1.03" (k for x and y) or "1.03x0.97" (k_x for x, k_y for y): the value stored as
+    ``lateral_scale_true`` (a float, or the text for two) and the (k_x, k_y) pair."""
+    if "x" in text:
+        kx, ky = (float(v) for v in text.split("x"))
+        return f"{kx:g}x{ky:g}", (kx, ky)
+    return float(text), (float(text), float(text))
+
+
+def _label(k) -> str:
+    return k if isinstance(k, str) else f"{k:g}"
+
+
 def run_unit(mode, seed, scales, cell):
     """Rows for one (mode, seed): the clean capture and each lateral scale, both configs."""
     try:
@@ -48,9 +61,10 @@ def run_unit(mode, seed, scales, cell):
         return []
     rows = []
     for k in [1.0, *scales]:
-        case = cap if k == 1.0 else wrong_intrinsics(cap, lateral_scale=k)
+        kx, ky = _parse_scale(str(k))[1]
+        case = cap if k == 1.0 else wrong_intrinsics(cap, lateral_scale=kx, lateral_scale_y=ky)
         for name, change in CONFIGS.items():
-            row = evaluate_case(FaultCase(f"focal_{k:g}", mode, seed, case),
+            row = evaluate_case(FaultCase(f"focal_{_label(k)}", mode, seed, case),
                                 CalibrationConfig().replace(**change), roundtrip=False)
             q = row.get("quality") or {}
             rows.append({"lateral_scale_true": k, "config": name, "mode": mode, "seed": seed,
@@ -58,6 +72,8 @@ def run_unit(mode, seed, scales, cell):
                          "rotation_deg": row["rotation_deg"],
                          "lateral_scale": q.get("lateral_scale"),
                          "lateral_scale_sigma": q.get("lateral_scale_sigma"),
+                         "lateral_scale_xy": q.get("lateral_scale_xy"),
+                         "lateral_scale_xy_sigma": q.get("lateral_scale_xy_sigma"),
                          "base_distance_m": q.get("base_distance_m"),
                          "reason": q.get("reason", row.get("message", ""))})
     return rows
@@ -73,14 +89,15 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--seed0", type=int, default=2000)
     ap.add_argument("--scales", default="0.97,0.98,0.99,1.01,1.02,1.03,1.05",
-                    help="lateral scales k (focal lengths 1 / k of the true ones)")
+                    help="lateral scales k (focal lengths 1 / k of the true ones), or "
+                    "KXxKY for fx and fy off apart (1.03x1, 1.03x0.97)")
     ap.add_argument("--camera", default="default")
     ap.add_argument("--noise-scale", type=float, default=1.0)
     ap.add_argument("--mount", default="table", choices=MOUNTS)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "focal_sweep.json"))
     args = ap.parse_args(argv)
-    scales = [float(v) for v in args.scales.split(",")]
+    scales = [_parse_scale(v)[0] for v in args.scales.split(",")]
     cell = cell_options(args.camera, args.noise_scale, args.mount)
     units = [(m, s) for m in MODES for s in range(args.seed0, args.seed0 + args.seeds)]
     t0 = time.perf_counter()
@@ -91,7 +108,7 @@ def main(argv=None):
     print(f"\nfocal lengths 1 / k of the true ones, SIMULATED ({args.camera} camera, depth "
           f"noise x{args.noise_scale:g}, robot on a {args.mount}; seeds {args.seed0}-"
           f"{args.seed0 + args.seeds - 1})\n")
-    hdr = (f"{'mode':12s} {'k':>5s} {'N':>3s} | {'WRONG-ok off':>12s} {'WRONG-ok on':>11s} | "
+    hdr = (f"{'mode':12s} {'k':>9s} {'N':>3s} | {'WRONG-ok off':>12s} {'WRONG-ok on':>11s} | "
            f"{'flagged on':>10s} {'right&ok on':>11s} | {'median X err mm':>15s} "
            f"{'median k fitted':>15s}")
     print(hdr + "\n" + "-" * len(hdr))
@@ -110,8 +127,8 @@ def main(argv=None):
                      "median_translation_mm": _median(on, "translation_mm"),
                      "median_lateral_scale": _median(on, "lateral_scale")}
             table.append(entry)
-            label = "clean" if k == 1.0 else f"{k:g}"
-            print(f"{mode:12s} {label:>5s} {len(on):3d} | {wrong['gate off']:12d} "
+            label = "clean" if k == 1.0 else _label(k)
+            print(f"{mode:12s} {label:>9s} {len(on):3d} | {wrong['gate off']:12d} "
                   f"{wrong['gate on']:11d} | {entry['flagged_gate_on']:10d} "
                   f"{entry['right_ok_gate_on']:11d} | {entry['median_translation_mm']:15.1f} "
                   f"{entry['median_lateral_scale']:15.4f}")

@@ -38,6 +38,19 @@ def test_lateral_scale_gate_limits_and_words():
     assert q.gate_lateral_scale(1.2, 0.0, off) == ""
 
 
+def test_per_axis_lateral_scale_gate_limits_and_words():
+    """k_x and k_y are checked like the one k, when it passes; the one k's words win."""
+    g = GateConfig()
+    assert q.gate_lateral_scale(1.0, 0.002, g, (1.005, 0.995), (0.002, 0.002)) == ""
+    msg = q.gate_lateral_scale(1.0, 0.002, g, (1.028, 0.969), (0.0027, 0.0023))
+    assert msg.startswith("the cloud is +2.8% wider along the image's x and -3.1% along its y")
+    assert "fx or fy" in msg and "limit 1.4%" in msg
+    assert "limit 2.0%" in q.gate_lateral_scale(1.0, 0.002, g, (1.0, 1.03), (0.001, 0.005))
+    assert q.gate_lateral_scale(1.0, 0.002, g, (1.03, 1.0), (0.01, 0.001)) == ""  # 3 sigma
+    assert "across the image" in q.gate_lateral_scale(1.03, 0.002, g, (1.03, 1.03), (0.0, 0.0))
+    assert q.gate_lateral_scale(1.0, 0.002, g, (math.nan, math.nan), (0.1, 0.1)) == ""
+
+
 def test_lateral_scale_limit_is_a_share():
     with pytest.raises(ValueError, match="max_lateral_scale_error"):
         CalibrationConfig().replace(max_lateral_scale_error=1.5)  # percent given for a share
@@ -64,3 +77,22 @@ def test_focal_lengths_off_on_a_pedestal_are_flagged_by_the_lateral_scale(mode, 
     gate_off = calibrate_capture(wrong_intrinsics(sim, lateral_scale=1.03),
                                  CalibrationConfig().replace(max_lateral_scale_error=math.inf))
     assert gate_off.ok and gate_off.error["translation_mm"] > 10  # the hole it closes
+
+
+def test_focal_lengths_off_apart_are_flagged_by_the_per_axis_lateral_scale():
+    """fx 3% short and fy 3% long (x times 1.03, y times 0.97): one k reads 0.989 +- 0.008
+    and passes, and the answer was trusted, 9.6 mm off (simulated eye-in-hand seed 2001,
+    before the per-axis fit). Per axis the lateral scales read about 1.03 and 0.97 and the
+    result is flagged; with the lateral gate off it is trusted and wrong again."""
+    sim = simulate_capture("ur5e", "eye-in-hand", 2001)
+    clean = calibrate_capture(sim.capture)
+    assert clean.ok and clean.error["translation_mm"] < 2
+    assert all(abs(k - 1) < 0.01 for k in clean.quality["lateral_scale_xy"])
+    cap = wrong_intrinsics(sim, lateral_scale=1.03, lateral_scale_y=0.97)
+    wrong = calibrate_capture(cap)
+    assert wrong.error["translation_mm"] > 5
+    assert abs(wrong.quality["lateral_scale"] - 1) < 0.014  # one k does not see it
+    assert wrong.quality["lateral_scale_xy"] == pytest.approx((1.03, 0.97), abs=0.006)
+    assert not wrong.ok and "along the image's x" in wrong.quality["reason"]
+    gate_off = calibrate_capture(cap, CalibrationConfig().replace(max_lateral_scale_error=math.inf))
+    assert gate_off.ok and gate_off.error["translation_mm"] > 5  # the hole it closes

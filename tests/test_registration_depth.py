@@ -105,6 +105,32 @@ def test_the_lateral_fit_tells_focal_lengths_from_a_depth_offset(far_base, k):
     assert t_err < 5e-4
 
 
+def test_the_per_axis_lateral_fit_tells_fx_from_fy(far_base):
+    """Noise-free, 1.19 m away: focal lengths off apart (fx 3% short, fy 2% long: x times
+    1.03, y times 0.98). One k for both reads neither; with a factor per axis each is
+    recovered and the offset goes back to 0. A per-axis start is refused for one k."""
+    P0, T_cam_base, ref = far_base
+    measured = P0 * np.array([1.03, 0.98, 1.0])
+    kw = dict(tree=ref.tree, fit_offset=True, raycaster=ref.raycaster(), fit_lateral=True,
+              schedule=((0.03, 15), (0.006, 20), (0.003, 20)))
+    one = refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, **kw)
+    assert one.lateral_scale_xy == (1.0, 1.0)  # one k: the per-axis fields stay unset
+    axes = refine_icp_depth(measured, ref.model, ref.normals, one.T_cam_base, lateral_per_axis=True,
+                            lateral_init=one.lateral_scale, scale_init=one.scale,
+                            offset_init=one.offset_m, **kw)
+    assert axes.ok, axes.reason
+    assert axes.lateral_scale_xy == pytest.approx((1.03, 0.98), abs=3e-4)
+    assert all(0 < s < 0.01 for s in axes.lateral_scale_xy_sigma)
+    assert axes.lateral_scale == pytest.approx(1.005, abs=3e-4)  # their mean
+    assert abs(axes.offset_m) < 5e-4 and axes.scale == pytest.approx(1.0, abs=3e-4)
+    with pytest.raises(ValueError, match="one number"):
+        refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, lateral_init=(1.0, 1.02),
+                         **kw)
+    with pytest.raises(ValueError, match="lateral_init"):
+        refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, lateral_per_axis=True,
+                         lateral_init=(1.0, 3.0), **kw)
+
+
 def test_the_lateral_fit_finds_none_on_a_right_cloud(far_base):
     """The same view with the random noise of the default camera (1 mm at 0.5 m, growing
     with z^2) and right focal lengths: the lateral scale is 1 within 4 of its 1-sigma."""

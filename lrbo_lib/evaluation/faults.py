@@ -67,14 +67,19 @@ def _require(source, modes, name):
 
 
 # ------------------------------------------------------------------- depth faults
-def wrong_intrinsics(source, rng=None, *, lateral_scale: float = 1.03) -> Capture:
+def wrong_intrinsics(source, rng=None, *, lateral_scale: float = 1.03,
+                     lateral_scale_y: float | None = None) -> Capture:
     """The cloud deprojected with focal lengths ``1 / lateral_scale`` of the true ones (a
     miscalibrated or another stream's intrinsics): ``x' = k x``, ``y' = k y``, ``z' = z``
-    with ``k = lateral_scale``. The depths are right, the rays are not."""
+    with ``k = lateral_scale`` (fx's), and ``lateral_scale_y`` for y (fy's) when given.
+    The depths are right, the rays are not."""
     P = _capture(source).points_cam
     k = float(lateral_scale)
-    return _derive(source, {"name": "wrong_intrinsics", "lateral_scale": k},
-                   points_cam=P * np.array([k, k, 1.0]))
+    ky = k if lateral_scale_y is None else float(lateral_scale_y)
+    fault = {"name": "wrong_intrinsics", "lateral_scale": k}
+    if lateral_scale_y is not None:
+        fault["lateral_scale_y"] = ky
+    return _derive(source, fault, points_cam=P * np.array([k, ky, 1.0]))
 
 
 def _table_points(source):
