@@ -74,6 +74,7 @@ def run_unit(mode, seed, scales, cell):
                          "lateral_scale_sigma": q.get("lateral_scale_sigma"),
                          "lateral_scale_xy": q.get("lateral_scale_xy"),
                          "lateral_scale_xy_sigma": q.get("lateral_scale_xy_sigma"),
+                         "lateral_aspect_sigma": q.get("lateral_aspect_sigma"),
                          "base_distance_m": q.get("base_distance_m"),
                          "reason": q.get("reason", row.get("message", ""))})
     return rows

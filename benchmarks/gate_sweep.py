@@ -112,7 +112,7 @@ def _lateral_ok(row) -> bool:
     q = row["quality"]
     k, sig = q.get("lateral_scale"), q.get("lateral_scale_sigma")
     return k is None or sig is None or not gate_lateral_scale(
-        k, sig, _DEFAULTS, q.get("lateral_scale_xy"), q.get("lateral_scale_xy_sigma"))
+        k, sig, _DEFAULTS, q.get("lateral_scale_xy"), q.get("lateral_aspect_sigma"))
 
 
 def _fine_yaw_ok(row) -> bool:

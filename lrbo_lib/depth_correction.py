@@ -39,7 +39,7 @@ def correct_depth(fit, ref, cfg):
     lateral = gates.gate_lateral_scale(fit.depth.get("lateral_scale", np.nan),
                                        fit.depth.get("lateral_scale_sigma", np.nan), cfg.gates,
                                        fit.depth.get("lateral_scale_xy"),
-                                       fit.depth.get("lateral_scale_xy_sigma"))
+                                       fit.depth.get("lateral_aspect_sigma"))
     fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral) if r)
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
@@ -160,7 +160,7 @@ def _fit_model(fit, ref, rc):
     if np.isfinite(lat.scale_sigma):  # it ran to its covariance (an implausible one counts)
         fit.depth.update(lateral_scale=round(lat.lateral_scale, 5),
                          lateral_scale_sigma=round(lat.lateral_scale_sigma, 5))
-        # and x and y apart, from there: fx and fy off apart read about 1 as one k (stop 38)
+        # x and y apart, from there: fx and fy off apart read about 1 as one k (stop 38)
         axes = refine_icp_depth(P, M, N, lat.T_cam_base, tree=tree, fit_offset=True,
                                 fit_lateral=True, lateral_per_axis=True,
                                 lateral_init=float(np.clip(lat.lateral_scale, 0.81, 1.24)),
@@ -170,7 +170,8 @@ def _fit_model(fit, ref, rc):
         if np.isfinite(axes.scale_sigma):
             fit.depth.update(
                 lateral_scale_xy=[round(k, 5) for k in axes.lateral_scale_xy],
-                lateral_scale_xy_sigma=[round(k, 5) for k in axes.lateral_scale_xy_sigma])
+                lateral_scale_xy_sigma=[round(k, 5) for k in axes.lateral_scale_xy_sigma],
+                lateral_aspect_sigma=round(axes.lateral_aspect_sigma, 5))
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE

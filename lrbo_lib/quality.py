@@ -211,34 +211,31 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
 
 
 def gate_lateral_scale(scale: float, sigma: float, cfg: GateConfig, axes=None,
-                       axes_sigma=None) -> str:
+                       aspect_sigma=None) -> str:
     """The camera's lateral scale, fitted with its depth model against the base geometry
     (``registration.refine_icp_depth(fit_lateral=True)``), must be 1: a cloud deprojected
     with wrong focal lengths is stretched across the image, not along the rays, and no
-    pose or depth model makes it fit. ``axes`` (k_x, k_y) and ``axes_sigma``, the per-axis
-    fit's (``lateral_per_axis``), are checked alike when the one k passes: fx and fy off
-    apart. NaN (not fitted) passes."""
-    def off(k, sig):  # the limit, when k is beyond it
-        limit = max(cfg.max_lateral_scale_error, cfg.lateral_scale_sigmas * sig)
-        return limit if np.isfinite(k) and abs(k - 1.0) > limit else None
+    pose or depth model makes it fit. When the one k passes, the per-axis fit's (k_x, k_y)
+    (``axes``, ``lateral_per_axis``) must agree, k_x - k_y checked alike with its 1-sigma
+    ``aspect_sigma``: fx and fy off apart. NaN (not fitted) passes."""
+    def limit(sig):
+        return max(cfg.max_lateral_scale_error, cfg.lateral_scale_sigmas * sig)
     cause = ("the focal lengths that turned depth into points look wrong (another stream's, "
              "another resolution's or a stale calibration's intrinsics), or the model posed "
              "by joints_rad does not fit this cloud")
-    if (limit := off(scale, sigma)) is not None:
+    if np.isfinite(scale) and abs(scale - 1.0) > limit(sigma):
         return (f"the cloud is {100 * (scale - 1):+.1f}% wider across the image than its depths "
-                f"say (lateral scale {scale:.4f}, 1 sigma {sigma:.4f}; limit {100 * limit:.1f}%): "
-                + cause)
-    if axes is None or axes_sigma is None:
+                f"say (lateral scale {scale:.4f}, 1 sigma {sigma:.4f}; limit "
+                f"{100 * limit(sigma):.1f}%): " + cause)
+    if axes is None or aspect_sigma is None or not np.all(np.isfinite(axes)):
         return ""
-    limits = [off(k, sig) for k, sig in zip(axes, axes_sigma)]
-    if all(lim is None for lim in limits):
+    (kx, ky), lim = axes, limit(aspect_sigma)
+    if abs(kx - ky) <= lim:
         return ""
-    (kx, ky), (sx, sy) = axes, axes_sigma
-    limit = max(lim for lim in limits if lim is not None)
-    return (f"the cloud is {100 * (kx - 1):+.1f}% wider along the image's x and "
-            f"{100 * (ky - 1):+.1f}% along its y than its depths say (lateral scale x "
-            f"{kx:.4f}, y {ky:.4f}, 1 sigma {sx:.4f}, {sy:.4f}; limit {100 * limit:.1f}%): "
-            "fx or fy looks wrong: " + cause)
+    return (f"the cloud is {100 * (kx - ky):+.1f}% wider along the image's x than along its y, "
+            f"against its depths (lateral scale x {kx:.4f}, y {ky:.4f}; the difference's 1 "
+            f"sigma {aspect_sigma:.4f}; limit {100 * lim:.1f}%): fx and fy do not agree with "
+            "each other: " + cause)
 
 
 def gate_forearm(move_mm: float, cfg: GateConfig) -> str:

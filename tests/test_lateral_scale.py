@@ -39,16 +39,19 @@ def test_lateral_scale_gate_limits_and_words():
 
 
 def test_per_axis_lateral_scale_gate_limits_and_words():
-    """k_x and k_y are checked like the one k, when it passes; the one k's words win."""
+    """When the one k passes, k_x - k_y is checked like it, with its own 1-sigma; a common
+    shift of both (the one k's business, or a smooth depth error) is not held against it."""
     g = GateConfig()
-    assert q.gate_lateral_scale(1.0, 0.002, g, (1.005, 0.995), (0.002, 0.002)) == ""
-    msg = q.gate_lateral_scale(1.0, 0.002, g, (1.028, 0.969), (0.0027, 0.0023))
-    assert msg.startswith("the cloud is +2.8% wider along the image's x and -3.1% along its y")
-    assert "fx or fy" in msg and "limit 1.4%" in msg
-    assert "limit 2.0%" in q.gate_lateral_scale(1.0, 0.002, g, (1.0, 1.03), (0.001, 0.005))
-    assert q.gate_lateral_scale(1.0, 0.002, g, (1.03, 1.0), (0.01, 0.001)) == ""  # 3 sigma
-    assert "across the image" in q.gate_lateral_scale(1.03, 0.002, g, (1.03, 1.03), (0.0, 0.0))
-    assert q.gate_lateral_scale(1.0, 0.002, g, (math.nan, math.nan), (0.1, 0.1)) == ""
+    assert q.gate_lateral_scale(1.0, 0.002, g, (1.005, 0.995), 0.003) == ""
+    assert q.gate_lateral_scale(0.99, 0.002, g, (0.985, 0.988), 0.003) == ""  # both alike
+    msg = q.gate_lateral_scale(1.0, 0.002, g, (1.028, 0.969), 0.003)
+    assert msg.startswith("the cloud is +5.9% wider along the image's x than along its y")
+    assert "fx and fy" in msg and "limit 1.4%" in msg
+    assert "limit 2.0%" in q.gate_lateral_scale(1.0, 0.002, g, (1.0, 1.03), 0.005)
+    assert q.gate_lateral_scale(1.0, 0.002, g, (1.03, 1.0), 0.01) == ""  # 3 sigma
+    assert "across the image" in q.gate_lateral_scale(1.03, 0.002, g, (1.03, 1.0), 0.001)
+    assert q.gate_lateral_scale(1.0, 0.002, g, (math.nan, math.nan), 0.001) == ""
+    assert q.gate_lateral_scale(1.0, 0.002, g, (1.03, 1.0), None) == ""  # not fitted
 
 
 def test_lateral_scale_limit_is_a_share():
@@ -93,6 +96,6 @@ def test_focal_lengths_off_apart_are_flagged_by_the_per_axis_lateral_scale():
     assert wrong.error["translation_mm"] > 5
     assert abs(wrong.quality["lateral_scale"] - 1) < 0.014  # one k does not see it
     assert wrong.quality["lateral_scale_xy"] == pytest.approx((1.03, 0.97), abs=0.006)
-    assert not wrong.ok and "along the image's x" in wrong.quality["reason"]
+    assert not wrong.ok and "along the image's x than along its y" in wrong.quality["reason"]
     gate_off = calibrate_capture(cap, CalibrationConfig().replace(max_lateral_scale_error=math.inf))
     assert gate_off.ok and gate_off.error["translation_mm"] > 5  # the hole it closes

@@ -121,6 +121,7 @@ def test_the_per_axis_lateral_fit_tells_fx_from_fy(far_base):
     assert axes.ok, axes.reason
     assert axes.lateral_scale_xy == pytest.approx((1.03, 0.98), abs=3e-4)
     assert all(0 < s < 0.01 for s in axes.lateral_scale_xy_sigma)
+    assert 0 < axes.lateral_aspect_sigma < 0.02
     assert axes.lateral_scale == pytest.approx(1.005, abs=3e-4)  # their mean
     assert abs(axes.offset_m) < 5e-4 and axes.scale == pytest.approx(1.0, abs=3e-4)
     with pytest.raises(ValueError, match="one number"):

@@ -193,6 +193,7 @@ def run_single_shot(captures, config: CalibrationConfig | None = None, *, progre
                      "lateral_scale_sigma": r.quality.get("lateral_scale_sigma"),
                      "lateral_scale_xy": r.quality.get("lateral_scale_xy"),
                      "lateral_scale_xy_sigma": r.quality.get("lateral_scale_xy_sigma"),
+                     "lateral_aspect_sigma": r.quality.get("lateral_aspect_sigma"),
                      "timing_s": r.timing_s})
     return rows
 

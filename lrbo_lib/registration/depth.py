@@ -145,6 +145,8 @@ class DepthFit:
     #: fx); ``lateral_scale`` is then their mean. (1, 1) and (0, 0) otherwise
     lateral_scale_xy: tuple = (1.0, 1.0)
     lateral_scale_xy_sigma: tuple = (0.0, 0.0)
+    #: the 1-sigma of k_x - k_y (their errors are correlated)
+    lateral_aspect_sigma: float = 0.0
 
 
 def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> np.ndarray:
@@ -445,7 +447,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     o = -beta / alpha
     o_sigma = float(np.sqrt(cov[7, 7]) / alpha) if fit_offset else 0.0
     good = np.isfinite(s_sigma) and 0.8 < s < 1.25
-    k, k_sigma, kxy, kxy_sigma = 1.0, 0.0, (1.0, 1.0), (0.0, 0.0)
+    k, k_sigma, kxy, kxy_sigma, d_sigma = 1.0, 0.0, (1.0, 1.0), (0.0, 0.0), 0.0
     if fit_lateral:  # x_true = kappa x': the camera's lateral scale is 1 / kappa
         kk = 1.0 / kappa[:2]
         if lateral_per_axis:  # dk = -dkappa / kappa^2, per axis
@@ -453,6 +455,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             C = G @ cov[-2:, -2:] @ G
             kxy, kxy_sigma = tuple(map(float, kk)), tuple(map(float, np.sqrt(np.diag(C))))
             k, k_sigma = float(kk.mean()), float(np.sqrt(C.sum()) / 2.0)
+            d_sigma = float(np.sqrt(max(C[0, 0] + C[1, 1] - 2.0 * C[0, 1], 0.0)))
         else:
             k, k_sigma = float(kk[0]), float(np.sqrt(cov[-1, -1])) / float(kappa[0]) ** 2
         good = good and np.isfinite(k_sigma) and bool(np.all((0.8 < kk) & (kk < 1.25)))
@@ -466,4 +469,5 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
                     "" if good else f"depth fit: implausible scale {s:.3f}" + (
                         f", lateral scale {k:.3f}" if fit_lateral else ""), cov[:6, :6],
-                    len(r), C_f, sigma_f, cells, float(k), k_sigma, kxy, kxy_sigma)
+                    len(r), C_f, sigma_f, cells, float(k), k_sigma, kxy, kxy_sigma,
+                    d_sigma)
