@@ -160,11 +160,14 @@ def _fit_model(fit, ref, rc):
     if np.isfinite(lat.scale_sigma):  # it ran to its covariance (an implausible one counts)
         fit.depth.update(lateral_scale=round(lat.lateral_scale, 5),
                          lateral_scale_sigma=round(lat.lateral_scale_sigma, 5))
-        # x and y apart, from there: fx and fy off apart read about 1 as one k (stop 38)
+        # x and y apart, from there: fx and fy off apart read about 1 as one k (stop 38).
+        # Its k_x - k_y has a 1-sigma of 0.1-0.35% against a 1.4% floor, so half the points
+        # and at most 4 steps do (it took 1-5 from the one-k solution on 16 captures)
         axes = refine_icp_depth(P, M, N, lat.T_cam_base, tree=tree, fit_offset=True,
                                 fit_lateral=True, lateral_per_axis=True,
                                 lateral_init=float(np.clip(lat.lateral_scale, 0.81, 1.24)),
-                                schedule=schedule[-1:], max_points=rc.depth_max_points,
+                                schedule=((schedule[-1][0], 4),),
+                                max_points=rc.depth_max_points // 2,
                                 scale_init=float(np.clip(lat.scale, 0.51, 1.99)),
                                 offset_init=lat.offset_m, raycaster=rays, field=False, tol=1e-4)
         if np.isfinite(axes.scale_sigma):
