@@ -298,7 +298,7 @@ class GateConfig:
     #: depth error is mostly smooth read k up to 1.37% off on right answers (the field taken
     #: for a lateral scale at a 1-sigma of 0.1-0.3%), and focal lengths 2% off read 1.0148
     #: (8 mm off, trusted at 1.5%); any floor between flags the same one right answer of
-    #: the fault sets and no clean capture. The same limit holds for k_x and k_y apart
+    #: the fault sets and no clean capture. The same limit holds for k_x - k_y (fx vs fy)
     max_lateral_scale_error: float = 0.014
     lateral_scale_sigmas: float = 4.0
     surface_offset_floor_mm: float = 5.0
