@@ -41,6 +41,7 @@ def correct_depth(fit, ref, cfg):
                                        fit.depth.get("lateral_scale_xy"),
                                        fit.depth.get("lateral_aspect_sigma"))
     fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral) if r)
+    fit.depth.update(_focal_checked_to(fit.depth, cfg.gates))
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
     if not dfit.ok:
@@ -118,6 +119,19 @@ def with_correction_doubt(predicted: dict, depth: dict) -> dict:
                                                                  "translation_mm")}
 
 
+def _focal_checked_to(depth: dict, g) -> dict:
+    """How finely the cloud checked the focal lengths, in %: the largest error of both
+    (one k) and of fx against fy (k_x - k_y) that the lateral gate lets pass. Errors under
+    it pass every gate (simulated: about 2-6 mm of X per percent; README, *Known holes*).
+    None where not fitted or the gate is off."""
+    out = {}
+    for key, sigma in (("focal_checked_to_pct", depth.get("lateral_scale_sigma")),
+                       ("focal_aspect_checked_to_pct", depth.get("lateral_aspect_sigma"))):
+        lim = np.nan if sigma is None else gates.lateral_limit(sigma, g)
+        out[key] = round(100 * lim, 2) if np.isfinite(lim) else None
+    return out
+
+
 def _shift(T_cam_base, T_cam_base_corrected) -> tuple[float, float]:
     """How far the correction moves X: (deg, mm) between the camera poses in the base frame
     (the same for eye-in-hand, whose X adds the fixed flange pose on the base side)."""
@@ -161,8 +175,9 @@ def _fit_model(fit, ref, rc):
         fit.depth.update(lateral_scale=round(lat.lateral_scale, 5),
                          lateral_scale_sigma=round(lat.lateral_scale_sigma, 5))
         # x and y apart, from there: fx and fy off apart read about 1 as one k (stop 38).
-        # Its k_x - k_y has a 1-sigma of 0.1-0.35% against a 1.4% floor, so half the points
-        # and at most 4 steps do (it took 1-5 from the one-k solution on 16 captures)
+        # Its k_x - k_y has a 1-sigma of 0.08-0.6% (the clean single shots) against a 1.4%
+        # floor, so half the points and at most 4 steps do (it took 1-5 from the one-k
+        # solution on 16 captures)
         axes = refine_icp_depth(P, M, N, lat.T_cam_base, tree=tree, fit_offset=True,
                                 fit_lateral=True, lateral_per_axis=True,
                                 lateral_init=float(np.clip(lat.lateral_scale, 0.81, 1.24)),

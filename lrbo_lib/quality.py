@@ -17,7 +17,7 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
-           "gate_predicted_error", "gate_forearm", "theta1_resolution", "verdict", "refusal_summary", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
+           "gate_predicted_error", "gate_forearm", "theta1_resolution", "lateral_limit", "verdict", "refusal_summary", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 
 
@@ -210,6 +210,11 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
     return out
 
 
+def lateral_limit(sigma: float, cfg: GateConfig) -> float:
+    """The largest lateral-scale error (k - 1, or k_x - k_y) that passes, at 1-sigma ``sigma``."""
+    return max(cfg.max_lateral_scale_error, cfg.lateral_scale_sigmas * sigma)
+
+
 def gate_lateral_scale(scale: float, sigma: float, cfg: GateConfig, axes=None,
                        aspect_sigma=None) -> str:
     """The camera's lateral scale, fitted with its depth model against the base geometry
@@ -218,18 +223,16 @@ def gate_lateral_scale(scale: float, sigma: float, cfg: GateConfig, axes=None,
     pose or depth model makes it fit. When the one k passes, the per-axis fit's (k_x, k_y)
     (``axes``, ``lateral_per_axis``) must agree, k_x - k_y checked alike with its 1-sigma
     ``aspect_sigma``: fx and fy off apart. NaN (not fitted) passes."""
-    def limit(sig):
-        return max(cfg.max_lateral_scale_error, cfg.lateral_scale_sigmas * sig)
     cause = ("the focal lengths that turned depth into points look wrong (another stream's, "
              "another resolution's or a stale calibration's intrinsics), or the model posed "
              "by joints_rad does not fit this cloud")
-    if np.isfinite(scale) and abs(scale - 1.0) > limit(sigma):
+    if np.isfinite(scale) and abs(scale - 1.0) > lateral_limit(sigma, cfg):
         return (f"the cloud is {100 * (scale - 1):+.1f}% wider across the image than its depths "
                 f"say (lateral scale {scale:.4f}, 1 sigma {sigma:.4f}; limit "
-                f"{100 * limit(sigma):.1f}%): " + cause)
+                f"{100 * lateral_limit(sigma, cfg):.1f}%): " + cause)
     if axes is None or aspect_sigma is None or not np.all(np.isfinite(axes)):
         return ""
-    (kx, ky), lim = axes, limit(aspect_sigma)
+    (kx, ky), lim = axes, lateral_limit(aspect_sigma, cfg)
     if abs(kx - ky) <= lim:
         return ""
     return (f"the cloud is {100 * (kx - ky):+.1f}% wider along the image's x than along its y, "

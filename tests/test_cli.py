@@ -129,6 +129,9 @@ def test_simulate_then_calibrate(sim_dir, tmp_path, capsys):
     # the focal lengths checked against the base's size: 1 within its limit, and said
     assert abs(q["lateral_scale"] - 1) < GateConfig().max_lateral_scale_error
     assert f"lateral scale (focal lengths) against the base: {q['lateral_scale']:.4f}" in out
+    assert q["focal_checked_to_pct"] >= 100 * GateConfig().max_lateral_scale_error
+    assert f"checked to +-{q['focal_checked_to_pct']:.2f}%" in out
+    assert f"fx against fy checked to +-{q['focal_aspect_checked_to_pct']:.2f}%" in out
 
 
 def test_mm_round_trip_eye_in_hand(tmp_path, capsys):

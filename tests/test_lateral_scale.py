@@ -99,3 +99,19 @@ def test_focal_lengths_off_apart_are_flagged_by_the_per_axis_lateral_scale():
     assert not wrong.ok and "along the image's x than along its y" in wrong.quality["reason"]
     gate_off = calibrate_capture(cap, CalibrationConfig().replace(max_lateral_scale_error=math.inf))
     assert gate_off.ok and gate_off.error["translation_mm"] > 5  # the hole it closes
+    # how finely the focal lengths were checked is reported: the gate's own limits
+    g, cq = GateConfig(), clean.quality
+    assert cq["focal_checked_to_pct"] == pytest.approx(
+        100 * q.lateral_limit(cq["lateral_scale_sigma"], g), abs=0.006)
+    assert cq["focal_aspect_checked_to_pct"] == pytest.approx(
+        100 * q.lateral_limit(cq["lateral_aspect_sigma"], g), abs=0.006)
+    assert cq["focal_checked_to_pct"] >= 1.4 and cq["focal_aspect_checked_to_pct"] >= 1.4
+    assert gate_off.quality["focal_checked_to_pct"] is None  # the gate off checks nothing
+
+
+def test_lateral_limit_is_the_floor_or_the_sigma_multiple():
+    """A loose fit (a far or small view of the base) widens what passes, and says so."""
+    g = GateConfig()
+    assert q.lateral_limit(0.001, g) == pytest.approx(0.014)
+    assert q.lateral_limit(0.006, g) == pytest.approx(0.024)
+    assert q.lateral_limit(0.001, GateConfig(max_lateral_scale_error=math.inf)) == math.inf

@@ -186,11 +186,13 @@ def _print_summary(captures, result, method) -> None:
         print(f"  depth model held, checked against the base: {q['depth_check']}")
     if q.get("lateral_scale") is not None:
         print(f"  lateral scale (focal lengths) against the base: {q['lateral_scale']:.4f} +- "
-              f"{_fmt(q.get('lateral_scale_sigma'), 4)} (1 sigma; 1 = the intrinsics fit the cloud)")
+              f"{_fmt(q.get('lateral_scale_sigma'), 4)} (1 sigma; 1 = the intrinsics fit the cloud; "
+              f"checked to +-{_fmt(q.get('focal_checked_to_pct'), 2)}%)")
     if q.get("lateral_scale_xy") is not None:
         (kx, ky), (sx, sy) = q["lateral_scale_xy"], q.get("lateral_scale_xy_sigma") or (None,) * 2
         print(f"  ... along the image's x (fx) / y (fy): {kx:.4f} +- {_fmt(sx, 4)} / {ky:.4f} +- "
-              f"{_fmt(sy, 4)}")
+              f"{_fmt(sy, 4)} (fx against fy checked to "
+              f"+-{_fmt(q.get('focal_aspect_checked_to_pct'), 2)}%)")
     if q.get("detector_note"):
         print(f"  detection: {q['detector_note']}")
     for pc in result.extra.get("per_capture", []):

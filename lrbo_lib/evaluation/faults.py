@@ -311,6 +311,13 @@ FAULTS = {
     # θ3 that does not belong to the cloud pulls X (eye-to-hand X does not use θ3 otherwise)
     "theta3_+3deg": (partial(joint_offset, joint=2, offset_deg=3.0), ("eye-to-hand",)),
     "theta3_-1deg": (partial(joint_offset, joint=2, offset_deg=-1.0), ("eye-to-hand",)),
+    # fx and fy apart (stop 39): fx alone 3% short, and fx and fy 3% off opposite ways (a
+    # stream's intrinsics for another resolution or aspect). One lateral scale reads about
+    # 1 for both; k_x - k_y shows them (the fx-against-fy check of stop 38)
+    "intrinsics_fx_1.03": (partial(wrong_intrinsics, lateral_scale=1.03, lateral_scale_y=1.0),
+                           BOTH),
+    "intrinsics_fx_1.03_fy_0.97": (partial(wrong_intrinsics, lateral_scale=1.03,
+                                           lateral_scale_y=0.97), BOTH),
 }
 
 
