@@ -34,6 +34,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from . import robots, transforms
+from .conventions import camera_convention_problem
 from .plyio import PlyError, PlyTooLargeError, read_ply_xyz
 
 __all__ = ["CaptureError", "Capture", "save_capture", "load_capture", "load_captures",
@@ -211,23 +212,13 @@ def check_tcp_pose(robot, joints_rad, tcp_pose, where="capture") -> None:
 
 
 def check_camera_convention(points_cam, where="capture") -> None:
-    """Raise :class:`CaptureError` when most finite, non-zero points are at z <= 0.
-
-    lrbo expects clouds in the camera's optical frame in the OpenCV convention (+z
-    forward along the view, x right, y down); a cloud behind the camera is in the OpenGL
-    convention (-z forward) or in another frame. Empty and all-NaN clouds pass (other
-    checks refuse them).
-    """
-    P = np.asarray(points_cam, dtype=np.float64)
-    valid = np.all(np.isfinite(P), axis=1) & np.any(P != 0.0, axis=1)
-    n = int(valid.sum())
-    behind = int(np.sum(P[valid, 2] <= 0.0))
-    if n and behind > 0.5 * n:
-        raise CaptureError(
-            f"{where}: {behind} of {n} points are at z <= 0, behind the camera; lrbo expects "
-            "the cloud in the camera's optical frame in the OpenCV convention (+z forward, "
-            "x right, y down), and this cloud looks like the OpenGL convention (-z forward: "
-            "negate y and z) or is expressed in another frame (robot base, world)")
+    """Raise :class:`CaptureError` when more than 1% of the finite, non-zero points are at
+    z <= 0: the cloud is not in the camera's optical frame in the OpenCV convention (+z
+    forward, x right, y down). The message says which frame it looks like (OpenGL, a body
+    frame such as ROS's camera_link, the robot base): :mod:`lrbo_lib.conventions`."""
+    problem = camera_convention_problem(points_cam)
+    if problem:
+        raise CaptureError(f"{where}: {problem}")
 
 
 # ------------------------------------------------------------------------ saving

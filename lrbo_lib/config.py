@@ -239,9 +239,12 @@ class GateConfig:
     min_free_space_violations: int = 30
     max_free_space_fraction: float = 0.5
     free_space_max_points: int = 80000
-    #: plausible camera poses: eye-in-hand |t(T_flange_cam)| at most this; eye-to-hand: on
-    #: the robot's side of its mounting surface, outside the base, within this range
+    #: plausible camera poses: eye-in-hand |t(T_flange_cam)| at most max_flange_cam_m and at
+    #: least min_flange_cam_m (nearer, no camera fits: the cloud is in the flange's frame
+    #: already); eye-to-hand: on the robot's side of its mounting surface, outside the base,
+    #: within max_camera_range_m
     max_flange_cam_m: float = 0.3
+    min_flange_cam_m: float = 0.01
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto),
     #: at most 2.5 mm: twice the prediction within the 5 mm a right answer may be off. The

@@ -271,9 +271,15 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
     its mounting surface, outside the base, within the scanner's range."""
     t = np.asarray(X, dtype=np.float64)[:3, 3]
     if mode == "eye-in-hand":
-        if np.linalg.norm(t) > cfg.max_flange_cam_m:
-            return (f"camera {np.linalg.norm(t):.2f} m from the flange (> "
-                    f"{cfg.max_flange_cam_m} m): not a plausible eye-in-hand mounting")
+        d = float(np.linalg.norm(t))
+        if d > cfg.max_flange_cam_m:
+            return (f"camera {d:.2f} m from the flange (> {cfg.max_flange_cam_m} m): not a "
+                    "plausible eye-in-hand mounting")
+        if d < cfg.min_flange_cam_m:  # X about the identity: a silent "no calibration"
+            return (f"camera {1000 * d:.1f} mm from the flange's centre (< "
+                    f"{1000 * cfg.min_flange_cam_m:g} mm), where no camera fits: the cloud is "
+                    "likely in the flange's frame already (a hand-eye transform applied by "
+                    "the camera's SDK or driver), not in the camera's optical frame")
         return ""
     if t[2] <= 0:
         return (f"camera {-t[2]:.2f} m below the robot's mounting surface: it could not see "
@@ -286,17 +292,13 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
     return ""
 
 
-#: beyond this camera-to-base range (m) a too-large predicted error says that the range is
-#: the likely cause (the depth noise grows with its square; five simulated table cells,
-#: 2026-12-23: eye-to-hand clean captures within 0.9 m 32 of 33 trusted, beyond 1.0 m 6 of 21).
-#: Several captures of one far camera, the arm moved between them, are then the way out
-#: (benchmarks/far_rigs.py: 19 of 19 rigs at 1.06-1.19 m trusted and right with 6 captures)
+#: beyond this camera-to-base range (m) a too-large predicted error names the range (the
+#: depth noise grows with its square) and several captures, the arm moved, as the way out
 FAR_RANGE_M = 0.9
 
 
-#: how the predicted-error gate's reason starts, and the clause (after a "; ") in which it
-#: gives the links' share: benchmarks that re-judge stored results at other limits read
-#: these, never a copy of the wording
+#: how the predicted-error gate's reason starts, and its clause giving the links' share:
+#: benchmarks that re-judge stored results read these, never a copy of the wording
 PREDICTED_ERROR_REASON = "predicted error of X too large"
 PREDICTED_ERROR_LINKS_CLAUSE = "of it, the links' placement"
 
@@ -384,13 +386,11 @@ def verdict(reasons) -> tuple[bool, str]:
 #: never by their wording): correct the cloud; a model beyond max_depth_* (flagged) ...
 APPLY = "apply"
 IMPLAUSIBLE = "implausible"
-#: ... and the two that mean "no model beyond the fit's uncertainty" (scale only; scale and
-#: offset), on which the held-model check (lrbo_lib.depth_correction) passes
+#: ... and "no model beyond the fit's uncertainty" (scale; scale and offset): a held model passes
 WITHIN_SCALE = "within its uncertainty of 1"
 WITHIN_SCALE_OFFSET = "within its uncertainty of 1 / 0 mm"
 WITHIN_VERDICTS = frozenset({WITHIN_SCALE, WITHIN_SCALE_OFFSET})
-#: a model the fit finds but one capture cannot pin down: flagged, the reason saying how far
-#: applying it would move X (lrbo_lib.depth_correction)
+#: a model one capture cannot pin down: flagged, saying how far applying it would move X
 CANCEL = "scale and offset cancel at the base"
 UNCLEAR_OFFSET = "offset not clear of its uncertainty"
 TOO_FAR = "too far to correct"

@@ -450,9 +450,38 @@ def test_opengl_cloud_is_refused(folder):
 
 def test_a_few_points_behind_the_camera_are_fine(folder):
     pts = load_capture(folder).points_cam
-    pts[:200, 2] *= -1.0  # 40 %: not "most"
+    pts[:5, 2] *= -1.0  # 1 %: stray points, let through
     _write_cloud(folder, pts)
     assert len(load_capture(folder).points_cam) == 500
+    pts[:6, 2] = -np.abs(pts[:6, 2])  # 1.2 %: refused
+    _write_cloud(folder, pts)
+    with pytest.raises(CaptureError, match=r"6 of 500 points are at z <= 0"):
+        load_capture(folder)
+
+
+@pytest.mark.parametrize("mode", ["eye-in-hand", "eye-to-hand"])
+def test_clouds_in_other_frames_are_refused_with_the_frame_named(mode):
+    """A cloud in a camera body frame is a proper rotation of the right one, so it would
+    register, but its depth model and pixel order would be meaningless; with a minority of
+    its points behind the camera it was let through and then flagged with an unexplained
+    infinite predicted error (simulated, eye-to-hand 1001: 11% behind, z down). Each frame
+    is refused and named."""
+    from lrbo_lib.evaluation.faults import OPTICAL_TO_BODY
+    from lrbo_lib.sim import simulate_capture
+
+    sim = simulate_capture("ur5e", mode, 1001)
+    P, X = sim.capture.points_cam, next(iter(sim.capture.ground_truth.values()))
+    body = P @ OPTICAL_TO_BODY.T  # x forward, y left, z up, as ROS's camera_link
+    z_down = body * np.array([1.0, -1.0, -1.0])  # x forward, y right, z down
+    if mode == "eye-in-hand":  # T_base_cam = T_base_flange @ T_flange_cam
+        X = robots.get_robot("ur5e").fk(sim.capture.joints_rad) @ X
+    base = P @ X[:3, :3].T + X[:3, 3]  # the robot base's frame
+    for cloud, words in ((body, "ROS's camera_link"), (z_down, "x forward"),
+                         (base, "points on both sides of every axis")):
+        with pytest.raises(CaptureError, match="OpenCV convention") as exc:
+            Capture(cloud, "ur5e", mode, sim.capture.joints_rad)
+        assert words in str(exc.value), str(exc.value)
+    assert np.mean(z_down[:, 2] <= 0) < 0.5 or np.mean(body[:, 2] <= 0) < 0.5  # not "most"
 
 
 # ------------------------------------------------------------- input limits (item 7)

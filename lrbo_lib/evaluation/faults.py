@@ -39,6 +39,7 @@ __all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "res
            "depth_bias", "opengl_convention", "mirrored", "tcp_position_mm",
            "tcp_rotation_deg", "tcp_other_pose", "tcp_tool_offset", "joint_offset",
            "joints_other_moment", "wrong_intrinsics", "bowed_surface", "stepped_surface",
+           "other_frame", "OPTICAL_TO_BODY",
            "ROT_TOL_DEG", "TRANS_TOL_MM"]
 
 ROT_TOL_DEG, TRANS_TOL_MM = 1.0, 5.0  # right = within these of the simulated truth (deg, mm)
@@ -200,6 +201,31 @@ def mirrored(source, rng=None, axis: int = 0) -> Capture:
     return _derive(source, {"name": "mirrored", "axis": "xy"[axis]}, points_cam=P)
 
 
+#: a camera body frame (x forward, y left, z up, as ROS's camera_link) from the optical one
+OPTICAL_TO_BODY = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def other_frame(source, rng=None, *, frame: str = "flange") -> Capture:
+    """The cloud written in another frame than the camera's optical one: ``"flange"``
+    (eye-in-hand: a hand-eye transform already applied by the camera's SDK or a driver; the
+    answer is then about the identity), ``"base"`` (the robot base) or ``"camera_link"`` (a
+    camera body frame, :data:`OPTICAL_TO_BODY`). Ground truth stays the optical frame's X."""
+    cap = _capture(source)
+    X = next(iter(cap.ground_truth.values()))
+    if frame == "flange":
+        _require(source, ("eye-in-hand",), "other_frame(flange)")
+        R, t = X[:3, :3], X[:3, 3]
+    elif frame == "base":
+        T = _flange(cap) @ X if cap.mode == "eye-in-hand" else X
+        R, t = T[:3, :3], T[:3, 3]
+    elif frame == "camera_link":
+        R, t = OPTICAL_TO_BODY, np.zeros(3)
+    else:
+        raise ValueError(f"frame must be 'flange', 'base' or 'camera_link', not {frame!r}")
+    return _derive(source, {"name": "other_frame", "frame": frame},
+                   points_cam=cap.points_cam @ R.T + t)
+
+
 # ------------------------------------------------------------ eye-in-hand tcp_pose
 def _flange(cap) -> np.ndarray:
     return get_robot(cap.robot).fk(cap.joints_rad)
@@ -318,6 +344,13 @@ FAULTS = {
                            BOTH),
     "intrinsics_fx_1.03_fy_0.97": (partial(wrong_intrinsics, lateral_scale=1.03,
                                            lateral_scale_y=0.97), BOTH),
+    # the cloud in another frame than the camera's (stop 39): eye-in-hand in the flange's
+    # (X came out the identity, 56-101 mm off, and ok before the flange-distance floor), in
+    # the robot base's, and in a camera body frame (x forward; a minority of it at z <= 0
+    # was let through, then flagged with an unexplained infinite predicted error)
+    "frame_flange": (partial(other_frame, frame="flange"), ("eye-in-hand",)),
+    "frame_base": (partial(other_frame, frame="base"), BOTH),
+    "frame_camera_link": (partial(other_frame, frame="camera_link"), BOTH),
 }
 
 
