@@ -61,3 +61,15 @@ def test_a_cloud_in_the_flange_frame_is_flagged(seed):
     assert np.linalg.norm(res.X[:3, 3]) < 0.005 and res.error["translation_mm"] > 20
     off = calibrate_capture(cap, CalibrationConfig().replace(min_flange_cam_m=0.0))
     assert off.ok and off.error["translation_mm"] > 20  # the hole the floor closes
+
+
+def test_a_base_not_found_says_what_to_check():
+    """A cloud 10% too large (a depth-unit or depth-scale mistake) is "base not found"
+    (simulated: best score 0.17 < 0.5); the reason names what the user can check."""
+    from lrbo_lib.evaluation.faults import rescale_depth
+
+    sim = simulate_capture("ur5e", "eye-to-hand", 1000)
+    res = calibrate_capture(rescale_depth(sim, scale=1.1))
+    reason = res.quality["reason"]
+    assert not res.ok and reason.startswith("base not found")
+    assert "in metres" in reason and "optical frame" in reason and "depth scale" in reason

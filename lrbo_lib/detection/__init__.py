@@ -113,4 +113,9 @@ def detect_base(points_cam, robot: str, joints_rad, config: DetectionConfig | No
             det = Detection(True, "", cands, [c.plane for c in cands],
                             time.perf_counter() - t0, "learned")
     det.note = note
+    if not det.ok:  # what a user can check and the detector cannot (simulated: a cloud
+        # 10% too large or small in every direction is "not found", best score 0.03-0.17)
+        det.reason += (" (if the base is in view: is the cloud in metres, or in mm with "
+                       "units \"mm\" in capture.json, in the camera's optical frame, and its "
+                       "depth scale within a few % of the truth?)")
     return det

@@ -198,7 +198,8 @@ class SegmentationModel:
     def predict(self, V) -> np.ndarray:
         shape, near, far, pn, pf, _ = graph_inputs(np.asarray(V, np.float64))
         z = self.logits(shape, near, far, pn, pf).astype(np.float64)
-        return 1.0 / (1.0 + np.exp(-z))
+        with np.errstate(over="ignore"):  # a logit below -709: exp overflows, the score is 0
+            return 1.0 / (1.0 + np.exp(-z))
 
 
 class ScoreModel:
