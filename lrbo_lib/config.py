@@ -208,12 +208,7 @@ class GateConfig:
     base_yaw_min_gain: float = 0.02
     #: ... or its fine estimate (point-to-plane on the base link alone) turns by more than
     #: max(this, base_yaw_sigmas x its 1-sigma): θ1 a few degrees off, which the grid above
-    #: does not see (set from clean and θ1-faulted simulated captures,
-    #: benchmarks/FAULTS_LOG.md; 4.5 since the forearm tightened far predictions: θ1 +3 deg
-    #: at 1.18 m fitted 4.6 sigma, 51 mm off;
-    #: the floor 1.2 since 2026-12-24, stop 36: at 1.5 θ1 + 1.5 deg, 16 mm off, was trusted
-    #: on 9 of 20 default-cell seeds, at 1.2 on 1; it flags 2 of the 189 right clean answers
-    #: of seeds 1000-1249, both beyond 1 m, where clean fine yaws reach 1.2 deg)
+    #: does not see (chosen on clean and θ1-faulted simulated captures: FAULTS_LOG, stop 36)
     max_base_yaw_fine_deg: float = 1.2
     base_yaw_sigmas: float = 4.5
     #: eye-to-hand: flag a result whose base link is too hidden for its own yaw to be
@@ -245,6 +240,10 @@ class GateConfig:
     #: within max_camera_range_m
     max_flange_cam_m: float = 0.3
     min_flange_cam_m: float = 0.01
+    #: eye-in-hand: X within this of the identity's rotation (deg) and of the flange's axis
+    #: (m) is a tool (TCP) frame's offset, not a camera: the cloud is in that frame (0: off)
+    tool_frame_max_deg: float = 0.25
+    tool_frame_max_off_axis_m: float = 0.0015
     max_camera_range_m: float = 3.0
     #: the final fit's predicted 1-sigma error of X (from its covariance; depth_scale auto),
     #: at most 2.5 mm: twice the prediction within the 5 mm a right answer may be off. The

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["camera_convention_problem", "MAX_BEHIND_SHARE"]
+__all__ = ["camera_convention_problem", "tool_frame_answer", "MAX_BEHIND_SHARE"]
 
 #: a larger share of (finite, non-zero) points at z <= 0 is refused: a depth camera's own
 #: cloud has none (simulated: 0; a few stray points from a filter are let through)
@@ -52,3 +52,22 @@ def camera_convention_problem(points_cam) -> str:
     return (f"{behind} of {n} points are at z <= 0, behind the camera; lrbo expects the cloud in "
             "the camera's optical frame in the OpenCV convention (+z forward, x right, y down), "
             f"and this cloud looks like {looks}")
+
+
+def tool_frame_answer(T_flange_cam, max_rotation_deg: float, max_off_axis_m: float) -> str:
+    """Eye-in-hand: '' unless ``T_flange_cam`` is a pure offset along the flange's z axis,
+    its rotation within ``max_rotation_deg`` of the identity and its translation within
+    ``max_off_axis_m`` of that axis. A cloud already written in a tool (TCP) frame gives
+    exactly that, the tool's offset (simulated: a 150 mm TCP gave (0.1, 0.1, 150) mm and no
+    rotation, 122-140 mm from the true mounting), while a real camera's optical centre and
+    axes sit that close to the flange's only by chance. ``max_rotation_deg`` 0 turns it off."""
+    X = np.asarray(T_flange_cam, dtype=np.float64)
+    cos = np.clip((np.trace(X[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    rot_deg, off_axis = float(np.degrees(np.arccos(cos))), float(np.hypot(X[0, 3], X[1, 3]))
+    if max_rotation_deg <= 0 or rot_deg > max_rotation_deg or off_axis > max_off_axis_m:
+        return ""  # turned off, or a camera
+    return (f"T_flange_cam is a pure offset of {1000 * X[2, 3]:.1f} mm along the flange's axis "
+            f"({rot_deg:.2f} deg from no rotation, {1000 * off_axis:.1f} mm off the axis): what "
+            "a cloud already in a tool (TCP) frame gives, not a camera's mounting; write the "
+            "cloud in the camera's optical frame (or, for a camera truly mounted so, set "
+            "gates: {tool_frame_max_deg: 0})")

@@ -12,6 +12,7 @@ import re
 import numpy as np
 
 from .config import GateConfig
+from .conventions import tool_frame_answer
 from .transforms import rotation_error_deg
 
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
@@ -280,7 +281,7 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
                     f"{1000 * cfg.min_flange_cam_m:g} mm), where no camera fits: the cloud is "
                     "likely in the flange's frame already (a hand-eye transform applied by "
                     "the camera's SDK or driver), not in the camera's optical frame")
-        return ""
+        return tool_frame_answer(X, cfg.tool_frame_max_deg, cfg.tool_frame_max_off_axis_m)
     if t[2] <= 0:
         return (f"camera {-t[2]:.2f} m below the robot's mounting surface: it could not see "
                 "the base from there")
@@ -292,8 +293,7 @@ def gate_camera_pose(mode: str, X, cfg: GateConfig) -> str:
     return ""
 
 
-#: beyond this camera-to-base range (m) a too-large predicted error names the range (the
-#: depth noise grows with its square) and several captures, the arm moved, as the way out
+#: beyond this range (m) a too-large predicted error names the range and several captures
 FAR_RANGE_M = 0.9
 
 

@@ -15,7 +15,7 @@ from lrbo_lib.calibration import calibrate_capture
 from lrbo_lib.config import CalibrationConfig, GateConfig
 from lrbo_lib.evaluation.faults import other_frame
 from lrbo_lib.sim import simulate_capture
-from lrbo_lib.transforms import make_transform
+from lrbo_lib.transforms import make_transform, rotation_z
 
 
 def _at(t):
@@ -59,7 +59,8 @@ def test_a_cloud_in_the_flange_frame_is_flagged(seed):
     res = calibrate_capture(cap)
     assert not res.ok and "flange's frame already" in res.quality["reason"]
     assert np.linalg.norm(res.X[:3, 3]) < 0.005 and res.error["translation_mm"] > 20
-    off = calibrate_capture(cap, CalibrationConfig().replace(min_flange_cam_m=0.0))
+    off = calibrate_capture(cap, CalibrationConfig().replace(min_flange_cam_m=0.0,
+                                                             tool_frame_max_deg=0.0))
     assert off.ok and off.error["translation_mm"] > 20  # the hole the floor closes
 
 
@@ -73,3 +74,28 @@ def test_a_base_not_found_says_what_to_check():
     reason = res.quality["reason"]
     assert not res.ok and reason.startswith("base not found")
     assert "in metres" in reason and "optical frame" in reason and "depth scale" in reason
+
+
+def test_tool_frame_words_and_switch():
+    g = GateConfig()
+    tcp = _at([0.0002, 0.0001, 0.15])
+    msg = q.gate_camera_pose("eye-in-hand", tcp, g)
+    assert msg.startswith("T_flange_cam is a pure offset of 150.0 mm along the flange's axis")
+    assert "tool (TCP) frame" in msg
+    assert q.gate_camera_pose("eye-in-hand", tcp, GateConfig(tool_frame_max_deg=0.0)) == ""
+    assert q.gate_camera_pose("eye-in-hand", _at([0.003, 0.0, 0.15]), g) == ""  # off the axis
+    tilted = tcp.copy()
+    tilted[:3, :3] = rotation_z(np.radians(0.5))[:3, :3]
+    assert q.gate_camera_pose("eye-in-hand", tilted, g) == ""  # a turned camera
+
+
+def test_a_cloud_in_a_tool_frame_is_flagged():
+    """Simulated eye-in-hand 1002: the cloud in a 150 mm TCP's frame gave X = that offset
+    ((-0.3, -0.1, 149.9) mm, 0.06 deg from no rotation), 122 mm and 14.5 deg from the true
+    mounting, and ok; flagged now, and ok and wrong again with that check off."""
+    cap = other_frame(simulate_capture("ur5e", "eye-in-hand", 1002), frame="tool")
+    res = calibrate_capture(cap)
+    assert not res.ok and "tool (TCP) frame" in res.quality["reason"]
+    assert res.error["translation_mm"] > 50
+    off = calibrate_capture(cap, CalibrationConfig().replace(tool_frame_max_deg=0.0))
+    assert off.ok and off.error["translation_mm"] > 50

@@ -205,23 +205,25 @@ def mirrored(source, rng=None, axis: int = 0) -> Capture:
 OPTICAL_TO_BODY = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
-def other_frame(source, rng=None, *, frame: str = "flange") -> Capture:
+def other_frame(source, rng=None, *, frame: str = "flange", tool_m: float = 0.15) -> Capture:
     """The cloud written in another frame than the camera's optical one: ``"flange"``
     (eye-in-hand: a hand-eye transform already applied by the camera's SDK or a driver; the
-    answer is then about the identity), ``"base"`` (the robot base) or ``"camera_link"`` (a
-    camera body frame, :data:`OPTICAL_TO_BODY`). Ground truth stays the optical frame's X."""
+    answer is then about the identity), ``"tool"`` (eye-in-hand: a TCP ``tool_m`` along the
+    flange's z; the answer is then that offset), ``"base"`` (the robot base) or
+    ``"camera_link"`` (a camera body frame, :data:`OPTICAL_TO_BODY`). Ground truth stays
+    the optical frame's X."""
     cap = _capture(source)
     X = next(iter(cap.ground_truth.values()))
-    if frame == "flange":
-        _require(source, ("eye-in-hand",), "other_frame(flange)")
-        R, t = X[:3, :3], X[:3, 3]
+    if frame in ("flange", "tool"):
+        _require(source, ("eye-in-hand",), f"other_frame({frame})")
+        R, t = X[:3, :3], X[:3, 3] - (0.0, 0.0, tool_m if frame == "tool" else 0.0)
     elif frame == "base":
         T = _flange(cap) @ X if cap.mode == "eye-in-hand" else X
         R, t = T[:3, :3], T[:3, 3]
     elif frame == "camera_link":
         R, t = OPTICAL_TO_BODY, np.zeros(3)
     else:
-        raise ValueError(f"frame must be 'flange', 'base' or 'camera_link', not {frame!r}")
+        raise ValueError(f"frame must be 'flange', 'tool', 'base' or 'camera_link', not {frame!r}")
     return _derive(source, {"name": "other_frame", "frame": frame},
                    points_cam=cap.points_cam @ R.T + t)
 
@@ -351,6 +353,8 @@ FAULTS = {
     "frame_flange": (partial(other_frame, frame="flange"), ("eye-in-hand",)),
     "frame_base": (partial(other_frame, frame="base"), BOTH),
     "frame_camera_link": (partial(other_frame, frame="camera_link"), BOTH),
+    # ... and in a 150 mm TCP's frame: X came out that offset, 122-140 mm off, and ok
+    "frame_tool_150mm": (partial(other_frame, frame="tool"), ("eye-in-hand",)),
 }
 
 
