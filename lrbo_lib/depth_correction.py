@@ -127,7 +127,8 @@ def _focal_checked_to(depth: dict, g) -> dict:
     out = {}
     for key, sigma in (("focal_checked_to_pct", depth.get("lateral_scale_sigma")),
                        ("focal_aspect_checked_to_pct", depth.get("lateral_aspect_sigma"))):
-        lim = np.nan if sigma is None else gates.lateral_limit(sigma, g)
+        ok = sigma is not None and np.isfinite(sigma)
+        lim = gates.lateral_limit(sigma, g) if ok else np.nan
         out[key] = round(100 * lim, 2) if np.isfinite(lim) else None
     return out
 
