@@ -369,6 +369,12 @@ def _opengl(folder):
     _write_ply(folder, load_capture(folder).points_cam * [1.0, -1.0, -1.0])
 
 
+def _camera_link(folder):  # x forward, y left, z up: a ROS body frame, not the optical one
+    from lrbo_lib.evaluation.faults import OPTICAL_TO_BODY
+
+    _write_ply(folder, load_capture(folder).points_cam @ OPTICAL_TO_BODY.T)
+
+
 def _huge_coordinates(folder):
     pts = np.full((1000, 3), 1e300, dtype="<f8")
     header = ("ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty double x\n"
@@ -403,13 +409,14 @@ def _too_many_points(folder):
     (_tcp_in_mm, ["capture.json", "tcp_pose", "millimetres"]),
     (_tcp_with_tool, ["capture.json", "TCP offset of [0.0, 0.0, 150.0] mm"]),
     (_opengl, ["cloud.ply", "OpenCV", "+z forward", "OpenGL"]),
+    (_camera_link, ["cloud.ply", "OpenCV", "ROS's camera_link", "x_opt = -y"]),
     (_huge_coordinates, ["cloud.ply", "not physical"]),
     (lambda f: _edit_json(f, units=["m"]), ["capture.json", "units must be 'm' or 'mm'"]),
     (_nested, ["capture.json", "nested too deeply"]),
     (_latin1, ["capture.json", "not UTF-8"]),
     (_header_count_too_small, ["cloud.ply", "header", "vertex count"]),
     (_too_many_points, ["cloud.ply", "25000000 points", "LRBO_MAX_POINTS"]),
-], ids=["tcp-mm", "tcp-tool", "opengl", "1e300", "units-list", "nested-json", "non-utf8",
+], ids=["tcp-mm", "tcp-tool", "opengl", "camera-link", "1e300", "units-list", "nested-json", "non-utf8",
         "header-count", "point-cap"])
 def test_faulty_input_is_exit_2_naming_the_file(cap, capsys, fault, words):
     fault(cap)
