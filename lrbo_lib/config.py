@@ -106,15 +106,15 @@ class RegistrationConfig:
     depth_schedule: tuple = ((0.004, 10), (0.003, 15))
     depth_max_points: int = 8000
     #: the windows of depth_schedule grow like the depth noise, (range / depth_window_range_m)^2
-    #: beyond that range, up to depth_window_max_grow (1: fixed windows). With fixed 3 mm
-    #: windows the fit saw only the core of the 4-6 mm noise of a base 1.0-1.15 m away
+    #: beyond that range, up to depth_window_max_grow (1: fixed windows; 3 mm missed the tails)
     depth_window_range_m: float = 0.8
     depth_window_max_grow: float = 2.5
-    #: "ray" (the default): the first hit of each point's ray on the model's meshes, with
-    #: the noise kept out of the scale's regressor (unbiased; registration.depth);
-    #: "nearest": the nearest model sample (biased toward s > 1, o < 0 as the depth noise
-    #: grows; the default before 2026-12-22, measured against ray in benchmarks/FAULTS_LOG.md)
+    #: "ray" (the default): the first hit of each point's ray on the model's meshes (the
+    #: noise kept out of the scale's regressor); "nearest": the nearest sample (biased)
     depth_association: str = "ray"
+    #: measured only, no gate yet (stop 39): the per-axis lateral fit also fits the principal
+    #: point's shift (quality.principal_shift_deg; benchmarks/principal_point.py)
+    fit_principal_point: bool = False
     #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
     #: further model that is significant (as auto would apply it) and moves the base's depth
     #: by more than this (mm), or is implausible

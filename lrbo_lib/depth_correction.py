@@ -185,12 +185,18 @@ def _fit_model(fit, ref, rc):
                                 schedule=((schedule[-1][0], 4),),
                                 max_points=rc.depth_max_points // 2,
                                 scale_init=float(np.clip(lat.scale, 0.51, 1.99)),
-                                offset_init=lat.offset_m, raycaster=rays, field=False, tol=1e-4)
+                                offset_init=lat.offset_m, raycaster=rays, field=False, tol=1e-4,
+                                fit_principal=rc.fit_principal_point)
         if np.isfinite(axes.scale_sigma):
             fit.depth.update(
                 lateral_scale_xy=[round(k, 5) for k in axes.lateral_scale_xy],
                 lateral_scale_xy_sigma=[round(k, 5) for k in axes.lateral_scale_xy_sigma],
                 lateral_aspect_sigma=round(axes.lateral_aspect_sigma, 5))
+            if rc.fit_principal_point:  # every ray turned by atan(a), atan(b): measured only
+                fit.depth.update(principal_shift_deg=[
+                    round(float(np.degrees(np.arctan(v))), 4) for v in axes.principal_shift],
+                    principal_shift_sigma_deg=[round(float(np.degrees(v)), 4)
+                                               for v in axes.principal_shift_sigma])
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE

@@ -302,6 +302,16 @@ def test_point_faults_exact(no_capture_checks):
     np.testing.assert_allclose(Q[:, :2] / Q[:, 2:], P[:, :2] / P[:, 2:], rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="z > 0"):
         faults.rescale_depth(faults.opengl_convention(cap), scale=1.03)
+    pp = faults.wrong_principal_point(cap, shift_x=0.02, shift_y=-0.01)
+    np.testing.assert_allclose(pp.points_cam, P + P[:, 2:3] * [0.02, -0.01, 0.0], rtol=1e-12)
+    assert pp.meta["fault"] == {"name": "wrong_principal_point", "shift_x": 0.02,
+                                "shift_y": -0.01}
+    np.testing.assert_array_equal(faults.other_frame(cap, frame="camera_link").points_cam,
+                                  P @ faults.OPTICAL_TO_BODY.T)
+    with pytest.raises(ValueError, match="frame must be"):
+        faults.other_frame(cap, frame="world")
+    with pytest.raises(ValueError, match="applies to"):
+        faults.other_frame(cap, frame="flange")  # eye-in-hand only
 
 
 @pytest.mark.parametrize("scale,offset_m", [(1.03, 0.0), (0.97, 0.0), (1.0, 0.02)])

@@ -132,6 +132,30 @@ def test_the_per_axis_lateral_fit_tells_fx_from_fy(far_base):
                          lateral_init=(1.0, 3.0), **kw)
 
 
+def test_the_principal_point_fit_recovers_a_shear(far_base):
+    """Noise-free, 1.19 m away: the principal point off (x' = x + 0.02 z, y' = y - 0.01 z:
+    about 8 and 5 pixels on the default camera), which a pose turns into millimetres of X.
+    With ``fit_principal`` the shear is recovered and k_x, k_y stay 1; without it the fit
+    does not report one; it needs the per-axis lateral fit."""
+    P0, T_cam_base, ref = far_base
+    measured = P0 + P0[:, 2:3] * np.array([0.02, -0.01, 0.0])
+    kw = dict(tree=ref.tree, fit_offset=True, raycaster=ref.raycaster(), fit_lateral=True,
+              lateral_per_axis=True, schedule=((0.03, 15), (0.006, 20), (0.003, 20)))
+    f = refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, fit_principal=True, **kw)
+    assert f.ok, f.reason
+    assert f.principal_shift == pytest.approx((0.02, -0.01), abs=3e-4)
+    assert all(0 < s < 0.005 for s in f.principal_shift_sigma)
+    assert f.lateral_scale_xy == pytest.approx((1.0, 1.0), abs=5e-4)
+    t_err = np.linalg.norm(invert_transform(f.T_cam_base)[:3, 3]
+                           - invert_transform(T_cam_base)[:3, 3])
+    assert t_err < 1e-3
+    plain = refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, **kw)
+    assert plain.principal_shift == (0.0, 0.0)
+    with pytest.raises(ValueError, match="fit_principal needs"):
+        refine_icp_depth(measured, ref.model, ref.normals, T_cam_base, fit_principal=True,
+                         fit_lateral=True)
+
+
 def test_the_lateral_fit_finds_none_on_a_right_cloud(far_base):
     """The same view with the random noise of the default camera (1 mm at 0.5 m, growing
     with z^2) and right focal lengths: the lateral scale is 1 within 4 of its 1-sigma."""

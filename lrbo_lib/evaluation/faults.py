@@ -39,7 +39,7 @@ __all__ = ["FAULTS", "FaultCase", "fault_set", "evaluate_case", "classify", "res
            "depth_bias", "opengl_convention", "mirrored", "tcp_position_mm",
            "tcp_rotation_deg", "tcp_other_pose", "tcp_tool_offset", "joint_offset",
            "joints_other_moment", "wrong_intrinsics", "bowed_surface", "stepped_surface",
-           "other_frame", "OPTICAL_TO_BODY",
+           "other_frame", "OPTICAL_TO_BODY", "wrong_principal_point",
            "ROT_TOL_DEG", "TRANS_TOL_MM"]
 
 ROT_TOL_DEG, TRANS_TOL_MM = 1.0, 5.0  # right = within these of the simulated truth (deg, mm)
@@ -81,6 +81,19 @@ def wrong_intrinsics(source, rng=None, *, lateral_scale: float = 1.03,
     if lateral_scale_y is not None:
         fault["lateral_scale_y"] = ky
     return _derive(source, fault, points_cam=P * np.array([k, ky, 1.0]))
+
+
+def wrong_principal_point(source, rng=None, *, shift_x: float = 0.0,
+                          shift_y: float = 0.0) -> Capture:
+    """The cloud deprojected with the principal point off by ``shift_x`` fx and ``shift_y``
+    fy pixels (another resolution's or a crop's cx, cy): ``x' = x + shift_x z``, ``y' = y +
+    shift_y z``, the depths right. Every ray is turned by about atan(shift): at one range a
+    camera rotation, which the depths alone tell apart (not a registry class: no gate
+    yet; ``benchmarks/principal_point.py``)."""
+    P = _capture(source).points_cam
+    fault = {"name": "wrong_principal_point", "shift_x": float(shift_x),
+             "shift_y": float(shift_y)}
+    return _derive(source, fault, points_cam=P + P[:, 2:3] * np.array([shift_x, shift_y, 0.0]))
 
 
 def _table_points(source):

@@ -147,6 +147,10 @@ class DepthFit:
     lateral_scale_xy_sigma: tuple = (0.0, 0.0)
     #: the 1-sigma of k_x - k_y (their errors are correlated)
     lateral_aspect_sigma: float = 0.0
+    #: with ``fit_principal``: (a, b) of x' = x + a z, y' = y + b z (the principal point
+    #: shifted by a fx, b fy pixels: every ray turned by atan(a), atan(b)) and their 1-sigmas
+    principal_shift: tuple = (0.0, 0.0)
+    principal_shift_sigma: tuple = (0.0, 0.0)
 
 
 def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> np.ndarray:
@@ -205,7 +209,7 @@ LATERAL_AXES = {False: (np.array([1.0, 1.0, 0.0]),),
 
 
 def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
-            kappa: np.ndarray | None = None, per_axis: bool = False):
+            kappa: np.ndarray | None = None, per_axis: bool = False, principal: bool = False):
     """(J, Z, r): the residuals' Jacobian, the instruments that stand in for it on the left
     of the normal equations, and the residuals. For correspondences on the points' rays the
     scale column of Z uses the hit's depth instead of the measured one (module
@@ -220,6 +224,10 @@ def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
         p_cam = (p - T[:3, 3]) @ T[:3, :3]
         J = np.column_stack([J, *(np.einsum("ij,ij->i", (p_cam * a) @ T[:3, :3].T, n)
                                   for a in lateral)])
+    shear = () if not principal else [kappa * e for e in LATERAL_AXES[True]]
+    if shear:  # x = kx (x' - a z'): d p_cam / da = -kx z_cam e_x (likewise y with b)
+        J = np.column_stack([J, *(-p_cam[:, 2] * np.einsum("ij,j->i", n, T[:3, :3] @ e)
+                                  for e in shear)])
     if not on_ray:
         return J, J, r
     q_cam = (q - T[:3, 3]) @ T[:3, :3]  # the match in the corrected camera frame
@@ -227,7 +235,10 @@ def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
     z_hit = q_cam[:, 2]  # the hit's depth in the corrected camera frame
     Z[:, 6] = np.einsum("ij,ij->i", (dd * ((z_hit - beta) / alpha)[:, None]) @ T[:3, :3].T, n)
     for j, a in enumerate(lateral):
-        Z[:, J.shape[1] - len(lateral) + j] = np.einsum("ij,ij->i", (q_cam * a) @ T[:3, :3].T, n)
+        Z[:, J.shape[1] - len(lateral) - len(shear) + j] = np.einsum(
+            "ij,ij->i", (q_cam * a) @ T[:3, :3].T, n)
+    for j, e in enumerate(shear):
+        Z[:, J.shape[1] - len(shear) + j] = -q_cam[:, 2] * np.einsum("ij,j->i", n, T[:3, :3] @ e)
     return J, Z, r
 
 
@@ -362,7 +373,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                      field_scale_rad: float = FIELD_SCALE_RAD, field: bool = True,
                      fit_lateral: bool = False, offset_init: float = 0.0,
                      tol: float = STEP_TOL, lateral_per_axis: bool = False,
-                     lateral_init=1.0) -> DepthFit:
+                     lateral_init=1.0, fit_principal: bool = False) -> DepthFit:
     """Point-to-plane ICP over (pose, depth scale[, depth offset][, lateral scale]).
 
     ``points_cam`` are the *measured* points (camera frame), ``T_cam_base_init`` a pose
@@ -374,8 +385,10 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     camera's lateral scale ``k`` (``x' = k x``, ``y' = k y``: the cloud deprojected with
     wrong focal lengths), which a depth scale and offset otherwise absorb at one range;
     with ``lateral_per_axis`` one for x and one for y, started at ``lateral_init`` (k, or
-    (k_x, k_y)). ``offset_init`` starts the offset there (m); a stage ends once no update
-    component exceeds ``tol`` (m, rad, 1/s, m, 1). Returns a :class:`DepthFit`.
+    (k_x, k_y)), and with ``fit_principal`` (per axis only) also the principal point's
+    shift, x' = x + a z, y' = y + b z (then ``x = k_x (x' - a z')``). ``offset_init``
+    starts the offset there (m); a stage ends once no update component exceeds ``tol`` (m,
+    rad, 1/s, m, 1). Returns a :class:`DepthFit`.
     """
     if not (np.isfinite(scale_init) and 0.5 < scale_init < 2.0):
         raise ValueError(f"scale_init must be in (0.5, 2), got {scale_init}")
@@ -386,6 +399,9 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                         "depth fit: needs >= 50 points in front of the camera (z > 0)",
                         np.full((6, 6), np.inf), len(src))
     n_lat = (1 + bool(lateral_per_axis)) if fit_lateral else 0
+    if fit_principal and not (fit_lateral and lateral_per_axis):
+        raise ValueError("fit_principal needs fit_lateral and lateral_per_axis")
+    shear = np.zeros(3)  # (a, b, 0): x' = x + a z, y' = y + b z (the principal point off)
     k0 = np.broadcast_to(np.asarray(lateral_init, dtype=np.float64), (2,))
     if fit_lateral and not np.all(np.isfinite(k0) & (k0 > 0.5) & (k0 < 2.0)):
         raise ValueError(f"lateral_init must be in (0.5, 2), got {lateral_init}")
@@ -397,12 +413,12 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     tree = tree or kdtree(model_base)
     T = invert_transform(T_cam_base_init)  # T_base_cam
     alpha, beta = 1.0 / float(scale_init), -float(offset_init) / float(scale_init)
-    n_par = 7 + bool(fit_offset) + n_lat
+    n_par = 7 + bool(fit_offset) + n_lat + 2 * bool(fit_principal)
     n_match, dist = 0, schedule[-1][0]
     for dist, iters in schedule:
         for _ in range(iters):
             if fit_lateral:  # the measured points with the current lateral factors undone
-                src = src0 * kappa
+                src = (src0 - shear * src0[:, 2:3]) * kappa
                 d = src / src[:, 2:3]
             m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base,
                            raycaster)
@@ -412,7 +428,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                                 False, f"depth fit: only {n_match} matches within "
                                 f"{1000 * dist:.0f} mm", np.full((6, 6), np.inf), n_match)
             J, Z, r = _system(src, d, T, alpha, beta, fit_offset, *m, raycaster is not None,
-                              kappa, lateral_per_axis)
+                              kappa, lateral_per_axis, fit_principal)
             w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2  # Tukey biweight
             Zw = Z * w[:, None]
             H = Zw.T @ J
@@ -422,17 +438,21 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             alpha += x[6]
             if fit_offset:
                 beta += x[7]
+            if fit_principal:
+                shear[:2] += x[-2:]
             if fit_lateral:
-                kappa[:2] += x[-2:] if lateral_per_axis else x[-1]
+                kappa[:2] += x[7 + bool(fit_offset):9 + bool(fit_offset)] if lateral_per_axis \
+                    else x[-1]
             if np.max(np.abs(x)) < tol:  # by default every update below 20 um / 20 urad / 2e-5
                 break
     # covariance at the solution: the M-estimator's sandwich of the nearest-sample matches
     # (also for a ray fit, whose own sandwich overstates its spread; module docstring)
     if fit_lateral:
-        src = src0 * kappa
+        src = (src0 - shear * src0[:, 2:3]) * kappa
         d = src / src[:, 2:3]
     m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base, None)
-    J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False, kappa, lateral_per_axis)
+    J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False, kappa, lateral_per_axis,
+                      fit_principal)
     try:
         cov = tukey_sandwich_covariance(J, r, dist) * SIGMA_INFLATION ** 2
     except np.linalg.LinAlgError:
@@ -452,7 +472,8 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
         kk = 1.0 / kappa[:2]
         if lateral_per_axis:  # dk = -dkappa / kappa^2, per axis
             G = np.diag(-kk ** 2)
-            C = G @ cov[-2:, -2:] @ G
+            il = slice(7 + bool(fit_offset), 9 + bool(fit_offset))
+            C = G @ cov[il, il] @ G
             kxy, kxy_sigma = tuple(map(float, kk)), tuple(map(float, np.sqrt(np.diag(C))))
             k, k_sigma = float(kk.mean()), float(np.sqrt(C.sum()) / 2.0)
             d_sigma = float(np.sqrt(max(C[0, 0] + C[1, 1] - 2.0 * C[0, 1], 0.0)))
@@ -466,8 +487,10 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                            if field else (None, None, 0))
     if C_f is not None:
         C_f = C_f * FIELD_INFLATION ** 2
+    ab, ab_sigma = ((tuple(map(float, shear[:2])), tuple(map(float, np.sqrt(np.diag(
+        cov[-2:, -2:]))))) if fit_principal else ((0.0, 0.0), (0.0, 0.0)))
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
                     "" if good else f"depth fit: implausible scale {s:.3f}" + (
                         f", lateral scale {k:.3f}" if fit_lateral else ""), cov[:6, :6],
                     len(r), C_f, sigma_f, cells, float(k), k_sigma, kxy, kxy_sigma,
-                    d_sigma)
+                    d_sigma, ab, ab_sigma)
