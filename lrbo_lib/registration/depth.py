@@ -418,7 +418,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     for dist, iters in schedule:
         for _ in range(iters):
             if fit_lateral:  # the measured points with the current lateral factors undone
-                src = (src0 - shear * src0[:, 2:3]) * kappa
+                src = (src0 - shear * src0[:, 2:3] if fit_principal else src0) * kappa
                 d = src / src[:, 2:3]
             m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base,
                            raycaster)
@@ -448,7 +448,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     # covariance at the solution: the M-estimator's sandwich of the nearest-sample matches
     # (also for a ray fit, whose own sandwich overstates its spread; module docstring)
     if fit_lateral:
-        src = (src0 - shear * src0[:, 2:3]) * kappa
+        src = (src0 - shear * src0[:, 2:3] if fit_principal else src0) * kappa
         d = src / src[:, 2:3]
     m = _associate(src, d, T, alpha, beta, dist, tree, model_base, normals_base, None)
     J, _, r = _system(src, d, T, alpha, beta, fit_offset, *m, False, kappa, lateral_per_axis,
