@@ -68,6 +68,6 @@ def tool_frame_answer(T_flange_cam, max_rotation_deg: float, max_off_axis_m: flo
         return ""  # turned off, or a camera
     return (f"T_flange_cam is a pure offset of {1000 * X[2, 3]:.1f} mm along the flange's axis "
             f"({rot_deg:.2f} deg from no rotation, {1000 * off_axis:.1f} mm off the axis): what "
-            "a cloud already in a tool (TCP) frame gives, not a camera's mounting; write the "
-            "cloud in the camera's optical frame (or, for a camera truly mounted so, set "
+            "a cloud already in a tool (TCP) frame gives, not a camera's mounting (write the "
+            "cloud in the camera's optical frame, or, for a camera truly mounted so, set "
             "gates: {tool_frame_max_deg: 0})")
