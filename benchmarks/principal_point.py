@@ -1,17 +1,17 @@
 """The principal point a little off, both modes (SIMULATED): how often the answer is wrong
-and reported ok today, and how well the per-axis lateral fit with the principal point's
-shift free (``registration.fit_principal_point``, measured only: no gate uses it yet)
-reads the shift, on the same captures.
+and reported ok without the principal-point check (``fit_principal_point: false``, the
+default before stop 40) and with it (the default: the shift fitted and gated by
+``gates.max_principal_shift_deg``), and how well the shift is read, on the same captures.
 
 A cloud deprojected with cx, cy off by (du, dv) pixels (``wrong_principal_point``:
 ``x' = x + (du / fx) z``, ``y' = y + (dv / fy) z``, the depths right) has every ray turned
 by about atan(du / fx): at one range that is a rotation of the camera, and the pose absorbs
 most of it, moving X by millimetres. The depths tell the two apart: a rotation would also
-change them. Each case is calibrated twice: with the default configuration (its outcome:
-refused, flagged, right and ok, wrong and ok) and with ``fit_principal_point`` (its reading
-of the shift, converted to pixels with the simulated camera's fx, fy). A gate on the shift
-would flag |shift| > max(floor, 4 sigma); the table counts what such a gate would flag at
-a few floors, on the faulted and on the clean captures.
+change them. Each case is calibrated twice: without the check and with the default
+configuration (each one's outcome: flagged, right and ok, wrong and ok; and the default's
+reading of the shift, converted to pixels with the simulated camera's fx, fy). The gate
+flags |shift| > max(floor, 4 sigma) on either axis; the table also counts what it would flag
+at a few other floors, on the faulted and on the clean captures.
 
 Usage::
 
@@ -50,7 +50,7 @@ def _outcome(res) -> str:
 
 def run(seeds, offsets) -> list[dict]:
     cam = CameraModel()
-    probe = CalibrationConfig().replace(fit_principal_point=True)
+    before = CalibrationConfig().replace(fit_principal_point=False)
     rows = []
     units = [(m, s) for m in MODES for s in seeds]
     for mode, seed in tqdm(units, desc="principal point, mode x seed", unit="capture set"):
@@ -60,11 +60,12 @@ def run(seeds, offsets) -> list[dict]:
             continue
         for du, dv in offsets:
             cap = wrong_principal_point(sim, shift_x=du / cam.fx, shift_y=dv / cam.fy)
+            old = calibrate_capture(cap, before)
             res = calibrate_capture(cap)
-            q = calibrate_capture(cap, probe).quality
-            e = res.error or {}
+            q, e = res.quality, res.error or {}
             rows.append({"mode": mode, "seed": seed, "du_px": du, "dv_px": dv,
-                         "outcome": _outcome(res), "reason": res.quality.get("reason", ""),
+                         "outcome_before": _outcome(old), "outcome": _outcome(res),
+                         "reason": q.get("reason", ""),
                          "rotation_deg": e.get("rotation_deg"),
                          "translation_mm": e.get("translation_mm"),
                          "shift_deg": q.get("principal_shift_deg"),
@@ -85,8 +86,8 @@ def _would_flag(row, floor_deg) -> bool:
 def table(rows, offsets) -> str:
     cam = CameraModel()
     head = (f"Principal point off, SIMULATED UR5e cell (camera fx {cam.fx:.0f}, fy {cam.fy:.0f} px); "
-            "outcome with today's gates, and the shift read with fit_principal_point")
-    out = [head, "", "mode          du,dv px   N  flagged  right-ok  WRONG-ok  X mm (median)  "
+            "outcome without / with the principal-point check, and the shift it read")
+    out = [head, "", "mode          du,dv px   N  flagged    right-ok   WRONG-ok   X mm (median)  "
            "read px, median [x, y]  |z| median  " + "  ".join(
                f"would flag @{f:g}deg" for f in FLOORS_DEG)]
     for mode in MODES:
@@ -95,8 +96,9 @@ def table(rows, offsets) -> str:
             if not rs:
                 continue
             n = len(rs)
-            cnt = {k: sum(r["outcome"] == k for r in rs) for k in
-                   ("flagged", "right and ok", "WRONG and ok")}
+            cnt = {k: f"{sum(r['outcome_before'] == k for r in rs):>2d} / "
+                      f"{sum(r['outcome'] == k for r in rs):<2d}"
+                   for k in ("flagged", "right and ok", "WRONG and ok")}
             mm = np.nanmedian([r["translation_mm"] if r["translation_mm"] is not None else np.nan
                                for r in rs])
             read = [r for r in rs if r["shift_px"] is not None]
@@ -106,11 +108,12 @@ def table(rows, offsets) -> str:
                 if read else np.nan
             flags = "  ".join(f"{sum(_would_flag(r, f) for r in rs):>5d} / {n:<3d}       "
                               for f in FLOORS_DEG)
-            out.append(f"{mode:13s} {du:>3g},{dv:<3g}  {n:>4d}  {cnt['flagged']:>7d}  "
-                       f"{cnt['right and ok']:>8d}  {cnt['WRONG and ok']:>8d}  {mm:>13.1f}  "
+            out.append(f"{mode:13s} {du:>3g},{dv:<3g}  {n:>4d}  {cnt['flagged']:>7s}  "
+                       f"{cnt['right and ok']:>9s}  {cnt['WRONG and ok']:>9s}  {mm:>13.1f}  "
                        f"[{px[0]:6.2f}, {px[1]:6.2f}]        {z:>10.1f}  {flags}")
-    out += ["", "(SIMULATED; 'would flag': |shift| > max(floor, 4 sigma) on either axis, a gate "
-            "that does not exist yet; WRONG-ok = reported ok but beyond 1 deg / 5 mm)"]
+    out += ["", "(SIMULATED; counts are without / with the check; X mm is the default's error; "
+            "'would flag': |shift| > max(floor, 4 sigma) on either axis, the default floor "
+            "being 0.5 deg; WRONG-ok = reported ok but beyond 1 deg / 5 mm)"]
     return "\n".join(out)
 
 

@@ -112,9 +112,9 @@ class RegistrationConfig:
     #: "ray" (the default): the first hit of each point's ray on the model's meshes (the
     #: noise kept out of the scale's regressor); "nearest": the nearest sample (biased)
     depth_association: str = "ray"
-    #: measured only, no gate yet (stop 39): the per-axis lateral fit also fits the principal
-    #: point's shift (quality.principal_shift_deg; benchmarks/principal_point.py)
-    fit_principal_point: bool = False
+    #: the per-axis lateral fit also fits the principal point's shift (the rays' turn,
+    #: quality.principal_shift_deg), checked by GateConfig.max_principal_shift_deg
+    fit_principal_point: bool = True
     #: depth_scale fixed or given: the held model is flagged when the depth fit finds a
     #: further model that is significant (as auto would apply it) and moves the base's depth
     #: by more than this (mm), or is implausible
@@ -292,17 +292,18 @@ class GateConfig:
     #: (benchmarks/FAULTS_LOG.md)
     check_surface_offset: bool = True
     #: the camera's lateral scale (focal lengths), fitted with the depth scale and offset
-    #: (registration.depth, fit_lateral): a cloud deprojected with focal lengths 3% off
-    #: passes for a depth offset of 10-25 mm at one range, and X is 8-25 mm off. Flag when
-    #: |k - 1| exceeds max(this, lateral_scale_sigmas x its 1-sigma); inf turns it off.
-    #: Chosen on the six labelled fault sets, the single shots of seeds 1000-1249,
-    #: benchmarks/focal_sweep.py and benchmarks/correlated_depth.py (stop 37): cameras whose
-    #: depth error is mostly smooth read k up to 1.37% off on right answers (the field taken
-    #: for a lateral scale at a 1-sigma of 0.1-0.3%), and focal lengths 2% off read 1.0148
-    #: (8 mm off, trusted at 1.5%); any floor between flags the same one right answer of
-    #: the fault sets and no clean capture. The same limit holds for k_x - k_y (fx vs fy)
+    #: (registration.depth, fit_lateral; lrbo_lib.intrinsics): flag when |k - 1| exceeds
+    #: max(this, lateral_scale_sigmas x its 1-sigma); inf turns it off. Chosen on the labelled
+    #: fault sets, the single shots, the focal sweeps and correlated_depth (stop 37; clean
+    #: smooth-error cameras read k up to 1.37% off, focal lengths 2% off read 1.0148:
+    #: benchmarks/FAULTS_LOG.md). The same limit holds for k_x - k_y (fx vs fy)
     max_lateral_scale_error: float = 0.014
     lateral_scale_sigmas: float = 4.0
+    #: the principal point's shift (deg per axis, atan(du / fx)): flagged beyond max(this,
+    #: principal_shift_sigmas x its 1-sigma); inf turns it off (benchmarks/principal_point.py:
+    #: clean captures read up to 0.68 deg and 2.7 sigma; 10 px at fx 425 is 1.35 deg)
+    max_principal_shift_deg: float = 0.5
+    principal_shift_sigmas: float = 4.0
     surface_offset_floor_mm: float = 5.0
     surface_offset_sigmas: float = 3.0
     surface_offset_inflation: float = 1.5

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import intrinsics
 from . import quality as gates
 from .registration import apply_depth_model, refine_icp_depth
 from .transforms import invert_transform, rotation_error_deg, translation_error_mm
@@ -36,12 +37,15 @@ def correct_depth(fit, ref, cfg):
     The quality report says what was estimated and whether it was applied."""
     rc = cfg.registration
     dfit, range_m, scale_only = _fit_model(fit, ref, rc)
-    lateral = gates.gate_lateral_scale(fit.depth.get("lateral_scale", np.nan),
-                                       fit.depth.get("lateral_scale_sigma", np.nan), cfg.gates,
-                                       fit.depth.get("lateral_scale_xy"),
-                                       fit.depth.get("lateral_aspect_sigma"))
-    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral) if r)
-    fit.depth.update(_focal_checked_to(fit.depth, cfg.gates))
+    d = fit.depth
+    lateral = intrinsics.gate_lateral_scale(d.get("lateral_scale", np.nan),
+                                            d.get("lateral_scale_sigma", np.nan), cfg.gates,
+                                            d.get("lateral_scale_xy"),
+                                            d.get("lateral_aspect_sigma"))
+    principal = intrinsics.gate_principal_point(d.get("principal_shift_deg"),
+                                                d.get("principal_shift_sigma_deg"), cfg.gates)
+    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral, principal) if r)
+    d.update(intrinsics.checked_to(d, cfg.gates))
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
     if not dfit.ok:
@@ -119,20 +123,6 @@ def with_correction_doubt(predicted: dict, depth: dict) -> dict:
                                                                  "translation_mm")}
 
 
-def _focal_checked_to(depth: dict, g) -> dict:
-    """How finely the cloud checked the focal lengths, in %: the largest error of both
-    (one k) and of fx against fy (k_x - k_y) that the lateral gate lets pass. Errors under
-    it pass every gate (simulated: about 2-6 mm of X per percent; README, *Known holes*).
-    None where not fitted or the gate is off."""
-    out = {}
-    for key, sigma in (("focal_checked_to_pct", depth.get("lateral_scale_sigma")),
-                       ("focal_aspect_checked_to_pct", depth.get("lateral_aspect_sigma"))):
-        ok = sigma is not None and np.isfinite(sigma)
-        lim = gates.lateral_limit(sigma, g) if ok else np.nan
-        out[key] = round(100 * lim, 2) if np.isfinite(lim) else None
-    return out
-
-
 def _shift(T_cam_base, T_cam_base_corrected) -> tuple[float, float]:
     """How far the correction moves X: (deg, mm) between the camera poses in the base frame
     (the same for eye-in-hand, whose X adds the fixed flange pose on the base side)."""
@@ -192,7 +182,7 @@ def _fit_model(fit, ref, rc):
                 lateral_scale_xy=[round(k, 5) for k in axes.lateral_scale_xy],
                 lateral_scale_xy_sigma=[round(k, 5) for k in axes.lateral_scale_xy_sigma],
                 lateral_aspect_sigma=round(axes.lateral_aspect_sigma, 5))
-            if rc.fit_principal_point:  # every ray turned by atan(a), atan(b): measured only
+            if rc.fit_principal_point:  # every ray turned by atan(a), atan(b)
                 fit.depth.update(principal_shift_deg=[
                     round(float(np.degrees(np.arctan(v))), 4) for v in axes.principal_shift],
                     principal_shift_sigma_deg=[round(float(np.degrees(v)), 4)

@@ -13,12 +13,14 @@ import numpy as np
 
 from .config import GateConfig
 from .conventions import tool_frame_answer
+from .intrinsics import gate_lateral_scale, gate_principal_point, lateral_limit
 from .transforms import rotation_error_deg
 
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
-           "gate_predicted_error", "gate_forearm", "theta1_resolution", "lateral_limit", "verdict", "refusal_summary", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
+           "gate_predicted_error", "gate_forearm", "theta1_resolution", "lateral_limit", "gate_lateral_scale", "gate_principal_point",
+           "verdict", "refusal_summary", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 
 
@@ -209,37 +211,6 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
             out.append(f"the {part} alone fits {rot:.0f} deg away from the whole model: the "
                        "joint state (θ1, θ2) does not belong to this cloud?")
     return out
-
-
-def lateral_limit(sigma: float, cfg: GateConfig) -> float:
-    """The largest lateral-scale error (k - 1, or k_x - k_y) that passes, at 1-sigma ``sigma``."""
-    return max(cfg.max_lateral_scale_error, cfg.lateral_scale_sigmas * sigma)
-
-
-def gate_lateral_scale(scale: float, sigma: float, cfg: GateConfig, axes=None,
-                       aspect_sigma=None) -> str:
-    """The camera's lateral scale, fitted with its depth model against the base geometry
-    (``registration.refine_icp_depth(fit_lateral=True)``), must be 1: a cloud deprojected
-    with wrong focal lengths is stretched across the image, not along the rays, and no
-    pose or depth model makes it fit. When the one k passes, the per-axis fit's (k_x, k_y)
-    (``axes``, ``lateral_per_axis``) must agree, k_x - k_y checked alike with its 1-sigma
-    ``aspect_sigma``: fx and fy off apart. NaN (not fitted) passes."""
-    cause = ("the focal lengths that turned depth into points look wrong (another stream's, "
-             "another resolution's or a stale calibration's intrinsics), or the model posed "
-             "by joints_rad does not fit this cloud")
-    if np.isfinite(scale) and abs(scale - 1.0) > lateral_limit(sigma, cfg):
-        return (f"the cloud is {100 * (scale - 1):+.1f}% wider across the image than its depths "
-                f"say (lateral scale {scale:.4f}, 1 sigma {sigma:.4f}; limit "
-                f"{100 * lateral_limit(sigma, cfg):.1f}%): " + cause)
-    if axes is None or aspect_sigma is None or not np.all(np.isfinite(axes)):
-        return ""
-    (kx, ky), lim = axes, lateral_limit(aspect_sigma, cfg)
-    if abs(kx - ky) <= lim:
-        return ""
-    return (f"the cloud is {100 * (kx - ky):+.1f}% wider along the image's x than along its y, "
-            f"against its depths (lateral scale x {kx:.4f}, y {ky:.4f}; the difference's 1 "
-            f"sigma {aspect_sigma:.4f}; limit {100 * lim:.1f}%): fx and fy do not agree with "
-            "each other: " + cause)
 
 
 def gate_forearm(move_mm: float, cfg: GateConfig) -> str:

@@ -132,6 +132,11 @@ def test_simulate_then_calibrate(sim_dir, tmp_path, capsys):
     assert q["focal_checked_to_pct"] >= 100 * GateConfig().max_lateral_scale_error
     assert f"checked to +-{q['focal_checked_to_pct']:.2f}%" in out
     assert f"fx against fy checked to +-{q['focal_aspect_checked_to_pct']:.2f}%" in out
+    # ... and the principal point: the rays' turn, within its limits, and said
+    (ax, ay), (lx, ly) = q["principal_shift_deg"], q["principal_checked_to_deg"]
+    assert abs(ax) <= lx and abs(ay) <= ly and min(lx, ly) >= GateConfig().max_principal_shift_deg
+    assert f"principal point: rays turned {ax:+.2f}" in out
+    assert f"(checked to +-{lx:.2f} / +-{ly:.2f} deg)" in out
 
 
 def test_mm_round_trip_eye_in_hand(tmp_path, capsys):

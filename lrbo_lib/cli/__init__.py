@@ -193,6 +193,11 @@ def _print_summary(captures, result, method) -> None:
         print(f"  ... along the image's x (fx) / y (fy): {kx:.4f} +- {_fmt(sx, 4)} / {ky:.4f} +- "
               f"{_fmt(sy, 4)} (fx against fy checked to "
               f"+-{_fmt(q.get('focal_aspect_checked_to_pct'), 2)}%)")
+    if q.get("principal_shift_deg") is not None:
+        (ax, ay), (sx, sy) = q["principal_shift_deg"], q["principal_shift_sigma_deg"]
+        lx, ly = q.get("principal_checked_to_deg") or (None, None)
+        print(f"  principal point: rays turned {ax:+.2f} +- {sx:.2f} / {ay:+.2f} +- {sy:.2f} deg "
+              f"along x / y (checked to +-{_fmt(lx, 2)} / +-{_fmt(ly, 2)} deg)")
     if q.get("detector_note"):
         print(f"  detection: {q['detector_note']}")
     for pc in result.extra.get("per_capture", []):

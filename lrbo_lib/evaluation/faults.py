@@ -88,8 +88,8 @@ def wrong_principal_point(source, rng=None, *, shift_x: float = 0.0,
     """The cloud deprojected with the principal point off by ``shift_x`` fx and ``shift_y``
     fy pixels (another resolution's or a crop's cx, cy): ``x' = x + shift_x z``, ``y' = y +
     shift_y z``, the depths right. Every ray is turned by about atan(shift): at one range a
-    camera rotation, which the depths alone tell apart (not a registry class: no gate
-    yet; ``benchmarks/principal_point.py``)."""
+    camera rotation, which the depths alone tell apart (``gate_principal_point``;
+    ``benchmarks/principal_point.py``)."""
     P = _capture(source).points_cam
     fault = {"name": "wrong_principal_point", "shift_x": float(shift_x),
              "shift_y": float(shift_y)}
@@ -368,6 +368,10 @@ FAULTS = {
     "frame_camera_link": (partial(other_frame, frame="camera_link"), BOTH),
     # ... and in a 150 mm TCP's frame: X came out that offset, 122-140 mm off, and ok
     "frame_tool_150mm": (partial(other_frame, frame="tool"), ("eye-in-hand",)),
+    # the principal point off (stop 40): cx by 2.5% of fx (11 px at fx 425, 16 at 640),
+    # and cy alike; every ray turned by 1.4 deg (10-20 px: 15 of 96 wrong and ok before)
+    "principal_point_x_0.025": (partial(wrong_principal_point, shift_x=0.025), BOTH),
+    "principal_point_y_0.025": (partial(wrong_principal_point, shift_y=0.025), BOTH),
 }
 
 

@@ -194,6 +194,8 @@ def run_single_shot(captures, config: CalibrationConfig | None = None, *, progre
                      "lateral_scale_xy": r.quality.get("lateral_scale_xy"),
                      "lateral_scale_xy_sigma": r.quality.get("lateral_scale_xy_sigma"),
                      "lateral_aspect_sigma": r.quality.get("lateral_aspect_sigma"),
+                     "principal_shift_deg": r.quality.get("principal_shift_deg"),
+                     "principal_shift_sigma_deg": r.quality.get("principal_shift_sigma_deg"),
                      "timing_s": r.timing_s})
     return rows
 
