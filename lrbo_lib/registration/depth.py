@@ -414,6 +414,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     T = invert_transform(T_cam_base_init)  # T_base_cam
     alpha, beta = 1.0 / float(scale_init), -float(offset_init) / float(scale_init)
     n_par = 7 + bool(fit_offset) + n_lat + 2 * bool(fit_principal)
+    il = slice(7 + bool(fit_offset), 9 + bool(fit_offset))  # (k_x, k_y)'s place, per axis
     n_match, dist = 0, schedule[-1][0]
     for dist, iters in schedule:
         for _ in range(iters):
@@ -441,8 +442,7 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
             if fit_principal:
                 shear[:2] += x[-2:]
             if fit_lateral:
-                kappa[:2] += x[7 + bool(fit_offset):9 + bool(fit_offset)] if lateral_per_axis \
-                    else x[-1]
+                kappa[:2] += x[il] if lateral_per_axis else x[-1]
             if np.max(np.abs(x)) < tol:  # by default every update below 20 um / 20 urad / 2e-5
                 break
     # covariance at the solution: the M-estimator's sandwich of the nearest-sample matches
@@ -472,7 +472,6 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
         kk = 1.0 / kappa[:2]
         if lateral_per_axis:  # dk = -dkappa / kappa^2, per axis
             G = np.diag(-kk ** 2)
-            il = slice(7 + bool(fit_offset), 9 + bool(fit_offset))
             C = G @ cov[il, il] @ G
             kxy, kxy_sigma = tuple(map(float, kk)), tuple(map(float, np.sqrt(np.diag(C))))
             k, k_sigma = float(kk.mean()), float(np.sqrt(C.sum()) / 2.0)
