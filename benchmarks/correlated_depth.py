@@ -82,6 +82,8 @@ def run_unit(noise_name, mode, seed):
                     "predicted_error_field": q.get("predicted_error_field"),
                     "field_sigma_mm_at_0p5": q.get("depth_field_sigma_mm_at_0p5"),
                     "field_cells": q.get("depth_field_cells"),
+                    "principal_shift_deg": q.get("principal_shift_deg"),
+                    "principal_shift_sigma_deg": q.get("principal_shift_sigma_deg"),
                     "time_s": res.timing_s.get("total")}
     return row
 

@@ -95,3 +95,21 @@ def test_principal_point_classes_are_registered_for_both_modes(name):
     assert set(modes) == {"eye-in-hand", "eye-to-hand"}
     cap = fn(simulate_capture("ur5e", "eye-to-hand", 1001))
     assert cap.meta["fault"]["name"] == "wrong_principal_point"
+
+
+def test_a_smooth_depth_error_widens_the_shift_instead_of_flagging_a_right_answer():
+    """A camera whose depth error is mostly smooth (random 0.3 of the default's, a 0.6 mm
+    field): the field turns the rays too, eye-in-hand 9015 reads 1.11 deg along y on a
+    right answer (0.56 mm off). Its 1-sigma takes the field's share (0.15 deg without it:
+    flagged at 7 sigma), so it passes."""
+    from dataclasses import replace
+
+    from lrbo_lib.sim.cell import NoiseModel
+
+    noise = replace(NoiseModel(), sigma_mm_at_0p5=0.3, correlated_sigma_mm=0.6)
+    res = calibrate_capture(simulate_capture("ur5e", "eye-in-hand", 9015, noise=noise).capture)
+    q = res.quality
+    assert res.error["translation_mm"] < 1.0 and res.error["rotation_deg"] < 0.2
+    assert abs(q["principal_shift_deg"][1]) > 0.8  # the field's turn, large
+    assert q["principal_shift_sigma_deg"][1] > 0.3  # ... and its share in the 1-sigma
+    assert res.ok, q.get("reason")

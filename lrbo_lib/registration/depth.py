@@ -133,8 +133,7 @@ class DepthFit:
     #: residuals would give (:func:`correlated_field_covariance`, times FIELD_INFLATION ** 2),
     #: None where not estimable
     pose_covariance_field: np.ndarray | None = None
-    #: that amplitude (mm, 1-sigma of a cell's mean depth error at 0.5 m; grows with z^2)
-    #: and the number of cells it was read from
+    #: that amplitude (mm, 1-sigma of a cell's mean depth error at 0.5 m; grows with z^2), cells
     field_sigma_mm_at_0p5: float | None = None
     field_cells: int = 0
     #: the camera's lateral scale k (x' = k x, y' = k y at the right depth: focal lengths 1 / k
@@ -147,8 +146,8 @@ class DepthFit:
     lateral_scale_xy_sigma: tuple = (0.0, 0.0)
     #: the 1-sigma of k_x - k_y (their errors are correlated)
     lateral_aspect_sigma: float = 0.0
-    #: with ``fit_principal``: (a, b) of x' = x + a z, y' = y + b z (the principal point
-    #: shifted by a fx, b fy pixels: every ray turned by atan(a), atan(b)) and their 1-sigmas
+    #: with ``fit_principal``: (a, b) of x' = x + a z, y' = y + b z (cx, cy off by a fx, b fy
+    #: px) and their 1-sigmas, a smooth depth error's share (the field's) included
     principal_shift: tuple = (0.0, 0.0)
     principal_shift_sigma: tuple = (0.0, 0.0)
 
@@ -298,7 +297,8 @@ def _field_variance(a, v, S) -> float:
 
 def correlated_field_covariance(J, r, c_depth, points_cam, window: float, *,
                                 cell_rad: float = FIELD_CELL_RAD,
-                                scale_rad: float = FIELD_SCALE_RAD, min_cell_points: int = 8):
+                                scale_rad: float = FIELD_SCALE_RAD, min_cell_points: int = 8,
+                                full: bool = False):
     """The pose covariance from a smooth depth error whose amplitude the residuals show.
 
     A camera's low-frequency depth error (structured-light wobble, multipath) moves
@@ -321,8 +321,9 @@ def correlated_field_covariance(J, r, c_depth, points_cam, window: float, *,
     of a correlated field: ``sigma_f^2`` is the maximum-likelihood variance of the read
     shifts under ``sigma_f^2 M Cov_1(a) M^T + diag(white)`` (restricted likelihood).
 
-    Returns (covariance (6, 6) or None, sigma_f in mm at 0.5 m or None, cells used):
-    None where fewer than ``P + 3`` cells hold ``min_cell_points`` points."""
+    Returns (covariance (6, 6), or (P, P) of every parameter with ``full``, or None; sigma_f
+    in mm at 0.5 m or None; cells used): None where fewer than ``P + 3`` cells hold
+    ``min_cell_points`` points."""
     J, r, c = np.asarray(J, float), np.asarray(r, float), np.asarray(c_depth, float)
     P = np.asarray(points_cam, float)
     n_par = J.shape[1]
@@ -362,7 +363,7 @@ def correlated_field_covariance(J, r, c_depth, points_cam, window: float, *,
     except np.linalg.LinAlgError:
         return None, None, K
     C = Ai @ (G.T @ (sig2 * S) @ G) @ Ai
-    return C[:6, :6], 1000.0 * float(np.sqrt(sig2)), K
+    return (C if full else C[:6, :6]), 1000.0 * float(np.sqrt(sig2)), K
 
 
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
@@ -482,12 +483,16 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
     c_depth = np.einsum("ij,ij->i", d[m[0]] @ T[:3, :3].T, m[3])
     C_f, sigma_f, cells = (correlated_field_covariance(J, r, c_depth, src[m[0]], dist,
                                                        cell_rad=field_cell_rad,
-                                                       scale_rad=field_scale_rad)
-                           if field else (None, None, 0))
+                                                       scale_rad=field_scale_rad, full=True)
+                           if field or fit_principal else (None, None, 0))
     if C_f is not None:
         C_f = C_f * FIELD_INFLATION ** 2
-    ab, ab_sigma = ((tuple(map(float, shear[:2])), tuple(map(float, np.sqrt(np.diag(
-        cov[-2:, -2:]))))) if fit_principal else ((0.0, 0.0), (0.0, 0.0)))
+    ab, ab_sigma = (0.0, 0.0), (0.0, 0.0)
+    if fit_principal:  # a smooth depth error turns the rays too: its share joins the 1-sigma
+        C_ab = cov[-2:, -2:] + (C_f[-2:, -2:] if C_f is not None else 0.0)
+        ab, ab_sigma = tuple(map(float, shear[:2])), tuple(map(float, np.sqrt(np.diag(C_ab))))
+    C_f, sigma_f, cells = ((None if C_f is None else C_f[:6, :6]), sigma_f, cells) if field \
+        else (None, None, 0)
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
                     "" if good else f"depth fit: implausible scale {s:.3f}" + (
                         f", lateral scale {k:.3f}" if fit_lateral else ""), cov[:6, :6],
