@@ -49,7 +49,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from gate_sweep import clean_accepted  # noqa: E402
 
-import lrbo_lib.registration.depth as depth  # noqa: E402
+import lrbo_lib.registration.covariance as covariance  # noqa: E402
 from lrbo_lib.calibration import calibrate_capture  # noqa: E402
 from lrbo_lib.config import CalibrationConfig, GateConfig  # noqa: E402
 from lrbo_lib.evaluation.harness import ROT_OK_DEG, TRANS_OK_MM  # noqa: E402
@@ -91,13 +91,13 @@ def run_seed(seed, min_range, sigma_f_mm):
     cfg = CalibrationConfig()
     held = replace(cfg, registration=replace(cfg.registration, depth_scale="fixed"))
     out["depth model held"] = _row(calibrate_capture(cap, held))
-    estimate = depth._field_variance
-    depth._field_variance = lambda a, v, S: (1e-3 * sigma_f_mm) ** 2
+    estimate = covariance._field_variance
+    covariance._field_variance = lambda a, v, S: (1e-3 * sigma_f_mm) ** 2
     try:
         out["field amplitude known"] = _row(calibrate_capture(cap))
         out["held, amplitude known"] = _row(calibrate_capture(cap, held))
     finally:
-        depth._field_variance = estimate
+        covariance._field_variance = estimate
     return out
 
 

@@ -37,9 +37,11 @@ _FIELD_COVARIANCE = depth.correlated_field_covariance
 
 
 def _recording(J, r, c, P, window, **kw):
-    """correlated_field_covariance, keeping its inputs (the depth fit's last residuals)."""
+    """correlated_field_covariance, keeping its inputs: the residuals of the depth-model fit
+    (the pose's field share; not the per-axis check's ``full`` call for the rays' turn)."""
     out = _FIELD_COVARIANCE(J, r, c, P, window, **kw)
-    _SEEN.update(J=J, r=r, c=c, P=P, window=window, kw=kw, sigma_f_mm=out[1])
+    if not kw.get("full"):
+        _SEEN.update(J=J, r=r, c=c, P=P, window=window, kw=kw, sigma_f_mm=out[1])
     return out
 
 

@@ -36,7 +36,7 @@ def correct_depth(fit, ref, cfg):
     estimate differs from 1 (0 mm) by more than its 1-sigma, otherwise check the model held.
     The quality report says what was estimated and whether it was applied."""
     rc = cfg.registration
-    dfit, range_m, scale_only = _fit_model(fit, ref, rc)
+    dfit, range_m, scale_only = _fit_model(fit, ref, rc, cfg.gates)
     d = fit.depth
     lateral = intrinsics.gate_lateral_scale(d.get("lateral_scale", np.nan),
                                             d.get("lateral_scale_sigma", np.nan), cfg.gates,
@@ -130,7 +130,7 @@ def _shift(T_cam_base, T_cam_base_corrected) -> tuple[float, float]:
     return rotation_error_deg(A, B), translation_error_mm(A, B)
 
 
-def _fit_model(fit, ref, rc):
+def _fit_model(fit, ref, rc, gate_cfg):
     """The depth fit of ``fit.fine`` (with ``fit.forearm`` and the mounting surface
     ``fit.table``): sets ``fit.depth`` and the
     covariances; returns (the selected DepthFit, range m, scale only)."""
@@ -182,11 +182,8 @@ def _fit_model(fit, ref, rc):
                 lateral_scale_xy=[round(k, 5) for k in axes.lateral_scale_xy],
                 lateral_scale_xy_sigma=[round(k, 5) for k in axes.lateral_scale_xy_sigma],
                 lateral_aspect_sigma=round(axes.lateral_aspect_sigma, 5))
-            if rc.fit_principal_point:  # every ray turned by atan(a), atan(b)
-                fit.depth.update(principal_shift_deg=[
-                    round(float(np.degrees(np.arctan(v))), 4) for v in axes.principal_shift],
-                    principal_shift_sigma_deg=[round(float(np.degrees(v)), 4)
-                                               for v in axes.principal_shift_sigma])
+            if rc.fit_principal_point:
+                fit.depth.update(_principal_report(axes, gate_cfg))
     if rc.fit_depth_offset and not (
             gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
                                       dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE
@@ -254,3 +251,20 @@ def _depth_report(dfit) -> dict:
     return {"depth_scale": round(dfit.scale, 5), "depth_scale_sigma": round(dfit.scale_sigma, 5),
             "depth_offset_mm": round(1000 * dfit.offset_m, 2),
             "depth_offset_sigma_mm": round(1000 * dfit.offset_sigma_m, 2)}
+
+
+def _principal_report(axes, gate_cfg) -> dict:
+    """The rays' turn, atan(a) and atan(b) in deg, and its 1-sigma. A smooth depth error's
+    share of the 1-sigma (``axes.principal_field_share``) only widens the turn's gate and
+    costs about 6% of a capture, so it joins only where the turn would be flagged without
+    it: the verdict is the same as with it everywhere (``principal_field_share`` says
+    whether it was "included", "not needed" or "not estimable")."""
+    turn = [round(float(np.degrees(np.arctan(v))), 4) for v in axes.principal_shift]
+    var, share = np.square(axes.principal_shift_sigma), "not needed"
+    if intrinsics.gate_principal_point(turn, [round(float(np.degrees(v)), 4)
+                                              for v in np.sqrt(var)], gate_cfg):
+        C = axes.principal_field_share() if axes.principal_field_share else None
+        share = "not estimable" if C is None else "included"
+        var = var if C is None else var + np.diag(C)
+    return {"principal_shift_deg": turn, "principal_field_share": share,
+            "principal_shift_sigma_deg": [round(float(np.degrees(v)), 4) for v in np.sqrt(var)]}
