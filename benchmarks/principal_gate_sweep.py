@@ -4,10 +4,17 @@ Reads fault sets (``benchmarks/faults.py`` and ``benchmarks/principal_point.py``
 whose rows keep the reason and the shift read) and clean captures
 (``benchmarks/single_shot.py`` and ``benchmarks/correlated_depth.py`` outputs, alike), all
 run with ``fit_principal_point`` on, and re-judges each row with the principal-point gate
-(``lrbo_lib.intrinsics.gate_principal_point``) at other floors and sigma multiples, every
-other reason kept as stored. It prints, per setting, the right
+(``lrbo_lib.intrinsics.gate_principal_point``) at other floors and sigma multiples, and
+where the turn passes, the check of fx against fy with the turn held at 0
+(``gate_unturned_aspect``, from the stored ``lateral_scale_xy_unturned``; rows without it
+skip it), every other reason kept as stored. It prints, per setting, the right
 answers accepted and the wrong answers accepted (ok but beyond 1 deg / 5 mm), and lists
-the wrong answers each setting lets through.
+the wrong answers the default lets through.
+
+Since stop 41 a smooth depth error's share of the turn's 1-sigma is computed only where the
+turn is flagged without it (``principal_field_share``: "not needed" rows carry the
+sandwich's 1-sigma). Settings looser than the one the rows were run with are judged
+exactly; tighter ones judge such rows on the smaller 1-sigma, so they can only flag more.
 
     python benchmarks/principal_gate_sweep.py --faults benchmarks/results/faults.json \\
         benchmarks/results/faults_cell_{b,c,d,e,f}.json benchmarks/results/faults_pedestal.json \\
@@ -25,11 +32,11 @@ from pathlib import Path
 
 from lrbo_lib.config import GateConfig
 from lrbo_lib.evaluation.faults import ROT_TOL_DEG, TRANS_TOL_MM
-from lrbo_lib.intrinsics import gate_principal_point
+from lrbo_lib.intrinsics import gate_principal_point, gate_unturned_aspect
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the principal-point reason's first words (lrbo_lib.intrinsics.gate_principal_point)
-CLAUSE = "the cloud's rays are turned"
+CLAUSE = ("the cloud's rays are turned", "with the principal point taken as given")
 FLOORS_DEG = (0.3, 0.4, 0.5, 0.6, 0.75)
 SIGMAS = (2.5, 3.0, 3.5, 4.0, 4.5)
 #: faults that no gate here is meant to see (README, *Known holes*)
@@ -60,6 +67,8 @@ def _rows(path: Path) -> list[dict]:
                     "seed": r.get("seed"),
                     "shift": q.get("principal_shift_deg", q.get("shift_deg")),
                     "sigma": q.get("principal_shift_sigma_deg", q.get("shift_sigma_deg")),
+                    "unturned": (q.get("lateral_scale_xy_unturned"),
+                                 q.get("lateral_aspect_sigma_unturned")),
                     "others": others,
                     "right": rot <= ROT_TOL_DEG and tr <= TRANS_TOL_MM,
                     "mm": tr, "deg": rot})
@@ -71,7 +80,8 @@ def judge(rows, floor_deg: float, sigmas: float):
     right = wrong = 0
     let_through = []
     for r in rows:
-        ok = not r["others"] and not gate_principal_point(r["shift"], r["sigma"], g)
+        ok = not (r["others"] or gate_principal_point(r["shift"], r["sigma"], g)
+                  or gate_unturned_aspect(*r["unturned"], g))
         if ok and r["right"]:
             right += 1
         elif ok:

@@ -44,7 +44,9 @@ def correct_depth(fit, ref, cfg):
                                             d.get("lateral_aspect_sigma"))
     principal = intrinsics.gate_principal_point(d.get("principal_shift_deg"),
                                                 d.get("principal_shift_sigma_deg"), cfg.gates)
-    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral, principal) if r)
+    unturned = "" if lateral or principal else intrinsics.gate_unturned_aspect(
+        d.get("lateral_scale_xy_unturned"), d.get("lateral_aspect_sigma_unturned"), cfg.gates)
+    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral, principal, unturned) if r)
     d.update(intrinsics.checked_to(d, cfg.gates))
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
@@ -266,5 +268,8 @@ def _principal_report(axes, gate_cfg) -> dict:
         C = axes.principal_field_share() if axes.principal_field_share else None
         share = "not estimable" if C is None else "included"
         var = var if C is None else var + np.diag(C)
+    kxy, ksig = axes.lateral_scale_xy_unturned, axes.lateral_aspect_sigma_unturned
     return {"principal_shift_deg": turn, "principal_field_share": share,
-            "principal_shift_sigma_deg": [round(float(np.degrees(v)), 4) for v in np.sqrt(var)]}
+            "principal_shift_sigma_deg": [round(float(np.degrees(v)), 4) for v in np.sqrt(var)],
+            "lateral_scale_xy_unturned": [round(float(k), 5) for k in kxy],
+            "lateral_aspect_sigma_unturned": round(float(ksig), 5)}

@@ -5,12 +5,13 @@ turned by about atan(du / fx): ``x' = x + a z``, ``y' = y + b z``. At one range 
 for a camera rotation, and X ends millimetres off, trusted (15 of 96 at 10-20 px before
 this check; ``benchmarks/principal_point.py``). The per-axis lateral fit fits (a, b) too
 (``registration.fit_principal_point``, on by default) and
-:func:`lrbo_lib.intrinsics.gate_principal_point` flags a turn beyond max(floor, 4 sigma).
+:func:`lrbo_lib.intrinsics.gate_principal_point` flags a turn beyond max(floor, 3 sigma).
 """
 
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ import pytest
 from lrbo_lib import intrinsics, quality
 from lrbo_lib.calibration import calibrate_capture
 from lrbo_lib.config import CalibrationConfig, GateConfig
+from lrbo_lib.depth_correction import _principal_report
 from lrbo_lib.evaluation.faults import FAULTS, wrong_principal_point
 from lrbo_lib.sim import simulate_capture
 from lrbo_lib.sim.cell import CameraModel
@@ -35,19 +37,20 @@ def test_principal_point_gate_limits_and_words():
     assert "principal point (cx, cy)" in msg and "limits 0.50 / 0.50 deg" in msg
     assert "; " not in msg  # one clause in the stored reasons
     assert gate([0.0, -0.8], [0.1, 0.1], g) != ""  # either axis
-    # the sigma multiple takes over where the fit is loose: 1.2 deg at 1 sigma 0.35 passes
-    assert gate([1.2, 0.0], [0.35, 0.1], g) == ""
-    assert "limits 1.60 / 0.50 deg" in gate([1.7, 0.0], [0.4, 0.1], g)
+    # the sigma multiple (3) takes over where the fit is loose: 1.2 deg at 1 sigma 0.45 passes
+    assert gate([1.2, 0.0], [0.45, 0.1], g) == ""
+    assert gate([1.2, 0.0], [0.35, 0.1], g) != ""  # 3.4 sigma
+    assert "limits 1.20 / 0.50 deg" in gate([1.7, 0.0], [0.4, 0.1], g)
     off = GateConfig(max_principal_shift_deg=math.inf)
     assert gate([5.0, 5.0], [0.0, 0.0], off) == ""
-    assert intrinsics.principal_limit_deg(0.2, g) == pytest.approx(0.8)
+    assert intrinsics.principal_limit_deg(0.2, g) == pytest.approx(0.6)
 
 
 def test_checked_to_reports_the_gate_limits():
     g = GateConfig()
     out = intrinsics.checked_to({"lateral_scale_sigma": 0.001,
                                  "principal_shift_sigma_deg": [0.05, 0.3]}, g)
-    assert out["principal_checked_to_deg"] == [0.5, 1.2]
+    assert out["principal_checked_to_deg"] == [0.5, 0.9]
     assert out["focal_checked_to_pct"] == pytest.approx(1.4)
     assert out["focal_aspect_checked_to_pct"] is None
     assert "principal_checked_to_deg" not in intrinsics.checked_to({}, g)
@@ -70,6 +73,10 @@ def test_clean_capture_reads_no_turn(mode):
     assert res.error["rotation_deg"] < 0.2 and res.error["translation_mm"] < 1.0
     assert np.all(np.abs(q["principal_shift_deg"]) < 0.3)
     assert np.all(np.asarray(q["principal_shift_sigma_deg"]) > 0)
+    assert q["principal_field_share"] == "not needed"  # the turn passes without it
+    kx, ky = q["lateral_scale_xy_unturned"]  # fx against fy with the turn held at 0
+    assert abs(kx - 1) < 0.01 and abs(ky - 1) < 0.01
+    assert 0 < q["lateral_aspect_sigma_unturned"] < 0.01
 
 
 def test_principal_point_off_ten_pixels_was_trusted_and_is_now_flagged():
@@ -112,4 +119,74 @@ def test_a_smooth_depth_error_widens_the_shift_instead_of_flagging_a_right_answe
     assert res.error["translation_mm"] < 1.0 and res.error["rotation_deg"] < 0.2
     assert abs(q["principal_shift_deg"][1]) > 0.8  # the field's turn, large
     assert q["principal_shift_sigma_deg"][1] > 0.3  # ... and its share in the 1-sigma
+    assert q["principal_field_share"] == "included"  # computed: flagged without it
     assert res.ok, q.get("reason")
+
+
+def _axes(turn_deg, sigma_deg, share):
+    return SimpleNamespace(principal_shift=tuple(np.tan(np.radians(turn_deg))),
+                           principal_shift_sigma=tuple(np.radians(sigma_deg)),
+                           principal_field_share=share, lateral_scale_xy_unturned=(1.0, 1.0),
+                           lateral_aspect_sigma_unturned=0.002)
+
+
+def test_the_field_share_is_computed_only_where_the_turn_would_be_flagged():
+    """The smooth field's share of the turn's 1-sigma costs about 6% of a capture and only
+    widens the gate, so it is computed only where the sandwich's 1-sigma alone flags the
+    turn; the verdict equals the one with the share computed everywhere."""
+    g = GateConfig()
+
+    def never():
+        raise AssertionError("the field's share was computed for a turn that passes")
+
+    out = _principal_report(_axes([0.3, 0.0], [0.1, 0.1], never), g)
+    assert out["principal_field_share"] == "not needed"
+    assert out["principal_shift_sigma_deg"] == [0.1, 0.1]
+    wide = np.diag(np.radians([0.4, 0.0]) ** 2)
+    out = _principal_report(_axes([1.0, 0.0], [0.1, 0.1], lambda: wide), g)
+    assert out["principal_field_share"] == "included"
+    assert out["principal_shift_sigma_deg"][0] == pytest.approx(np.hypot(0.1, 0.4), abs=1e-4)
+    assert intrinsics.gate_principal_point(out["principal_shift_deg"],
+                                           out["principal_shift_sigma_deg"], g) == ""
+    out = _principal_report(_axes([1.0, 0.0], [0.1, 0.1], lambda: None), g)
+    assert out["principal_field_share"] == "not estimable"
+    assert intrinsics.gate_principal_point(out["principal_shift_deg"],
+                                           out["principal_shift_sigma_deg"], g) != ""
+    rng = np.random.default_rng(7)  # the lazy verdict is the eager one
+    for _ in range(300):
+        turn, sig, extra = rng.uniform(-2, 2, 2), rng.uniform(0.01, 0.5, 2), rng.uniform(0, 0.5, 2)
+        C = np.diag(np.radians(extra) ** 2)
+        lazy = _principal_report(_axes(turn, sig, lambda C=C: C), g)
+        eager = _principal_report(_axes(turn, np.hypot(sig, extra), never), GateConfig(
+            max_principal_shift_deg=np.inf))
+        assert (intrinsics.gate_principal_point(lazy["principal_shift_deg"],
+                                                lazy["principal_shift_sigma_deg"], g) == "") == (
+            intrinsics.gate_principal_point(eager["principal_shift_deg"],
+                                            eager["principal_shift_sigma_deg"], g) == "")
+
+
+def test_unturned_aspect_gate_limits_and_words():
+    g = GateConfig()
+    gate = intrinsics.gate_unturned_aspect
+    assert gate(None, None, g) == "" and gate([1.0, math.nan], 0.001, g) == ""
+    assert gate([1.0, 1.0], math.nan, g) == ""
+    assert gate([1.012, 1.0], 0.001, g) == ""  # under the 1.4% floor
+    msg = gate([1.02, 1.0], 0.001, g)
+    assert msg.startswith("with the principal point taken as given")
+    assert "+2.0% wider along the image's x" in msg and "limit 1.4%" in msg
+    assert "; " not in msg
+    assert gate([1.02, 1.0], 0.006, g) == ""  # 4 sigma of 0.6%: 2.4% passes
+
+
+@pytest.mark.parametrize("seed, du_px, tol", [(2000, 0, 5e-4), (2010, 10, 3e-3)])
+def test_unturned_axes_are_what_the_fit_without_the_turn_reads(seed, du_px, tol):
+    """(k_x, k_y) with the turn held at 0, from the fit with the turn free, against the fit
+    that has no turn (``fit_principal_point=False``, stop 39's): the same to first order."""
+    cap = wrong_principal_point(simulate_capture("ur5e", "eye-to-hand", seed),
+                                shift_x=du_px / CameraModel().fx)
+    q = calibrate_capture(cap).quality
+    held = calibrate_capture(cap, CalibrationConfig().replace(fit_principal_point=False)).quality
+    assert np.allclose(q["lateral_scale_xy_unturned"], held["lateral_scale_xy"], atol=tol)
+    if du_px:  # the turn freed takes fx against fy away: 2.0% apart unturned, 0.4% free
+        kx, ky = q["lateral_scale_xy_unturned"]
+        assert kx - ky > 0.014 and abs(np.subtract(*q["lateral_scale_xy"])) < 0.01
