@@ -218,7 +218,7 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     reasons.append(icp.reason)
     fit = correct_depth(_Fit(icp.T_cam_base, roi_idx, fine, len(table),
                              "; ".join(r for r in reasons if r), forearm=forearm,
-                             table=table), ref, cfg)
+                             table=table), ref, cfg, redone_if_applied=bool(len(forearm)))
     if len(forearm) and fit.depth.get("depth_correction_applied"):
         # the forearm was picked in the cloud before its depth correction, where a 1-3%
         # scale puts it millimetres off; the fit without it is the one the depth bar was met

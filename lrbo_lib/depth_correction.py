@@ -21,6 +21,8 @@ counts too when the scale-only model is then within its uncertainty and not appl
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from . import intrinsics
@@ -30,24 +32,21 @@ from .transforms import invert_transform, rotation_error_deg, translation_error_
 
 __all__ = ["correct_depth", "with_correction_doubt"]
 
-def correct_depth(fit, ref, cfg):
+def correct_depth(fit, ref, cfg, *, redone_if_applied: bool = False):
     """Fit the depth model with the pose on the ROI (``fit.fine``, ``fit.forearm``) and the
     mounting surface (``fit.table``); with ``depth_scale="auto"`` correct the cloud when the
     estimate differs from 1 (0 mm) by more than its 1-sigma, otherwise check the model held.
-    The quality report says what was estimated and whether it was applied."""
+    The quality report says what was estimated and whether it was applied.
+    ``redone_if_applied``: the caller fits again when the correction is applied (the
+    forearm, picked in the uncorrected cloud, left out), so the intrinsics are then not
+    checked here: the fit that is kept checks them."""
     rc = cfg.registration
-    dfit, range_m, scale_only = _fit_model(fit, ref, rc, cfg.gates)
-    d = fit.depth
-    lateral = intrinsics.gate_lateral_scale(d.get("lateral_scale", np.nan),
-                                            d.get("lateral_scale_sigma", np.nan), cfg.gates,
-                                            d.get("lateral_scale_xy"),
-                                            d.get("lateral_aspect_sigma"))
-    principal = intrinsics.gate_principal_point(d.get("principal_shift_deg"),
-                                                d.get("principal_shift_sigma_deg"), cfg.gates)
-    unturned = "" if lateral or principal else intrinsics.gate_unturned_aspect(
-        d.get("lateral_scale_xy_unturned"), d.get("lateral_aspect_sigma_unturned"), cfg.gates)
-    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral, principal, unturned) if r)
-    d.update(intrinsics.checked_to(d, cfg.gates))
+    dfit, range_m, scale_only, check_intrinsics = _fit_model(fit, ref, rc)
+    applied = rc.depth_scale == "auto" and dfit.ok and gates.depth_model_verdict(
+        dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
+        scale_only=scale_only)[0] == gates.APPLY
+    if not (redone_if_applied and applied):
+        _gate_intrinsics(fit, check_intrinsics, cfg.gates)
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
     if not dfit.ok:
@@ -97,6 +96,22 @@ def correct_depth(fit, ref, cfg):
     return fit
 
 
+def _gate_intrinsics(fit, check_intrinsics, gate_cfg) -> None:
+    """Read the intrinsics from the base and gate them (the reasons join ``fit.icp_reason``)."""
+    check_intrinsics(gate_cfg)
+    d = fit.depth
+    lateral = intrinsics.gate_lateral_scale(d.get("lateral_scale", np.nan),
+                                            d.get("lateral_scale_sigma", np.nan), gate_cfg,
+                                            d.get("lateral_scale_xy"),
+                                            d.get("lateral_aspect_sigma"))
+    principal = intrinsics.gate_principal_point(d.get("principal_shift_deg"),
+                                                d.get("principal_shift_sigma_deg"), gate_cfg)
+    unturned = "" if lateral or principal else intrinsics.gate_unturned_aspect(
+        d.get("lateral_scale_xy_unturned"), d.get("lateral_aspect_sigma_unturned"), gate_cfg)
+    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral, principal, unturned) if r)
+    d.update(intrinsics.checked_to(d, gate_cfg))
+
+
 def _record_doubts(fit, doubts) -> None:
     """Say the offset selection's move (when it is among ``doubts``) in the report and store
     the doubts' quadrature sum as ``depth_correction_doubt`` (see with_correction_doubt)."""
@@ -132,10 +147,11 @@ def _shift(T_cam_base, T_cam_base_corrected) -> tuple[float, float]:
     return rotation_error_deg(A, B), translation_error_mm(A, B)
 
 
-def _fit_model(fit, ref, rc, gate_cfg):
+def _fit_model(fit, ref, rc):
     """The depth fit of ``fit.fine`` (with ``fit.forearm`` and the mounting surface
     ``fit.table``): sets ``fit.depth`` and the
-    covariances; returns (the selected DepthFit, range m, scale only)."""
+    covariances; returns (the selected DepthFit, range m, scale only, the intrinsics check:
+    a callable of the gate config, :func:`_check_intrinsics` bound to this fit)."""
     M, N, tree = ref.fit_model(plane=len(fit.table) > 0)  # the forearm too, when fitted
     P = np.vstack([fit.fine, fit.forearm, fit.table])
     range_m = float(np.linalg.norm(fit.T_cam_base[:3, 3]))
@@ -156,7 +172,34 @@ def _fit_model(fit, ref, rc, gate_cfg):
     fit.depth["depth_field_cells"] = dfit.field_cells
     scale_only = not rc.fit_depth_offset
     if not dfit.ok:
-        return dfit, range_m, scale_only
+        return dfit, range_m, scale_only, lambda gate_cfg: None
+    check = partial(_check_intrinsics, fit, dfit, P, M, N, tree, schedule, rays, rc)
+    if rc.fit_depth_offset and not (
+            gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
+                                      dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE
+            or gates.offset_is_significant(dfit.offset_m, dfit.offset_sigma_m, range_m, rc)):
+        # start at the two-parameter fit (its pose, its model's scale at the base's range)
+        sfit = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=False,
+                                schedule=schedule[-1:], max_points=rc.depth_max_points,
+                                scale_init=dfit.scale + dfit.offset_m / range_m,
+                                raycaster=rays, field=False)
+        if sfit.ok:
+            sel_deg, sel_mm = _shift(dfit.T_cam_base, sfit.T_cam_base)
+            fit.depth.update(_depth_report(sfit), depth_model_fitted="scale (offset not "
+                             f"significant: {1000 * dfit.offset_m:.1f} mm)",
+                             depth_selection_shift={"rotation_deg": round(sel_deg, 4),
+                                                    "translation_mm": round(sel_mm, 3)})
+            dfit, scale_only = sfit, True
+            fit.pose_covariance_selected = sfit.pose_covariance
+    fit.depth.setdefault("depth_model_fitted", "scale only" if scale_only else
+                         "scale and offset")
+    return dfit, range_m, scale_only, check
+
+
+def _check_intrinsics(fit, dfit, P, M, N, tree, schedule, rays, rc, gate_cfg) -> None:
+    """The camera's intrinsics read from the base, from the two-parameter depth fit
+    ``dfit``'s solution: the lateral scale (one k, then k_x and k_y with the principal
+    point's turn); sets ``fit.depth``'s lateral and principal entries."""
     # the camera's lateral scale (focal lengths), from the depth model's solution: a check,
     # so steps under 0.1 mm / 0.1 mrad / 1e-4 end it (k within 2e-4 of the tight tolerance's
     # on 32 simulated captures, in half the time)
@@ -186,26 +229,6 @@ def _fit_model(fit, ref, rc, gate_cfg):
                 lateral_aspect_sigma=round(axes.lateral_aspect_sigma, 5))
             if rc.fit_principal_point:
                 fit.depth.update(_principal_report(axes, gate_cfg))
-    if rc.fit_depth_offset and not (
-            gates.depth_model_verdict(dfit.scale, dfit.scale_sigma, dfit.offset_m,
-                                      dfit.offset_sigma_m, range_m, rc)[0] == gates.IMPLAUSIBLE
-            or gates.offset_is_significant(dfit.offset_m, dfit.offset_sigma_m, range_m, rc)):
-        # start at the two-parameter fit (its pose, its model's scale at the base's range)
-        sfit = refine_icp_depth(P, M, N, dfit.T_cam_base, tree=tree, fit_offset=False,
-                                schedule=schedule[-1:], max_points=rc.depth_max_points,
-                                scale_init=dfit.scale + dfit.offset_m / range_m,
-                                raycaster=rays, field=False)
-        if sfit.ok:
-            sel_deg, sel_mm = _shift(dfit.T_cam_base, sfit.T_cam_base)
-            fit.depth.update(_depth_report(sfit), depth_model_fitted="scale (offset not "
-                             f"significant: {1000 * dfit.offset_m:.1f} mm)",
-                             depth_selection_shift={"rotation_deg": round(sel_deg, 4),
-                                                    "translation_mm": round(sel_mm, 3)})
-            dfit, scale_only = sfit, True
-            fit.pose_covariance_selected = sfit.pose_covariance
-    fit.depth.setdefault("depth_model_fitted", "scale only" if scale_only else
-                         "scale and offset")
-    return dfit, range_m, scale_only
 
 
 def _check_held_model(fit, dfit, range_m, scale_only, rc):

@@ -109,3 +109,25 @@ def test_a_cloud_that_needs_a_depth_correction_is_fitted_without_the_forearm():
     assert on.quality["n_forearm_points"] == 0
     np.testing.assert_allclose(on.X, off.X, atol=1e-12)
     assert on.ok and on.error["translation_mm"] < 1.5
+
+
+def test_the_intrinsics_are_read_once_on_the_fit_that_is_kept(monkeypatch):
+    """On that redo path the first fit's lateral and principal-point fits were thrown away
+    with it (stop 41): they now run once, on the fit without the forearm, and the kept
+    result carries them and their gates as the fit without the forearm does."""
+    from lrbo_lib import depth_correction
+    from lrbo_lib.evaluation.faults import depth_bias
+
+    seen, check = [], depth_correction._check_intrinsics
+    monkeypatch.setattr(depth_correction, "_check_intrinsics",
+                        lambda fit, *a: seen.append(len(fit.forearm)) or check(fit, *a))
+    cap = depth_bias(_sim(1004), np.random.default_rng(0), scale=1.03)
+    on = calibrate_capture(cap)
+    assert on.quality["forearm"].startswith("left out") and seen == [0]
+    seen.clear()
+    off = calibrate_capture(cap, _config(fit_forearm=False))
+    assert seen == [0]
+    for key in ("lateral_scale", "lateral_scale_xy", "principal_shift_deg",
+                "principal_checked_to_deg", "lateral_scale_xy_unturned", "reason"):
+        assert on.quality[key] == off.quality[key], key
+    assert abs(on.quality["lateral_scale"] - 1) < 0.01
