@@ -85,8 +85,6 @@ def run_unit(noise_name, mode, seed):
                     "principal_shift_deg": q.get("principal_shift_deg"),
                     "principal_shift_sigma_deg": q.get("principal_shift_sigma_deg"),
                     "principal_field_share": q.get("principal_field_share"),
-                    "lateral_scale_xy_unturned": q.get("lateral_scale_xy_unturned"),
-                    "lateral_aspect_sigma_unturned": q.get("lateral_aspect_sigma_unturned"),
                     "time_s": res.timing_s.get("total")}
     return row
 

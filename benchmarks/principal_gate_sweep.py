@@ -4,10 +4,8 @@ Reads fault sets (``benchmarks/faults.py`` and ``benchmarks/principal_point.py``
 whose rows keep the reason and the shift read) and clean captures
 (``benchmarks/single_shot.py`` and ``benchmarks/correlated_depth.py`` outputs, alike), all
 run with ``fit_principal_point`` on, and re-judges each row with the principal-point gate
-(``lrbo_lib.intrinsics.gate_principal_point``) at other floors and sigma multiples, and
-where the turn passes, the check of fx against fy with the turn held at 0
-(``gate_unturned_aspect``, from the stored ``lateral_scale_xy_unturned``; rows without it
-skip it), every other reason kept as stored. It prints, per setting, the right
+(``lrbo_lib.intrinsics.gate_principal_point``) at other floors and sigma multiples, every
+other reason kept as stored. It prints, per setting, the right
 answers accepted and the wrong answers accepted (ok but beyond 1 deg / 5 mm), and lists
 the wrong answers the default lets through.
 
@@ -32,10 +30,12 @@ from pathlib import Path
 
 from lrbo_lib.config import GateConfig
 from lrbo_lib.evaluation.faults import ROT_TOL_DEG, TRANS_TOL_MM
-from lrbo_lib.intrinsics import gate_principal_point, gate_unturned_aspect
+from lrbo_lib.intrinsics import gate_principal_point
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the principal-point reason's first words (lrbo_lib.intrinsics.gate_principal_point)
+#: (and, from rows of e0c5a82 only, the check of fx against fy with the turn held at 0,
+#: since taken out: it flagged one right answer and caught nothing the turn did not)
 CLAUSE = ("the cloud's rays are turned", "with the principal point taken as given")
 FLOORS_DEG = (0.3, 0.4, 0.5, 0.6, 0.75)
 SIGMAS = (2.5, 3.0, 3.5, 4.0, 4.5)
@@ -67,8 +67,6 @@ def _rows(path: Path) -> list[dict]:
                     "seed": r.get("seed"),
                     "shift": q.get("principal_shift_deg", q.get("shift_deg")),
                     "sigma": q.get("principal_shift_sigma_deg", q.get("shift_sigma_deg")),
-                    "unturned": (q.get("lateral_scale_xy_unturned"),
-                                 q.get("lateral_aspect_sigma_unturned")),
                     "others": others,
                     "right": rot <= ROT_TOL_DEG and tr <= TRANS_TOL_MM,
                     "mm": tr, "deg": rot})
@@ -80,8 +78,7 @@ def judge(rows, floor_deg: float, sigmas: float):
     right = wrong = 0
     let_through = []
     for r in rows:
-        ok = not (r["others"] or gate_principal_point(r["shift"], r["sigma"], g)
-                  or gate_unturned_aspect(*r["unturned"], g))
+        ok = not (r["others"] or gate_principal_point(r["shift"], r["sigma"], g))
         if ok and r["right"]:
             right += 1
         elif ok:

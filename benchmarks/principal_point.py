@@ -10,8 +10,10 @@ most of it, moving X by millimetres. The depths tell the two apart: a rotation w
 change them. Each case is calibrated twice: without the check and with the default
 configuration (each one's outcome: flagged, right and ok, wrong and ok; and the default's
 reading of the shift, converted to pixels with the simulated camera's fx, fy). The gate
-flags |shift| > max(floor, 4 sigma) on either axis; the table also counts what it would flag
-at a few other floors, on the faulted and on the clean captures.
+flags |shift| > max(floor, k sigma) on either axis (k = ``principal_shift_sigmas``, 3 since
+stop 41); the table also counts what it would flag at a few other floors, on the faulted
+and on the clean captures (from the 1-sigma stored: where the smooth field's share was not
+needed, the sandwich's, so those counts can only be high).
 
 Usage::
 
@@ -30,14 +32,14 @@ import numpy as np
 from tqdm import tqdm
 
 from lrbo_lib.calibration import calibrate_capture
-from lrbo_lib.config import CalibrationConfig
+from lrbo_lib.config import CalibrationConfig, GateConfig
 from lrbo_lib.evaluation.faults import ROT_TOL_DEG, TRANS_TOL_MM, wrong_principal_point
 from lrbo_lib.sim.cell import CameraModel, simulate_capture
 
 ROOT = Path(__file__).resolve().parents[1]
 MODES = ("eye-in-hand", "eye-to-hand")
 FLOORS_DEG = (0.25, 0.5, 0.75)
-SIGMAS = 4.0
+SIGMAS = GateConfig().principal_shift_sigmas
 
 
 def _outcome(res) -> str:
@@ -112,7 +114,7 @@ def table(rows, offsets) -> str:
                        f"{cnt['right and ok']:>9s}  {cnt['WRONG and ok']:>9s}  {mm:>13.1f}  "
                        f"[{px[0]:6.2f}, {px[1]:6.2f}]        {z:>10.1f}  {flags}")
     out += ["", "(SIMULATED; counts are without / with the check; X mm is the default's error; "
-            "'would flag': |shift| > max(floor, 4 sigma) on either axis, the default floor "
+            f"'would flag': |shift| > max(floor, {SIGMAS:g} sigma) on either axis, the default floor "
             "being 0.5 deg; WRONG-ok = reported ok but beyond 1 deg / 5 mm)"]
     return "\n".join(out)
 

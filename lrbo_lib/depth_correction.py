@@ -106,9 +106,7 @@ def _gate_intrinsics(fit, check_intrinsics, gate_cfg) -> None:
                                             d.get("lateral_aspect_sigma"))
     principal = intrinsics.gate_principal_point(d.get("principal_shift_deg"),
                                                 d.get("principal_shift_sigma_deg"), gate_cfg)
-    unturned = "" if lateral or principal else intrinsics.gate_unturned_aspect(
-        d.get("lateral_scale_xy_unturned"), d.get("lateral_aspect_sigma_unturned"), gate_cfg)
-    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral, principal, unturned) if r)
+    fit.icp_reason = "; ".join(r for r in (fit.icp_reason, lateral, principal) if r)
     d.update(intrinsics.checked_to(d, gate_cfg))
 
 
@@ -291,8 +289,5 @@ def _principal_report(axes, gate_cfg) -> dict:
         C = axes.principal_field_share() if axes.principal_field_share else None
         share = "not estimable" if C is None else "included"
         var = var if C is None else var + np.diag(C)
-    kxy, ksig = axes.lateral_scale_xy_unturned, axes.lateral_aspect_sigma_unturned
     return {"principal_shift_deg": turn, "principal_field_share": share,
-            "principal_shift_sigma_deg": [round(float(np.degrees(v)), 4) for v in np.sqrt(var)],
-            "lateral_scale_xy_unturned": [round(float(k), 5) for k in kxy],
-            "lateral_aspect_sigma_unturned": round(float(ksig), 5)}
+            "principal_shift_sigma_deg": [round(float(np.degrees(v)), 4) for v in np.sqrt(var)]}

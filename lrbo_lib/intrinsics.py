@@ -17,7 +17,7 @@ import numpy as np
 from .config import GateConfig
 
 __all__ = ["lateral_limit", "gate_lateral_scale", "principal_limit_deg",
-           "gate_principal_point", "gate_unturned_aspect", "checked_to"]
+           "gate_principal_point", "checked_to"]
 
 _CAUSE = ("the focal lengths that turned depth into points look wrong (another stream's, "
           "another resolution's or a stale calibration's intrinsics), or the model posed "
@@ -78,27 +78,6 @@ def gate_principal_point(shift_deg, sigma_deg, cfg: GateConfig) -> str:
             "turned depth into points looks off, by about fx tan(turn) px along x and fy "
             "tan(turn) along y (another resolution's or a crop's intrinsics, the image centre "
             "taken for it, or a stale calibration)")
-
-
-def gate_unturned_aspect(axes, aspect_sigma, cfg: GateConfig) -> str:
-    """fx against fy with the rays' turn held at 0 (the principal point as given; ``axes``
-    (k_x, k_y) and ``aspect_sigma`` from ``DepthFit.lateral_scale_xy_unturned``). With the
-    turn free, a principal point off by under the turn's limit can leave k_x and k_y alike,
-    while the same cloud with the turn held at 0 reads them apart (simulated: eye-to-hand
-    2001 with cx 10 px off, caught so before the turn was fitted). Checked like
-    :func:`gate_lateral_scale`'s k_x - k_y; None or NaN passes."""
-    if axes is None or aspect_sigma is None or not (np.all(np.isfinite(axes))
-                                                    and np.isfinite(aspect_sigma)):
-        return ""
-    (kx, ky), lim = axes, lateral_limit(aspect_sigma, cfg)
-    if abs(kx - ky) <= lim:
-        return ""
-    return (f"with the principal point taken as given (the rays' turn held at 0), the cloud "
-            f"is {100 * (kx - ky):+.1f}% wider along the image's x than along its y against "
-            f"its depths (lateral scale x {kx:.4f}, y {ky:.4f}, the difference's 1 sigma "
-            f"{aspect_sigma:.4f}, limit {100 * lim:.1f}%): the principal point (cx, cy) or fx "
-            "against fy looks off (another resolution's or a crop's intrinsics, the image "
-            "centre taken for the principal point, or a stale calibration)")
 
 
 def checked_to(depth: dict, cfg: GateConfig) -> dict:

@@ -13,19 +13,13 @@ import numpy as np
 
 from .config import GateConfig
 from .conventions import tool_frame_answer
-from .intrinsics import (
-    gate_lateral_scale,
-    gate_principal_point,
-    gate_unturned_aspect,
-    lateral_limit,
-)
+from .intrinsics import gate_lateral_scale, gate_principal_point, lateral_limit
 from .transforms import rotation_error_deg
 
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
            "gate_predicted_error", "gate_forearm", "theta1_resolution", "lateral_limit", "gate_lateral_scale", "gate_principal_point",
-           "gate_unturned_aspect",
            "verdict", "refusal_summary", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 

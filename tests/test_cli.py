@@ -137,9 +137,6 @@ def test_simulate_then_calibrate(sim_dir, tmp_path, capsys):
     assert abs(ax) <= lx and abs(ay) <= ly and min(lx, ly) >= GateConfig().max_principal_shift_deg
     assert f"principal point: rays turned {ax:+.2f}" in out
     assert f"(checked to +-{lx:.2f} / +-{ly:.2f} deg)" in out
-    kx, ky = q["lateral_scale_xy_unturned"]  # fx against fy with the turn held at 0
-    assert abs(kx - ky) < GateConfig().max_lateral_scale_error
-    assert f"held at 0, lateral scale x / y {kx:.4f} / {ky:.4f}" in out
 
 
 def test_mm_round_trip_eye_in_hand(tmp_path, capsys):

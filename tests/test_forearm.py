@@ -128,6 +128,6 @@ def test_the_intrinsics_are_read_once_on_the_fit_that_is_kept(monkeypatch):
     off = calibrate_capture(cap, _config(fit_forearm=False))
     assert seen == [0]
     for key in ("lateral_scale", "lateral_scale_xy", "principal_shift_deg",
-                "principal_checked_to_deg", "lateral_scale_xy_unturned", "reason"):
+                "principal_checked_to_deg", "principal_field_share", "reason"):
         assert on.quality[key] == off.quality[key], key
     assert abs(on.quality["lateral_scale"] - 1) < 0.01

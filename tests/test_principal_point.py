@@ -74,9 +74,6 @@ def test_clean_capture_reads_no_turn(mode):
     assert np.all(np.abs(q["principal_shift_deg"]) < 0.3)
     assert np.all(np.asarray(q["principal_shift_sigma_deg"]) > 0)
     assert q["principal_field_share"] == "not needed"  # the turn passes without it
-    kx, ky = q["lateral_scale_xy_unturned"]  # fx against fy with the turn held at 0
-    assert abs(kx - 1) < 0.01 and abs(ky - 1) < 0.01
-    assert 0 < q["lateral_aspect_sigma_unturned"] < 0.01
 
 
 def test_principal_point_off_ten_pixels_was_trusted_and_is_now_flagged():
@@ -126,8 +123,7 @@ def test_a_smooth_depth_error_widens_the_shift_instead_of_flagging_a_right_answe
 def _axes(turn_deg, sigma_deg, share):
     return SimpleNamespace(principal_shift=tuple(np.tan(np.radians(turn_deg))),
                            principal_shift_sigma=tuple(np.radians(sigma_deg)),
-                           principal_field_share=share, lateral_scale_xy_unturned=(1.0, 1.0),
-                           lateral_aspect_sigma_unturned=0.002)
+                           principal_field_share=share)
 
 
 def test_the_field_share_is_computed_only_where_the_turn_would_be_flagged():
@@ -163,30 +159,3 @@ def test_the_field_share_is_computed_only_where_the_turn_would_be_flagged():
                                                 lazy["principal_shift_sigma_deg"], g) == "") == (
             intrinsics.gate_principal_point(eager["principal_shift_deg"],
                                             eager["principal_shift_sigma_deg"], g) == "")
-
-
-def test_unturned_aspect_gate_limits_and_words():
-    g = GateConfig()
-    gate = intrinsics.gate_unturned_aspect
-    assert gate(None, None, g) == "" and gate([1.0, math.nan], 0.001, g) == ""
-    assert gate([1.0, 1.0], math.nan, g) == ""
-    assert gate([1.012, 1.0], 0.001, g) == ""  # under the 1.4% floor
-    msg = gate([1.02, 1.0], 0.001, g)
-    assert msg.startswith("with the principal point taken as given")
-    assert "+2.0% wider along the image's x" in msg and "limit 1.4%" in msg
-    assert "; " not in msg
-    assert gate([1.02, 1.0], 0.006, g) == ""  # 4 sigma of 0.6%: 2.4% passes
-
-
-@pytest.mark.parametrize("seed, du_px, tol", [(2000, 0, 5e-4), (2010, 10, 3e-3)])
-def test_unturned_axes_are_what_the_fit_without_the_turn_reads(seed, du_px, tol):
-    """(k_x, k_y) with the turn held at 0, from the fit with the turn free, against the fit
-    that has no turn (``fit_principal_point=False``, stop 39's): the same to first order."""
-    cap = wrong_principal_point(simulate_capture("ur5e", "eye-to-hand", seed),
-                                shift_x=du_px / CameraModel().fx)
-    q = calibrate_capture(cap).quality
-    held = calibrate_capture(cap, CalibrationConfig().replace(fit_principal_point=False)).quality
-    assert np.allclose(q["lateral_scale_xy_unturned"], held["lateral_scale_xy"], atol=tol)
-    if du_px:  # the turn freed takes fx against fy away: 2.0% apart unturned, 0.4% free
-        kx, ky = q["lateral_scale_xy_unturned"]
-        assert kx - ky > 0.014 and abs(np.subtract(*q["lateral_scale_xy"])) < 0.01

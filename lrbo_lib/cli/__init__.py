@@ -196,10 +196,8 @@ def _print_summary(captures, result, method) -> None:
     if q.get("principal_shift_deg") is not None:
         (ax, ay), (sx, sy) = q["principal_shift_deg"], q["principal_shift_sigma_deg"]
         lx, ly = q.get("principal_checked_to_deg") or (None, None)
-        kx, ky = q.get("lateral_scale_xy_unturned") or (float("nan"),) * 2
         print(f"  principal point: rays turned {ax:+.2f} +- {sx:.2f} / {ay:+.2f} +- {sy:.2f} deg "
-              f"along x / y (checked to +-{_fmt(lx, 2)} / +-{_fmt(ly, 2)} deg); with the turn "
-              f"held at 0, lateral scale x / y {kx:.4f} / {ky:.4f}")
+              f"along x / y (checked to +-{_fmt(lx, 2)} / +-{_fmt(ly, 2)} deg)")
     if q.get("detector_note"):
         print(f"  detection: {q['detector_note']}")
     for pc in result.extra.get("per_capture", []):

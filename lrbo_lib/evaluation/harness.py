@@ -197,9 +197,6 @@ def run_single_shot(captures, config: CalibrationConfig | None = None, *, progre
                      "principal_shift_deg": r.quality.get("principal_shift_deg"),
                      "principal_shift_sigma_deg": r.quality.get("principal_shift_sigma_deg"),
                      "principal_field_share": r.quality.get("principal_field_share"),
-                     "lateral_scale_xy_unturned": r.quality.get("lateral_scale_xy_unturned"),
-                     "lateral_aspect_sigma_unturned": r.quality.get(
-                         "lateral_aspect_sigma_unturned"),
                      "timing_s": r.timing_s})
     return rows
 

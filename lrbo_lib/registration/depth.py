@@ -154,10 +154,6 @@ class DepthFit:
     #: depth error of the residuals' amplitude adds (None: not estimable), computed on demand
     #: (it costs about 6% of a capture, and only widens the turn's gate)
     principal_field_share: object = None
-    #: with ``fit_principal``: (k_x, k_y) and the 1-sigma of k_x - k_y with the turn held at
-    #: 0 (the principal point as given; :func:`_unturned_axes`), NaN otherwise
-    lateral_scale_xy_unturned: tuple = (np.nan, np.nan)
-    lateral_aspect_sigma_unturned: float = np.nan
 
 
 def apply_depth_model(points_cam, scale: float = 1.0, offset_m: float = 0.0) -> np.ndarray:
@@ -247,23 +243,6 @@ def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
     for j, e in enumerate(shear):
         Z[:, J.shape[1] - len(shear) + j] = -q_cam[:, 2] * np.einsum("ij,j->i", n, T[:3, :3] @ e)
     return J, Z, r
-
-
-def _unturned_axes(J, r, window: float, kappa, shear, il):
-    """(k_x, k_y) and the 1-sigma of k_x - k_y with the rays' turn (the last two parameters)
-    held at 0: one constrained step from the solution, ``A_rr^-1 A_ra (a, b)`` with the
-    M-estimator's bread ``A``, and the sandwich without the turn's columns (to first order,
-    what the fit without the turn says). ((nan, nan), nan) where singular."""
-    u2 = (np.asarray(r) / window) ** 2
-    A = (J * np.where(u2 < 1.0, (1.0 - u2) * (1.0 - 5.0 * u2), 0.0)[:, None]).T @ J
-    try:
-        step = np.linalg.solve(A[:-2, :-2], A[:-2, -2:] @ shear[:2])
-        C = tukey_sandwich_covariance(J[:, :-2], r, window)[il, il] * SIGMA_INFLATION ** 2
-    except np.linalg.LinAlgError:
-        return (np.nan, np.nan), np.nan
-    kk = 1.0 / (kappa[:2] + step[il])
-    C = np.diag(-kk ** 2) @ C @ np.diag(-kk ** 2)  # dk = -dkappa / kappa^2
-    return tuple(map(float, kk)), float(np.sqrt(max(C[0, 0] + C[1, 1] - 2.0 * C[0, 1], 0.0)))
 
 
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
@@ -387,9 +366,8 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                                                 cell_rad=field_cell_rad, scale_rad=field_scale_rad)
         return (None if C is None else C * FIELD_INFLATION ** 2), sig, n
     C_f, sigma_f, cells = field_cov(fit_principal) if field else (None, None, 0)
-    ab, ab_sigma, share, unturned = (0.0, 0.0), (0.0, 0.0), None, ((np.nan, np.nan), np.nan)
+    ab, ab_sigma, share = (0.0, 0.0), (0.0, 0.0), None
     if fit_principal:  # the sandwich's 1-sigma; a smooth depth error's share on demand
-        unturned = _unturned_axes(J, r, dist, kappa, shear, il)
         ab, ab_sigma = tuple(map(float, shear[:2])), tuple(map(float, np.sqrt(np.diag(cov[-2:, -2:]))))
         C_all = C_f if field else None
 
@@ -401,4 +379,4 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
                     "" if good else f"depth fit: implausible scale {s:.3f}" + (
                         f", lateral scale {k:.3f}" if fit_lateral else ""), cov[:6, :6],
                     len(r), C_f, sigma_f, cells, float(k), k_sigma, kxy, kxy_sigma,
-                    d_sigma, ab, ab_sigma, share, *unturned)
+                    d_sigma, ab, ab_sigma, share)
