@@ -300,9 +300,8 @@ class GateConfig:
     max_lateral_scale_error: float = 0.014
     lateral_scale_sigmas: float = 4.0
     #: the principal point's shift (deg per axis, atan(du / fx)): flagged beyond max(this,
-    #: principal_shift_sigmas x its 1-sigma); inf turns it off. 10 px at fx 425 is 1.35 deg;
-    #: on 1364 labelled rows 3 sigma accepted 826 right / 6 wrong, 4 sigma 827 / 11
-    #: (benchmarks/principal_gate_sweep.py, stop 40)
+    #: principal_shift_sigmas x its 1-sigma); inf turns it off. 10 px at fx 425 is 1.35 deg
+    #: (3 sigma: 826 right / 6 wrong accepted of 1364 rows, 4: 827 / 11; stop 40's sweep)
     max_principal_shift_deg: float = 0.5
     principal_shift_sigmas: float = 3.0
     surface_offset_floor_mm: float = 5.0
