@@ -42,19 +42,17 @@ def correct_depth(fit, ref, cfg, *, redone_if_applied: bool = False):
     checked here: the fit that is kept checks them."""
     rc = cfg.registration
     dfit, range_m, scale_only, check_intrinsics = _fit_model(fit, ref, rc)
-    applied = rc.depth_scale == "auto" and dfit.ok and gates.depth_model_verdict(
+    auto = rc.depth_scale == "auto" and dfit.ok
+    verdict, reason = gates.depth_model_verdict(
         dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
-        scale_only=scale_only)[0] == gates.APPLY
-    if not (redone_if_applied and applied):
+        scale_only=scale_only) if auto else (None, "")
+    if not (redone_if_applied and verdict == gates.APPLY):
         _gate_intrinsics(fit, check_intrinsics, cfg.gates)
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)
     if not dfit.ok:
         fit.depth["depth_correction"] = f"not applied ({dfit.reason})"
         return fit
-    verdict, reason = gates.depth_model_verdict(
-        dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
-        scale_only=scale_only)
     shift_deg, shift_mm = _shift(fit.T_cam_base, dfit.T_cam_base)
     if verdict in gates.AMBIGUOUS_VERDICTS or verdict == gates.APPLY:
         fit.depth["depth_correction_shift"] = {"rotation_deg": round(shift_deg, 4),
