@@ -50,6 +50,8 @@ from lrbo_lib.config import CalibrationConfig
 from lrbo_lib.evaluation.faults import FAULTS, ROT_TOL_DEG, TRANS_TOL_MM, evaluate_case, fault_set
 from lrbo_lib.evaluation.harness import add_depth_association_option
 from lrbo_lib.jsonio import json_safe
+from lrbo_lib.robots import get_robot
+from lrbo_lib.sim.arm_nuisance import kinematic_deltas, with_kinematic_deltas
 from lrbo_lib.sim.cell import MOUNTS, CameraModel, NoiseModel
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,11 +95,23 @@ def _seeds(text, seed0):
     return out
 
 
-def cell_options(camera: str = "default", noise_scale: float = 1.0, mount: str = "table"):
-    """The simulator options of a cell (``--camera``, ``--noise-scale``, ``--mount``, as
-    stored in a results file's ``cell``): {"noise", "camera", "mount"}."""
+def cell_options(camera: str = "default", noise_scale: float = 1.0, mount: str = "table",
+                 links: float = 0.0, cable: bool = False):
+    """The simulator options of a cell (``--camera``, ``--noise-scale``, ``--mount``,
+    ``--links``, ``--cable``, as stored in a results file's ``cell``): {"noise", "camera",
+    "mount", "robot", "cable"}. ``links`` > 0: one real arm whose links sit off nominal by
+    ``links`` x ``UR_DELTA_SIGMAS`` (one seeded draw for the whole cell, as one arm's
+    factory calibration; ``tcp_pose`` stays the nominal kinematics of the joints)."""
+    if links < 0:
+        raise ValueError(f"--links must be >= 0, got {links}")
+    robot = "ur5e"
+    if links > 0:
+        base = get_robot("ur5e")
+        robot = with_kinematic_deltas(base, kinematic_deltas(
+            base, np.random.default_rng(0xD17A), scale=links))
     return {"noise": NoiseModel().scaled(noise_scale) if noise_scale != 1.0 else None,
-            "camera": camera_from_spec(camera), "mount": mount}
+            "camera": camera_from_spec(camera), "mount": mount, "robot": robot,
+            "cable": bool(cable)}
 
 
 def camera_from_spec(text):
@@ -168,6 +182,11 @@ def main(argv=None):
     ap.add_argument("--mount", default="table", choices=MOUNTS,
                     help="another simulated cell: what the robot stands on (pedestal: a "
                          "0.3 m column, no table around the base)")
+    ap.add_argument("--links", type=float, default=0.0,
+                    help="another simulated cell: a real arm whose links sit off nominal by "
+                         "this many times a UR's factory-calibration spread (0: nominal)")
+    ap.add_argument("--cable", action="store_true",
+                    help="another simulated cell: a tool cable along the upper arm and forearm")
     ap.add_argument("--depth-scale", default="auto",
                     help="calibrate every case with this depth model held: fixed, or S (a "
                          "camera taken for perfect, or a stale scale); default auto")
@@ -184,7 +203,7 @@ def main(argv=None):
     if not args.noise_scale > 0:
         ap.error("--noise-scale must be > 0")
     try:
-        cell = cell_options(args.camera, args.noise_scale, args.mount)
+        cell = cell_options(args.camera, args.noise_scale, args.mount, args.links, args.cable)
     except ValueError as exc:
         ap.error(str(exc))
     from tqdm import tqdm
@@ -215,9 +234,11 @@ def main(argv=None):
     rows.sort(key=lambda r: (r["mode"], r["seed"], (["clean", *FAULTS]).index(r["fault"])))
     summary = summarise(rows)
     print_table(summary)
-    if args.noise_scale != 1.0 or args.camera != "default" or args.mount != "table":
+    if (args.noise_scale != 1.0 or args.camera != "default" or args.mount != "table"
+            or args.links or args.cable):
         print(f"(another SIMULATED cell: camera {args.camera}, depth noise x{args.noise_scale:g}, "
-              f"robot on a {args.mount})")
+              f"robot on a {args.mount}, links off nominal x{args.links:g}, "
+              f"{'a' if args.cable else 'no'} tool cable)")
     if held != "auto":
         print(f"(every case calibrated with --depth-scale {held}: the depth model held)")
     if skipped:
@@ -228,7 +249,7 @@ def main(argv=None):
     out.parent.mkdir(parents=True, exist_ok=True)
     doc = {"simulated": True, "argv": sys.argv[1:], "date": time.strftime("%Y-%m-%d %H:%M"),
            "cell": {"noise_scale": args.noise_scale, "camera": args.camera,
-                    "mount": args.mount},
+                    "mount": args.mount, "links": args.links, "cable": args.cable},
            "depth_scale": held,
            "wall_s": wall, "tolerance": {"rotation_deg": ROT_TOL_DEG, "translation_mm":
                                          TRANS_TOL_MM},

@@ -50,7 +50,8 @@ def _cell_options(doc, row):
         return wide.TABLE, wide.CELLS[row["cell"]][1]
     c = doc.get("cell") or {}
     return FAULTS, fb.cell_options(c.get("camera", "default"), float(c.get("noise_scale", 1.0)),
-                                   c.get("mount", "table"))
+                                   c.get("mount", "table"), float(c.get("links", 0.0)),
+                                   bool(c.get("cable", False)))
 
 
 def patch(path: Path, where) -> tuple[int, int]:

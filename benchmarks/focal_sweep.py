@@ -56,7 +56,8 @@ def _label(k) -> str:
 def run_unit(mode, seed, scales, cell):
     """Rows for one (mode, seed): the clean capture and each lateral scale, both configs."""
     try:
-        cap = simulate_capture("ur5e", mode, seed, **cell).capture
+        opts = dict(cell)
+        cap = simulate_capture(opts.pop("robot", "ur5e"), mode, seed, **opts).capture
     except RuntimeError:  # the simulator found no view of the base
         return []
     rows = []

@@ -22,6 +22,7 @@ import numpy as np
 from . import quality as gates
 from .config import DETECTORS, METHODS, CalibrationConfig
 from .consistency import (
+    elbow_bend,
     forearm_move,
     free_space_check,
     mirror_fit,
@@ -219,7 +220,7 @@ def _finalise(P, T_init, cand, planes, ref, cfg) -> _Fit:
     fit = correct_depth(_Fit(icp.T_cam_base, roi_idx, fine, len(table),
                              "; ".join(r for r in reasons if r), forearm=forearm,
                              table=table), ref, cfg, redone_if_applied=bool(len(forearm)))
-    if len(forearm) and fit.depth.get("depth_correction_applied"):
+    if fit.depth.pop("refit", False):  # a correction applied with the forearm in the fit
         # the forearm was picked in the cloud before its depth correction, where a 1-3%
         # scale puts it millimetres off; the fit without it is the one the depth bar was met
         # on (simulated: 2.97 mm against 1.49 mm at 0.8-1.0 m with it)
@@ -262,7 +263,7 @@ def _constraint_gates(P, reg, cand, fit, det, cands, housing, ref, cfg):
 
 def _consistency(capture, fit, X, cand, ref, cfg):
     """Evidence that the cloud or the joint state is not what the pipeline assumed: a
-    mirrored cloud, parts that disagree with θ1/θ2, an implausible camera pose.
+    mirrored cloud, parts that disagree with θ1/θ2/θ3, an implausible camera pose.
     Returns (gate reasons, quality entries)."""
     g = cfg.gates
     cloud = capture.points_cam  # as measured: the fit's depth model is applied where used
@@ -275,11 +276,9 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                                    ref.model, ref.normals, fit.T_cam_base,
                                    max_points=g.check_max_points, prepared=ref.yaw_model())
     handed, _ = pixel_order_handedness(capture.points_cam)
-    raw = capture.points_cam  # the cloud as measured: the depth model the fit used, applied
-    raw = apply_depth_model(raw[stride_subsample(len(raw), g.free_space_max_points)],
-                            *fit.depth_model)
-    Am, An = ref.arm
-    T = fit.T_cam_base
+    raw = apply_depth_model(cloud[stride_subsample(len(cloud), g.free_space_max_points)],
+                            *fit.depth_model)  # the cloud as measured, the fit's depth model
+    T, (Am, An) = fit.T_cam_base, ref.arm
     free = free_space_check(raw, Am @ T[:3, :3].T + T[:3, 3], An @ T[:3, :3].T,
                             max_points=g.free_space_max_points)
     cov = fused_shot_covariance(fit.pose_covariance, capture.meta)  # depth fit's, per shot
@@ -299,11 +298,12 @@ def _consistency(capture, fit, X, cand, ref, cfg):
         pred = {k: float(np.hypot(pred[k], kin[k])) for k in pred}
     fore = (forearm_move(fit.forearm, *ref.forearm, ref.forearm_tree(), fit.T_cam_base)
             if len(fit.forearm) else float("nan"))
+    bend = elbow_bend(fit.fine, fit.forearm, fit.table, ref, fit.T_cam_base)
     q = {"model_score": round(s_model, 4), "mirror_score": round(s_mirror, 4),
          "forearm_move_mm": None if not np.isfinite(fore) else round(fore, 2),
          "pixel_order_reversed": None if not np.isfinite(handed) else round(handed, 3),
-         **{k: round(v, 3) if np.isfinite(v) else None for k, v in parts.items()},
-         **gates.theta1_resolution(parts, X, g, capture.mode)}
+         **{k: round(v, 3) if np.isfinite(v) else None for k, v in {**parts, **bend}.items()},
+         **gates.theta1_resolution(parts, X, g, capture.mode), **gates.theta3_resolution(bend, g)}
     # a wrong joint state can also fit the mirror image well, so both are reported
     centre = cand.centre_cam  # detected in the measured cloud: undo the fitted depth model
     if cfg.registration.depth_scale == "auto":
@@ -316,7 +316,7 @@ def _consistency(capture, fit, X, cand, ref, cfg):
                gates.gate_camera_pose(capture.mode, X, g),
                gates.gate_tcp_pose(capture.mode, capture.tcp_pose is not None, g),
                gates.gate_standing(tilt, offset, g), gates.gate_free_space(free, g),
-               gates.gate_forearm(fore, g)]
+               gates.gate_forearm(fore, g, bend)]
     if fit.depth.get("depth_correction_applied") and fit.depth_model[1]:  # against the table
         sur, q_sur = check_applied_offset(capture.points_cam, fit.depth_model, fit.T_cam_base,
                                           (fit.depth.get("depth_offset_sigma_mm") or 0) / 1e3, g,

@@ -182,8 +182,7 @@ class GateConfig:
     cross_check: bool = True
     cross_check_max_deg: float = 2.0
     cross_check_max_m: float = 0.01
-    #: when such a method fails a gate, also refine the axis-constrained answer and
-    #: report the better fit (the result stays flagged)
+    #: such a method failing a gate: report the better of it and the axis search (flagged)
     fallback: bool = True
     #: beyond this the result is flagged; within it the predicted-error gate decides (the
     #: labelled fault set accepts the same answers with 1.15 m .. 3 m here; 1.25 m is the
@@ -196,9 +195,8 @@ class GateConfig:
     #: organised cloud's pixel order runs right to left on more than max_reversed_order
     mirror_score_ratio: float = 0.8
     max_reversed_order: float = 0.9
-    #: a mirror-symmetric pose (the mirror image fits within this factor of the model) is
-    #: accepted only when the organised cloud's pixel order is right-handed: at most this
-    #: share reversed (see lrbo_lib.quality.gate_mirror)
+    #: a mirror-symmetric pose (mirror within this factor of the model) is accepted only if
+    #: at most max_righthanded_order of an organised cloud's pixel order is reversed (gate_mirror)
     mirror_ambiguous_ratio: float = 1.1
     max_righthanded_order: float = 0.05
     #: part consistency: the base link's bolt pattern prefers another yaw by at least this
@@ -219,11 +217,13 @@ class GateConfig:
     #: base's 90° symmetry; lrbo_lib.quality.gate_tcp_pose); False trusts joints_rad
     require_tcp_pose: bool = True
     max_part_rotation_deg: float = 5.0
-    #: the forearm, when it joined the fit (fit_forearm), fits its own points better alone
-    #: than where the joint state puts it by more than this RMS (mm; consistency.forearm_move):
-    #: θ2/θ3 do not belong to the cloud, and the forearm pulled the fit. Simulated clean
-    #: eye-to-hand captures stay under 0.7 mm; θ3 off by 3 deg reaches 2-7 mm
+    #: the forearm in the fit (fit_forearm) fits its points alone better than where the
+    #: joints put it by more than this RMS (mm; consistency.forearm_move), or θ3 read from
+    #: the cloud (consistency.elbow_bend) moves X by more than max(floor, sigmas x 1-sigma):
+    #: θ2/θ3 do not belong to the cloud, and the forearm pulled the fit (FAULTS_LOG stop 42)
     max_forearm_move_mm: float = 1.5
+    max_elbow_bend_deg: float = 1.0
+    elbow_bend_sigmas: float = 4.0
     #: every method: the final base axis against the normal of the plane the base was
     #: detected on, and its height above it (lrbo_lib.quality.gate_standing)
     max_standing_tilt_deg: float = 2.5

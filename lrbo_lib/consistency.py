@@ -9,6 +9,9 @@ not what the pipeline assumed. Each returns numbers; the verdicts are gates in
   mirrored cloud fits the mirrored model better.
 * :func:`part_consistency`: the base alone and the upper arm alone, refined from the whole
   model's pose; their disagreement means the joints (θ1, θ2) do not belong to the cloud.
+* :func:`elbow_bend`: θ3 read from the cloud, the final fit with the forearm's turn about
+  the elbow freed; a θ3 that does not belong to the cloud pulls the whole fit with the
+  forearm, which the forearm alone hardly shows.
 * :func:`free_space_check`: the links the reference model leaves out (forearm, wrists),
   posed by the full joint state: where the sensor saw through the space they would fill,
   the joints do not belong to the cloud.
@@ -32,7 +35,7 @@ from .registration import (
 from .transforms import invert_transform, rotation_error_deg, rotation_z, transform_points
 
 __all__ = ["pixel_order_handedness", "mirror_fit", "part_consistency", "base_link_yaw",
-           "forearm_move",
+           "forearm_move", "elbow_axis", "elbow_bend",
            "free_space_check", "predicted_error"]
 
 
@@ -200,6 +203,113 @@ def forearm_move(points_cam, model_base, normals_base, tree, T_cam_base, *,
 
     before, after = rms(T_cam_base), rms(icp.T_cam_base)
     return float(1000 * np.sqrt(max(before ** 2 - after ** 2, 0.0)))
+
+
+def elbow_axis(robot, q, link: str, parent: str):
+    """(axis (3,), a point on it (3,)) in the base frame of the joint that turns ``link``
+    against ``parent`` at joints ``q`` (UR: the elbow, forearm against upper arm), found
+    by turning each joint a little; None when no joint does."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(q, dtype=np.float64)
+    T0 = robot.link_transforms(q)
+    for j in range(len(q)):
+        dq = q.copy()
+        dq[j] += 1e-6
+        T1 = robot.link_transforms(dq)
+        if np.abs(T1[parent] - T0[parent]).max() < 1e-12 < np.abs(T1[link] - T0[link]).max():
+            a = Rotation.from_matrix(T1[link][:3, :3] @ T0[link][:3, :3].T).as_rotvec()
+            return a / np.linalg.norm(a), T0[link][:3, 3].copy()
+    return None
+
+
+def elbow_bend(fine_cam, forearm_cam, table_cam, ref, T_cam_base, *, far_m: float = 0.1,
+               min_far: int = 100, max_points: int = 1000,
+               schedule=((0.008, 5), (0.004, 8)), inflation: float = 2.0) -> dict:
+    """θ3 as the cloud reads it: the final fit once more with one more unknown, a turn of the
+    forearm about its joint's axis (:func:`elbow_axis`, base frame), on the base ROI
+    (``ref.model``), the forearm (``ref.forearm``, posed by ``ref.q_full``) and the mounting
+    surface (base z = 0), from ``T_cam_base``. A θ3 that does not belong to the cloud pulls
+    the whole fit with the forearm, which the forearm alone may hardly show (simulated: 3 deg
+    moved X 6.3 mm at 1.0 m, the forearm alone 0.44 mm RMS).
+
+    Returns ``elbow_bend_points``, the forearm points farther than ``far_m`` from the axis;
+    ``elbow_bend_deg`` (the turn, θ3 read minus the joints') and its 1-sigma
+    ``elbow_bend_sigma_deg`` (the Tukey sandwich times ``inflation``) where at least
+    ``min_far`` are: the elbow's housing is round about the axis, so its points alone
+    read the turn loosely and unreliably (NaN: not measured); and
+    ``elbow_move_mm_per_deg``, how far the camera follows a turn of the forearm in the
+    fit with θ3 held (mm of X per degree, from the linearised fit): what an unchecked θ3
+    error does to X. All NaN without a forearm in the fit."""
+    from .registration.covariance import tukey_sandwich_covariance
+    from .registration.icp import gauss_newton_step, point_plane_jacobian, se3_left_update
+
+    out = {"elbow_bend_points": 0, "elbow_bend_deg": float("nan"),
+           "elbow_bend_sigma_deg": float("nan"), "elbow_move_mm_per_deg": float("nan")}
+    fore = np.asarray(forearm_cam, dtype=np.float64)
+    joint = (elbow_axis(ref.robot, ref.q_full, ref.forearm_links[0],
+                        ref.robot.reference_links[-1])
+             if len(fore) and ref.forearm_links and ref.q_full is not None else None)
+    if joint is None:
+        return out
+    a, c = joint
+    T = invert_transform(T_cam_base)  # T_base_cam, updated on the left as in refine_icp
+    cam = T[:3, 3].copy()  # the camera centre in the base frame
+    lever = np.linalg.norm(np.cross(transform_points(T, fore) - c, a), axis=1)
+    out["elbow_bend_points"] = n_far = int(np.sum(lever > far_m))
+    measured = n_far >= min_far
+    sets = [np.asarray(x, dtype=np.float64) for x in (fine_cam, fore, table_cam)]
+    sets = [x[stride_subsample(len(x), max_points)] for x in sets]
+    FM, FN = ref.forearm
+    K = _skew(a)
+    bend, J, r = 0.0, None, None
+    # unmeasured: one linearisation at the fit's pose gives the move per degree
+    for dist, iters in schedule if measured else ((schedule[-1][0], 1),):
+        near = (NearestWithin(ref.tree, ref.model, dist),
+                NearestWithin(ref.forearm_tree(), FM, dist))
+        for _ in range(iters):
+            # the forearm's points turned back by the bend: q = c + R(-bend) (p - c)
+            R = np.eye(3) - np.sin(bend) * K + (1.0 - np.cos(bend)) * (K @ K)
+            p = [transform_points(T, x) for x in sets]
+            qf = (p[1] - c) @ R.T + c
+            (ok0, j0), (ok1, j1) = near[0](p[0]), near[1](qf)
+            ok2 = np.abs(p[2][:, 2]) < dist
+            n0, n1 = ref.normals[j0[ok0]], FN[j1[ok1]]
+            n2 = np.broadcast_to([0.0, 0.0, 1.0], (int(ok2.sum()), 3))
+            J = np.vstack([point_plane_jacobian(p[0][ok0], n0, 1),
+                           point_plane_jacobian(p[1][ok1], n1 @ R, 1),
+                           point_plane_jacobian(p[2][ok2], n2, 1)])
+            J[:, 6] = 0.0
+            J[len(n0):len(n0) + len(n1), 6] = -np.einsum("ij,ij->i", (qf[ok1] - c) @ K.T, n1)
+            r = np.concatenate([np.einsum("ij,ij->i", p[0][ok0] - ref.model[j0[ok0]], n0),
+                                np.einsum("ij,ij->i", qf[ok1] - FM[j1[ok1]], n1),
+                                p[2][ok2, 2]])
+            if len(n1) < 20 or len(r) < 50:
+                return out
+            if not measured:
+                break
+            x = gauss_newton_step(J, r, (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2)
+            T, bend = se3_left_update(x) @ T, bend + float(x[6])
+            if np.sqrt(x @ x) < 1e-5:
+                break
+    w = (1.0 - np.minimum((r / dist) ** 2, 1.0)) ** 2
+    H = (J * w[:, None]).T @ J
+    G = np.hstack([-_skew(cam), np.eye(3)])  # a left update [w, t] moves it by w x cam + t
+    try:  # how far the pose follows a turn of the forearm: d pose / d turn, per radian
+        follow = -np.linalg.solve(H[:6, :6], H[:6, 6])
+        var = tukey_sandwich_covariance(J, r, dist)[6, 6] * inflation ** 2 if measured else 0.0
+    except np.linalg.LinAlgError:
+        return out
+    out["elbow_move_mm_per_deg"] = float(1000 * np.linalg.norm(G @ follow) * np.pi / 180)
+    if measured:
+        out["elbow_bend_deg"] = float(np.degrees(bend))
+        out["elbow_bend_sigma_deg"] = float(np.degrees(np.sqrt(var))) if np.isfinite(var) \
+            else float("inf")
+    return out
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def _turned(Q, x):

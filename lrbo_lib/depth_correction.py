@@ -39,14 +39,17 @@ def correct_depth(fit, ref, cfg, *, redone_if_applied: bool = False):
     The quality report says what was estimated and whether it was applied.
     ``redone_if_applied``: the caller fits again when the correction is applied (the
     forearm, picked in the uncorrected cloud, left out), so the intrinsics are then not
-    checked here: the fit that is kept checks them."""
+    checked here: the fit that is kept checks them. ``fit.depth["refit"]`` is then True,
+    and the caller redoes the fit on that flag alone, so the two cannot disagree."""
     rc = cfg.registration
     dfit, range_m, scale_only, check_intrinsics = _fit_model(fit, ref, rc)
     auto = rc.depth_scale == "auto" and dfit.ok
     verdict, reason = gates.depth_model_verdict(
         dfit.scale, dfit.scale_sigma, dfit.offset_m, dfit.offset_sigma_m, range_m, rc,
         scale_only=scale_only) if auto else (None, "")
-    if not (redone_if_applied and verdict == gates.APPLY):
+    if redone_if_applied and verdict == gates.APPLY:
+        fit.depth["refit"] = True  # the caller's fit, which reads the intrinsics, is kept
+    else:
         _gate_intrinsics(fit, check_intrinsics, cfg.gates)
     if rc.depth_scale != "auto":
         return _check_held_model(fit, dfit, range_m, scale_only, rc)

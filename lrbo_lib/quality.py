@@ -19,7 +19,7 @@ from .transforms import rotation_error_deg
 __all__ = ["gate_roi_points", "gate_fitness", "gate_overlap", "gate_inlier_rmse",
            "gate_base_distance", "gate_yaw_margin", "gate_support_plane", "gate_cross_check",
            "gate_spread", "gate_robust_mean", "gate_mirror", "gate_parts", "gate_standing", "gate_free_space", "gate_camera_pose", "gate_tcp_pose",
-           "gate_predicted_error", "gate_forearm", "theta1_resolution", "lateral_limit", "gate_lateral_scale", "gate_principal_point",
+           "gate_predicted_error", "gate_forearm", "theta1_resolution", "theta3_resolution", "lateral_limit", "gate_lateral_scale", "gate_principal_point",
            "verdict", "refusal_summary", "depth_model_verdict", "depth_model_margin", "APPLY", "IMPLAUSIBLE",
            "WITHIN_VERDICTS", "AMBIGUOUS_VERDICTS", "CANCEL", "UNCLEAR_OFFSET", "TOO_FAR", "FAR_RANGE_M"]
 
@@ -180,6 +180,26 @@ def theta1_resolution(parts: dict, X, cfg: GateConfig, mode: str) -> dict:
             "theta1_unseen_move_mm": round(1000 * np.radians(limit) * lever_m, 1)}
 
 
+def _elbow_limit(bend: dict, cfg: GateConfig) -> float:
+    return max(cfg.max_elbow_bend_deg, cfg.elbow_bend_sigmas * bend["elbow_bend_sigma_deg"])
+
+
+def theta3_resolution(bend: dict, cfg: GateConfig) -> dict:
+    """Where the forearm is in the fit: how finely the cloud checked θ3 in ``joints_rad``
+    (the elbow-bend gate's limit, :func:`gate_forearm`) and how far an error just under it
+    moves X (the limit times ``elbow_move_mm_per_deg``). ``{"theta3_checked_to_deg",
+    "theta3_unseen_move_mm"}``: None where θ3 was not read (only the elbow's round housing
+    in view: X then follows a θ3 error by ``elbow_move_mm_per_deg``); empty without a
+    forearm in the fit, where X does not depend on θ3."""
+    if not np.isfinite(bend.get("elbow_move_mm_per_deg", np.nan)):
+        return {}
+    if not np.isfinite(bend.get("elbow_bend_deg", np.nan)):
+        return {"theta3_checked_to_deg": None, "theta3_unseen_move_mm": None}
+    limit = _elbow_limit(bend, cfg)
+    return {"theta3_checked_to_deg": round(limit, 2),
+            "theta3_unseen_move_mm": round(limit * bend["elbow_move_mm_per_deg"], 1)}
+
+
 def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
     """The base alone and the upper arm alone must agree with the whole model's pose (posed
     with the capture's θ1, θ2). See :func:`lrbo_lib.consistency.part_consistency`.
@@ -213,14 +233,23 @@ def gate_parts(parts: dict, cfg: GateConfig, mode: str = "eye-to-hand") -> list:
     return out
 
 
-def gate_forearm(move_mm: float, cfg: GateConfig) -> str:
+def gate_forearm(move_mm: float, cfg: GateConfig, bend: dict | None = None) -> str:
     """The forearm joined the fit (``fit_forearm``): alone, it must stay where the joint
-    state puts it (:func:`lrbo_lib.consistency.forearm_move`, NaN: not fitted)."""
+    state puts it (:func:`lrbo_lib.consistency.forearm_move`, NaN: not fitted), and θ3
+    read from the cloud (``bend``: :func:`lrbo_lib.consistency.elbow_bend`, NaN: not read)
+    must agree with the joints within max(``max_elbow_bend_deg``, ``elbow_bend_sigmas`` x
+    its 1-sigma)."""
+    fix = ("(set registration: {fit_forearm: false} to fit without the forearm)")
     if np.isfinite(move_mm) and move_mm > cfg.max_forearm_move_mm:
         return (f"the forearm alone fits its points {move_mm:.1f} mm (RMS) better than where "
                 f"the joint state puts it (limit {cfg.max_forearm_move_mm:g} mm): θ2/θ3 in joints_rad "
-                "do not belong to this cloud, or the kinematics are not the nominal ones "
-                "(set registration: {fit_forearm: false} to fit without the forearm)")
+                f"do not belong to this cloud, or the kinematics are not the nominal ones {fix}")
+    turn = (bend or {}).get("elbow_bend_deg", np.nan)
+    if np.isfinite(turn) and abs(turn) > _elbow_limit(bend, cfg):
+        return (f"the forearm fits turned {turn:+.2f} deg about the elbow from where θ3 in "
+                f"joints_rad puts it (1 sigma {bend['elbow_bend_sigma_deg']:.2f} deg; limit "
+                f"{_elbow_limit(bend, cfg):.2f}): θ3 does not belong to this cloud, and it "
+                f"pulls the fit {fix}")
     return ""
 
 

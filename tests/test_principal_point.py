@@ -159,3 +159,29 @@ def test_the_field_share_is_computed_only_where_the_turn_would_be_flagged():
                                                 lazy["principal_shift_sigma_deg"], g) == "") == (
             intrinsics.gate_principal_point(eager["principal_shift_deg"],
                                             eager["principal_shift_sigma_deg"], g) == "")
+
+
+def test_a_depth_fit_pickles_with_its_on_demand_share(monkeypatch):
+    """The on-demand share is a partial of module functions, not a closure, so a DepthFit
+    can leave the process (a worker pool, a cache); unpickled, it gives the same share."""
+    import pickle
+
+    import lrbo_lib.depth_correction as dc
+
+    fits, real = [], dc.refine_icp_depth
+
+    def spy(*args, **kw):
+        fits.append(real(*args, **kw))
+        return fits[-1]
+
+    monkeypatch.setattr(dc, "refine_icp_depth", spy)
+    calibrate_capture(simulate_capture("ur5e", "eye-to-hand", 1001).capture)
+    shared = [f for f in fits if f.principal_field_share is not None]
+    assert shared, "no depth fit with the principal turn was made"
+    for fit in shared:
+        back = pickle.loads(pickle.dumps(fit))
+        a, b = fit.principal_field_share(), back.principal_field_share()
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert a.shape == (2, 2)
+            np.testing.assert_allclose(b, a, rtol=0, atol=0)

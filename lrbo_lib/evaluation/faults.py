@@ -386,9 +386,9 @@ class FaultCase(NamedTuple):
     error: Exception | None = None
 
 
-def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=None, *,
+def fault_set(modes=BOTH, seeds=(0,), faults=None, robot="ur5e", table=None, *,
               noise: NoiseModel | None = None, camera: CameraModel | None = None,
-              mount: str = "table"):
+              mount: str = "table", cable: bool = False):
     """Yield :class:`FaultCase` for every mode, seed, and fault that applies to the mode.
 
     For each (mode, seed) the clean capture ``simulate_capture(robot, mode, seed)`` comes
@@ -398,7 +398,9 @@ def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=No
     {name: (function(source, rng) -> Capture, modes)} for faults of one's own. ``noise`` /
     ``camera``: another simulated cell's depth noise and camera (default: the standard ones),
     for the clean captures and every fault built from them; ``mount``: what the robot
-    stands on (``lrbo_lib.sim.cell.MOUNTS``).
+    stands on (``lrbo_lib.sim.cell.MOUNTS``); ``robot``: a name or a ``RobotModel`` (e.g.
+    one whose links sit off nominal, :mod:`lrbo_lib.sim.arm_nuisance`); ``cable``: a tool
+    cable strapped along the upper arm and forearm.
     """
     table = FAULTS if table is None else table
     names = list(table) if faults is None else list(faults)
@@ -408,7 +410,7 @@ def fault_set(modes=BOTH, seeds=(0,), faults=None, robot: str = "ur5e", table=No
     for mode in modes:
         for seed in seeds:
             sim = simulate_capture(robot, mode, int(seed), noise=noise, camera=camera,
-                                   mount=mount)
+                                   mount=mount, cable=cable)
             yield FaultCase("clean", mode, int(seed), sim.capture)
             for name in names:
                 if name == "clean" or mode not in table[name][1]:

@@ -72,6 +72,7 @@ read about 1 as one k, whose fit leans on the axis the base and arm extend along
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -150,9 +151,10 @@ class DepthFit:
     #: px) and their 1-sigmas, the sandwich's (independent residuals)
     principal_shift: tuple = (0.0, 0.0)
     principal_shift_sigma: tuple = (0.0, 0.0)
-    #: with ``fit_principal``: a callable giving the (2, 2) covariance of (a, b) that a smooth
-    #: depth error of the residuals' amplitude adds (None: not estimable), computed on demand
-    #: (it costs about 6% of a capture, and only widens the turn's gate)
+    #: with ``fit_principal``: a callable (a partial, so the fit pickles) giving the (2, 2)
+    #: covariance of (a, b) that a smooth depth error of the residuals' amplitude adds (None:
+    #: not estimable), computed on demand (it costs about 6% of a capture, and only widens
+    #: the turn's gate)
     principal_field_share: object = None
 
 
@@ -243,6 +245,25 @@ def _system(src, d, T, alpha, beta, fit_offset, idx, p, q, n, on_ray: bool,
     for j, e in enumerate(shear):
         Z[:, J.shape[1] - len(shear) + j] = -q_cam[:, 2] * np.einsum("ij,j->i", n, T[:3, :3] @ e)
     return J, Z, r
+
+
+def _field_cov(J, r, c_depth, src, dist, cell_rad, scale_rad, full: bool):
+    """The smooth depth error's covariance (FIELD_INFLATION-ed), its amplitude, its cells."""
+    C, sig, n = correlated_field_covariance(J, r, c_depth, src, dist, full=full,
+                                            cell_rad=cell_rad, scale_rad=scale_rad)
+    return (None if C is None else C * FIELD_INFLATION ** 2), sig, n
+
+
+def _given_share(C):
+    """``DepthFit.principal_field_share`` where the fit computed the field's covariance."""
+    return C
+
+
+def _principal_share(field_args):
+    """``DepthFit.principal_field_share`` on demand: the (2, 2) block of the principal
+    turn in the full field covariance (None: not estimable)."""
+    C = _field_cov(*field_args, True)[0]
+    return None if C is None else C[-2:, -2:]
 
 
 def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
@@ -361,19 +382,14 @@ def refine_icp_depth(points_cam, model_base, normals_base, T_cam_base_init, *,
         good = good and np.isfinite(k_sigma) and bool(np.all((0.8 < kk) & (kk < 1.25)))
     c_depth = np.einsum("ij,ij->i", d[m[0]] @ T[:3, :3].T, m[3])
 
-    def field_cov(full: bool):  # the smooth depth error's covariance, FIELD_INFLATION-ed
-        C, sig, n = correlated_field_covariance(J, r, c_depth, src[m[0]], dist, full=full,
-                                                cell_rad=field_cell_rad, scale_rad=field_scale_rad)
-        return (None if C is None else C * FIELD_INFLATION ** 2), sig, n
-    C_f, sigma_f, cells = field_cov(fit_principal) if field else (None, None, 0)
+    field_args = (J, r, c_depth, src[m[0]], dist, field_cell_rad, field_scale_rad)
+    C_f, sigma_f, cells = _field_cov(*field_args, fit_principal) if field else (None, None, 0)
     ab, ab_sigma, share = (0.0, 0.0), (0.0, 0.0), None
     if fit_principal:  # the sandwich's 1-sigma; a smooth depth error's share on demand
         ab, ab_sigma = tuple(map(float, shear[:2])), tuple(map(float, np.sqrt(np.diag(cov[-2:, -2:]))))
-        C_all = C_f if field else None
-
-        def share():
-            C = C_all if field else field_cov(True)[0]
-            return None if C is None else C[-2:, -2:]
+        # a partial of module functions, so that a DepthFit pickles
+        share = (partial(_given_share, None if C_f is None else C_f[-2:, -2:]) if field
+                 else partial(_principal_share, field_args))
         C_f = None if C_f is None else C_f[:6, :6]
     return DepthFit(invert_transform(T), float(s), s_sigma, float(o), o_sigma, bool(good),
                     "" if good else f"depth fit: implausible scale {s:.3f}" + (
