@@ -110,3 +110,14 @@ def test_theta3_with_only_the_elbow_housing_in_view():
                                          offset_deg=3.0))
     assert res.quality["theta3_checked_to_deg"] is None
     assert not res.ok or (res.error["rotation_deg"] < 1.0 and res.error["translation_mm"] < 5.0)
+
+
+def test_cli_says_how_finely_theta3_was_checked(tmp_path, capsys):
+    from lrbo_lib.capture import save_capture
+    from lrbo_lib.cli import main
+
+    save_capture(_sim(TUBE_SEED).capture, tmp_path / "cap")
+    assert main(["calibrate", str(tmp_path / "cap")]) == 0
+    out = capsys.readouterr().out
+    assert "θ3 in joints_rad checked against the cloud to 1.00 deg" in out
+    assert "mm per deg" in out

@@ -9,9 +9,8 @@ Exit codes
 2  bad input: unreadable or invalid capture, unknown robot, bad option, ...
 3  the calibration ran but its quality checks failed: the result is UNTRUSTED
 
-Errors are reported as exactly one line ``lrbo: error: <message>`` on stderr, never
-as a traceback. Everything produced by ``simulate`` and ``demo`` is simulated and is
-labelled so.
+Errors are reported as exactly one line ``lrbo: error: <message>`` on stderr, never as a
+traceback. Everything produced by ``simulate`` and ``demo`` is simulated and labelled so.
 """
 
 from __future__ import annotations
@@ -175,6 +174,11 @@ def _print_summary(captures, result, method) -> None:
         print(f"  θ1 in joints_rad checked against the cloud to {q['theta1_checked_to_deg']:.2f} "
               f"deg: an error under that would move the camera by up to "
               f"{q['theta1_unseen_move_mm']:.1f} mm unseen (finer than that, X relies on joints_rad)")
+    if "theta3_checked_to_deg" in q:  # the forearm in the fit: X follows θ3 by mm per degree
+        t3 = q["theta3_checked_to_deg"]
+        print(("  θ3 not read from the cloud (the elbow's housing alone in view)" if t3 is None
+               else f"  θ3 in joints_rad checked against the cloud to {t3:.2f} deg") + ": X "
+              f"follows a θ3 error by {_fmt(q.get('elbow_move_mm_per_deg'), 1)} mm per deg")
     if "depth_scale" in q:
         print(f"  depth model z' = s z + o: s = {_fmt(q['depth_scale'], 4)} +- "
               f"{_fmt(q['depth_scale_sigma'], 4)}, o = {_fmt(q['depth_offset_mm'], 1)} +- "
@@ -236,10 +240,9 @@ def cmd_calibrate(args) -> int:
 def cmd_demo(args) -> int:
     """Simulate ``count`` captures per mode, save them, reload and calibrate each one.
 
-    Every simulated seed is a different cell (its own camera mounting), so the captures
-    are calibrated one at a time and the table summarises them (median / max error).
-    Exit 0 when each mode gives at least one trusted result and no trusted result is
-    further than DEMO_TOL_DEG / DEMO_TOL_MM from the simulated truth; 3 otherwise.
+    Every simulated seed is a different cell (its own camera mounting): each capture is
+    calibrated alone, and the table summarises them (median / max error). Exit 0 when each
+    mode has a trusted result and none is beyond DEMO_TOL_DEG / DEMO_TOL_MM; 3 otherwise.
     """
     from ..evaluation.harness import DEMO_TOL_DEG, DEMO_TOL_MM, demo_rows
 
