@@ -219,7 +219,7 @@ class GateConfig:
     max_part_rotation_deg: float = 5.0
     #: the forearm in the fit (fit_forearm) fits its points alone better than where the
     #: joints put it by more than this RMS (mm; consistency.forearm_move), or θ3 read from
-    #: the cloud (consistency.elbow_bend) moves X by more than max(floor, sigmas x 1-sigma):
+    #: the cloud (consistency.elbow_bend) is off by more than max(floor, sigmas x 1-sigma):
     #: θ2/θ3 do not belong to the cloud, and the forearm pulled the fit (FAULTS_LOG stop 42)
     max_forearm_move_mm: float = 1.5
     max_elbow_bend_deg: float = 1.0
